@@ -51,6 +51,10 @@ class TrainConfig:
     """Clip each run's gradient norm (minimal-marl: 5); None = off (paper)."""
     double_q: bool = False
     """Double Q-learning targets (not in the paper)."""
+    mask_done: bool = False
+    """Leave agents already on their goal out of ``Q_tot`` and of the target (not in the paper).
+    Their future reward is exactly 0, but plain VDN still adds their ``max_a Q_i``: a max over
+    five estimates of one value, biased upwards at every step."""
     test_every: int = 50
     """Episodes between greedy test episodes (paper: 50)."""
     clock: bool = True

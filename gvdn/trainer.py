@@ -25,9 +25,9 @@ from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.evaluate import Rollout, greedy_rollout
 from gvdn.mlp import LAYERS, init_agent_params
-from gvdn.qnets import pad_last, q_values
+from gvdn.qnets import backward, forward, pad_last, q_values
 from gvdn.relational import RelationalNetwork
-from gvdn.switch import N_ACTIONS, VecSwitch, obs_dim, observation
+from gvdn.switch import GOAL_CELLS, N_ACTIONS, N_CELLS, VecSwitch, obs_dim, observation
 
 _STREAMS = ("init", "explore", "sample")
 
@@ -68,8 +68,9 @@ class BatchTrainer:
         ]
         stacked = {k: np.stack([p[k] for p in per_agent]) for k in LAYERS}
         stacked["b3"] = pad_last(stacked["b3"])
-        self.params = {k: torch.tensor(v).requires_grad_() for k, v in stacked.items()}
-        self.target = {k: v.detach().clone() for k, v in self.params.items()}
+        self.params = {k: torch.tensor(v) for k, v in stacked.items()}  # gradients are computed by hand (qnets)
+        self.target = {k: v.clone() for k, v in self.params.items()}
+        self._refresh_target_table()
         self.optimizer = torch.optim.Adam(self.params.values(), lr=config.lr, fused=True)
         self.team_weights = torch.tensor(np.stack([r.network.team_weights for r in runs]), dtype=torch.float32)
         self.env = VecSwitch(self.n_runs, n_agents=n_agents, **config.env_kwargs)
@@ -90,8 +91,7 @@ class BatchTrainer:
     def greedy_actions(self, obs: np.ndarray) -> np.ndarray:
         """Each agent's greedy action from its own observation: obs (R, N, d) -> (R, N)."""
         x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32)).reshape(-1, 1, self.obs_dim)
-        with torch.no_grad():
-            q = q_values(self.params, x)
+        q = q_values(self.params, x)
         return q.argmax(dim=-1).reshape(self.n_runs, self.n_agents).numpy()
 
     def _exploration(self, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
@@ -130,40 +130,87 @@ class BatchTrainer:
         obs = np.ascontiguousarray(obs.transpose(0, 2, 1, 3)).reshape(self.n_runs * self.n_agents, -1, self.obs_dim)
         return torch.from_numpy(obs)
 
+    def _live_masks(self, cells: np.ndarray) -> torch.Tensor:
+        """Per agent net and transition: 0 where ``mask_done`` leaves the agent out, else 1.
+
+        cells (R, K, N) -> (R*N, K). An agent is on its goal exactly when it is done (arriving ends it).
+        """
+        live = cells != GOAL_CELLS[: self.n_agents] if self.config.mask_done else np.ones(cells.shape, dtype=bool)
+        per_net = np.ascontiguousarray(live.transpose(0, 2, 1)).reshape(self.n_runs * self.n_agents, -1)
+        return torch.from_numpy(per_net).float()
+
     def _update(self) -> np.ndarray:
         """``updates_per_episode`` gradient steps; returns each run's mean loss (R,)."""
         cfg, R, N = self.config, self.n_runs, self.n_agents
         m, B = cfg.updates_per_episode, cfg.batch_size
         batch = self.buffer.gather(self.buffer.sample_indices([r["sample"] for r in self.rngs], (m * B,)))
         x = self._stacked_obs(batch["cells"], batch["steps"])  # (P, m*B, d)
-        x_next = self._stacked_obs(batch["next_cells"], batch["next_steps"])
         actions = torch.from_numpy(batch["actions"].astype(np.int64).transpose(0, 2, 1).reshape(R * N, m * B, 1))
         r_team = torch.einsum("rkn,rn->rk", torch.from_numpy(batch["rewards"]), self.team_weights)  # (R, m*B)
         not_end = torch.from_numpy(~batch["terminal"]).float()
-        if not cfg.double_q:  # the targets are fixed during these updates: evaluate them once
-            with torch.no_grad():
-                q_next = q_values(self.target, x_next).amax(dim=-1).reshape(R, N, m * B).sum(dim=1)
+        live, live_next = self._live_masks(batch["cells"]), self._live_masks(batch["next_cells"])
+        q_next_all = self._target_q(batch["next_cells"], batch["next_steps"])  # (P, m*B, A): fixed during the updates
+        if not cfg.double_q:
+            q_next = (q_next_all.amax(dim=-1) * live_next).reshape(R, N, m * B).sum(dim=1)
+        else:
+            x_next = self._stacked_obs(batch["next_cells"], batch["next_steps"])
         losses = torch.zeros(R)
         for u in range(m):
             sl = slice(u * B, (u + 1) * B)
             if cfg.double_q:
-                with torch.no_grad():
-                    best = q_values(self.params, x_next[:, sl]).argmax(dim=-1, keepdim=True)
-                    q_next_u = q_values(self.target, x_next[:, sl]).gather(-1, best).reshape(R, N, B).sum(dim=1)
+                best = q_values(self.params, x_next[:, sl]).argmax(dim=-1, keepdim=True)
+                q_next_u = (q_next_all[:, sl].gather(-1, best).squeeze(-1) * live_next[:, sl]).reshape(R, N, B).sum(1)
             else:
                 q_next_u = q_next[:, sl]
             y = r_team[:, sl] + cfg.gamma * not_end[:, sl] * q_next_u
-            q_tot = q_values(self.params, x[:, sl]).gather(-1, actions[:, sl]).reshape(R, N, B).sum(dim=1)
-            err = q_tot - y
-            per_run = (err.square() if cfg.loss == "mse" else torch.nn.functional.huber_loss(
-                q_tot, y, reduction="none", delta=1.0)).mean(dim=1)
-            self.optimizer.zero_grad(set_to_none=True)
-            per_run.sum().backward()  # runs share no parameter, so each run gets its own gradient
+            act = forward(self.params, x[:, sl])
+            q_tot = (act.q.gather(-1, actions[:, sl]).squeeze(-1) * live[:, sl]).reshape(R, N, B).sum(dim=1)
+            err = q_tot - y  # (R, B)
+            if cfg.loss == "mse":
+                per_run, d_q_tot = err.square().mean(dim=1), err * (2.0 / B)
+            else:  # Huber with delta 1
+                per_run = torch.nn.functional.huber_loss(q_tot, y, reduction="none", delta=1.0).mean(dim=1)
+                d_q_tot = err.clamp(-1.0, 1.0) / B
+            # runs share no parameter, so each agent net gets its own run's gradient
+            d_q_taken = d_q_tot.repeat_interleave(N, dim=0) * live[:, sl]  # (P, B)
+            dq = torch.zeros_like(act.q).scatter_(-1, actions[:, sl], d_q_taken.unsqueeze(-1))
+            for k, grad in backward(self.params, act, dq).items():
+                self.params[k].grad = grad
             if cfg.grad_clip is not None:
                 self._clip_per_run(cfg.grad_clip)
             self.optimizer.step()
-            losses += per_run.detach()
+            losses += per_run
         return (losses / max(m, 1)).numpy()
+
+    def _target_q(self, cells: np.ndarray, steps: np.ndarray) -> torch.Tensor:
+        """Target networks' Q-values at the sampled next states: cells (R, K, N), steps (R, K) -> (P, K, A).
+
+        With own-position observations there are only ``21 x (max_steps + 1)`` distinct
+        observations, so when the targets are copied rarely enough, a table of every one
+        (computed once per copy) is cheaper than a forward pass per update, and exact.
+        """
+        if self._target_table is None:
+            return q_values(self.target, self._stacked_obs(cells, steps))
+        rows = torch.from_numpy(cells.astype(np.int64) * (self.config.max_steps + 1) + steps[..., None])  # (R, K, N)
+        rows = rows.permute(0, 2, 1).reshape(self.n_runs * self.n_agents, -1, 1)
+        return self._target_table.gather(1, rows.expand(-1, -1, N_ACTIONS))
+
+    def _tabulates_target(self) -> bool:
+        cfg = self.config
+        if cfg.full_observable or cfg.target_rule != "every":
+            return False
+        return N_CELLS * (cfg.max_steps + 1) < cfg.target_period * cfg.updates_per_episode * cfg.batch_size
+
+    def _refresh_target_table(self) -> None:
+        """Recompute the target's Q-table (P, rows, A) after the targets changed (if tabulating)."""
+        if not self._tabulates_target():
+            self._target_table = None
+            return
+        T = self.config.max_steps + 1
+        cells, steps = np.repeat(np.arange(N_CELLS), T)[:, None], np.tile(np.arange(T), N_CELLS)
+        obs = observation(cells, steps, clock=self.config.clock, full_observable=False, max_steps=self.config.max_steps)
+        x = torch.from_numpy(np.ascontiguousarray(obs[:, 0], dtype=np.float32))
+        self._target_table = q_values(self.target, x.expand(self.n_runs * self.n_agents, -1, -1))
 
     def _clip_per_run(self, max_norm: float) -> None:
         grads = [p.grad.reshape(self.n_runs, -1) for p in self.params.values()]
@@ -174,7 +221,8 @@ class BatchTrainer:
 
     def _copy_target(self) -> None:
         for k, v in self.params.items():
-            self.target[k].copy_(v.detach())
+            self.target[k].copy_(v)
+        self._refresh_target_table()
 
     # ---- evaluation ---------------------------------------------------------------
 
@@ -217,7 +265,7 @@ class BatchTrainer:
         """Everything needed to continue bit-identically: arrays plus JSON-able RNG states."""
         arrays: dict[str, np.ndarray] = {}
         for k in LAYERS:
-            arrays[f"params/{k}"] = self.params[k].detach().numpy().copy()
+            arrays[f"params/{k}"] = self.params[k].numpy().copy()
             arrays[f"target/{k}"] = self.target[k].numpy().copy()
             st = self.optimizer.state.get(self.params[k], {})
             if st:
@@ -232,16 +280,16 @@ class BatchTrainer:
     def load_state(self, state: dict) -> None:
         """Restore what ``state()`` returned, so training continues bit-identically."""
         arrays = state["arrays"]
-        with torch.no_grad():
-            for k in LAYERS:
-                self.params[k].copy_(torch.from_numpy(arrays[f"params/{k}"]))
-                self.target[k].copy_(torch.from_numpy(arrays[f"target/{k}"]))
-                if f"adam/{k}/exp_avg" in arrays:
-                    self.optimizer.state[self.params[k]] = {
-                        "exp_avg": torch.from_numpy(arrays[f"adam/{k}/exp_avg"].copy()),
-                        "exp_avg_sq": torch.from_numpy(arrays[f"adam/{k}/exp_avg_sq"].copy()),
-                        "step": torch.tensor(float(arrays[f"adam/{k}/step"]), dtype=torch.float32),
-                    }
+        for k in LAYERS:
+            self.params[k].copy_(torch.from_numpy(arrays[f"params/{k}"]))
+            self.target[k].copy_(torch.from_numpy(arrays[f"target/{k}"]))
+            if f"adam/{k}/exp_avg" in arrays:
+                self.optimizer.state[self.params[k]] = {
+                    "exp_avg": torch.from_numpy(arrays[f"adam/{k}/exp_avg"].copy()),
+                    "exp_avg_sq": torch.from_numpy(arrays[f"adam/{k}/exp_avg_sq"].copy()),
+                    "step": torch.tensor(float(arrays[f"adam/{k}/step"]), dtype=torch.float32),
+                }
+        self._refresh_target_table()
         self.buffer.load_state(arrays)
         for k in self.metrics:
             self.metrics[k][...] = arrays[f"metrics/{k}"]
@@ -253,6 +301,6 @@ class BatchTrainer:
     def agent_params(self, run: int) -> dict[str, np.ndarray]:
         """Run ``run``'s trained MLPs, each array with a leading agent axis (N, ...)."""
         sl = slice(run * self.n_agents, (run + 1) * self.n_agents)
-        params = {k: self.params[k].detach()[sl].numpy().copy() for k in LAYERS}
+        params = {k: self.params[k][sl].numpy().copy() for k in LAYERS}
         params["b3"] = params["b3"][..., : params["w3"].shape[-1]].copy()
         return params

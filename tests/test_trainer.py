@@ -129,3 +129,61 @@ def test_policy_round_trip_acts_like_the_trainer(tmp_path):
     expected = np.stack([trainer.greedy_actions(o[None])[0] for o in obs])
     np.testing.assert_array_equal(loaded.act(obs), expected)
     np.testing.assert_array_equal(loaded.act(obs[0]), expected[0])
+
+
+def test_hand_written_backward_equals_autograd():
+    from gvdn.qnets import backward, forward, pad_last
+
+    rng = np.random.default_rng(0)
+    shapes = {"w1": (6, 3, 16), "b1": (6, 1, 16), "w2": (6, 16, 16), "b2": (6, 1, 16), "w3": (6, 16, 5), "b3": (6, 1, 5)}
+    params = {k: torch.tensor(rng.normal(size=s).astype(np.float32)) for k, s in shapes.items()}
+    params["b3"] = torch.tensor(pad_last(params["b3"].numpy()))
+    x = torch.tensor(rng.normal(size=(6, 8, 3)).astype(np.float32))
+    actions = torch.tensor(rng.integers(0, 5, size=(6, 8, 1)))
+    weights = torch.tensor(rng.normal(size=(6, 8)).astype(np.float32))
+    leaves = {k: v.clone().requires_grad_() for k, v in params.items()}
+    q = forward(leaves, x).q.gather(-1, actions).squeeze(-1)
+    (q * weights).sum().backward()
+    act = forward(params, x)
+    dq = torch.zeros_like(act.q).scatter_(-1, actions, weights.unsqueeze(-1))
+    grads = backward(params, act, dq)
+    for k in shapes:
+        torch.testing.assert_close(grads[k], leaves[k].grad, msg=k)
+    assert (grads["b3"][..., 5:] == 0).all()
+
+
+# Own-position observations with rare target copies: the target's Q comes from a table.
+TABLE = dataclasses.replace(FAST, full_observable=False, target_rule="every", target_period=20, episodes=60)
+
+
+def test_target_table_equals_the_target_forward_pass():
+    trainer = trained(TABLE, [Run(RelationalNetwork.preset("fig2i"), s) for s in range(2)])
+    assert trainer._target_table is not None
+    batch = trainer.buffer.gather(trainer.buffer.sample_indices([r["sample"] for r in trainer.rngs], (64,)))
+    from_table = trainer._target_q(batch["next_cells"], batch["next_steps"])
+    trainer._target_table = None
+    direct = trainer._target_q(batch["next_cells"], batch["next_steps"])
+    torch.testing.assert_close(from_table, direct, rtol=1e-5, atol=1e-5)
+    assert BatchTrainer(dataclasses.replace(TABLE, target_rule="except"), trainer.runs)._target_table is None
+
+
+def test_tabulated_target_runs_are_batch_independent_and_resume_identically(tmp_path):
+    fig2h, fig2i = RelationalNetwork.preset("fig2h"), RelationalNetwork.preset("fig2i")
+    alone = trained(TABLE, [Run(fig2i, 1)])
+    batch = trained(TABLE, [Run(fig2h, 0), Run(fig2i, 1)])
+    assert_runs_equal(alone, 0, batch, 1)
+    half = trained(TABLE, [Run(fig2i, 1)], until=30)  # mid-way between two target copies
+    save_checkpoint(tmp_path / "ckpt.npz", half)
+    resumed = BatchTrainer(TABLE, [Run(fig2i, 1)])
+    load_checkpoint(tmp_path / "ckpt.npz", resumed)
+    resumed.train()
+    assert_runs_equal(alone, 0, resumed, 0)
+
+
+def test_mask_done_leaves_agents_on_their_goal_out():
+    config = dataclasses.replace(FAST, mask_done=True, episodes=40)
+    trainer = trained(config, [Run(RelationalNetwork.preset("fig2a"), 0)])
+    cells = np.array([[[6, 8], [1, 0]]])  # run 0: red on its goal (0,6) with blue elsewhere; then blue on (0,0)
+    np.testing.assert_array_equal(trainer._live_masks(cells).numpy(), [[0, 1], [1, 0]])
+    plain = trained(dataclasses.replace(config, mask_done=False), trainer.runs)
+    assert not np.array_equal(plain.metrics["loss"], trainer.metrics["loss"])
