@@ -20,6 +20,7 @@ from naive_vdn import NaiveVDN
 
 from gvdn import RelationalNetwork
 from gvdn.config import TrainConfig
+from gvdn.qnets import backward, forward
 from gvdn.trainer import BatchTrainer, Run
 
 
@@ -38,6 +39,27 @@ def flops_per_run_episode(config: TrainConfig, n_agents: int, obs_dim: int) -> f
     h, a = config.hidden, 5
     forward = 2 * config.batch_size * (obs_dim * h + h * h + h * a)
     return 3 * forward * config.updates_per_episode * n_agents
+
+
+def kernel_ceiling(config: TrainConfig, n_runs: int, n_agents: int, obs_dim: int, reps: int = 20) -> float:
+    """Run-episodes/s if an episode cost nothing but its updates' kernels: the stacked forward,
+    the hand-written backward and fused Adam on random data (no env, replay, acting or Python loop)."""
+    P, B, h = n_runs * n_agents, config.batch_size, config.hidden
+    params = {"w1": torch.randn(P, obs_dim, h), "b1": torch.randn(P, 1, h), "w2": torch.randn(P, h, h),
+              "b2": torch.randn(P, 1, h), "w3": torch.randn(P, h, 5), "b3": torch.randn(P, 1, 64)}
+    opt = torch.optim.Adam(params.values(), lr=1e-3, fused=True)
+    x, dq = torch.randn(P, B, obs_dim), torch.randn(P, B, 5)
+
+    def update() -> None:
+        for k, g in backward(params, forward(params, x), dq).items():
+            params[k].grad = g
+        opt.step()
+
+    update()
+    start = time.perf_counter()
+    for _ in range(reps):
+        update()
+    return n_runs / ((time.perf_counter() - start) / reps * config.updates_per_episode)
 
 
 def naive_rate(network: RelationalNetwork, episodes: int) -> float:
@@ -76,12 +98,15 @@ def main() -> None:
     print(f"fp32 matmul (2048^2, {args.threads} thread(s)): {peak:.0f} GFLOP/s")
     print(f"naive VDN, 4 agents, one run: {naive:.1f} run-episodes/s")
     print(f"protocol arithmetic: {flops / 1e6:.0f} MFLOP per 4-agent run-episode\n")
-    print("| runs R | run-episodes/s | x naive | GFLOP/s | % of matmul |")
-    print("|---:|---:|---:|---:|---:|")
+    print("kernel ceiling: the updates' kernels alone (forward, backward, fused Adam on random data)\n")
+    print("| runs R | run-episodes/s | x naive | GFLOP/s | % of matmul | kernel ceiling (x naive) | % of ceiling |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     for r in args.runs:
         rate = batched_rate(config, network, r, args.episodes)
+        ceiling = kernel_ceiling(config, r, 4, 3)
         gflops = rate * flops / 1e9
-        print(f"| {r} | {rate:.0f} | {rate / naive:.1f} | {gflops:.1f} | {100 * gflops / peak:.0f} % |", flush=True)
+        print(f"| {r} | {rate:.0f} | {rate / naive:.1f} | {gflops:.1f} | {100 * gflops / peak:.0f} % | "
+              f"{ceiling:.0f} ({ceiling / naive:.1f}) | {100 * rate / ceiling:.0f} % |", flush=True)
 
 
 if __name__ == "__main__":
