@@ -19,6 +19,8 @@ class TrainConfig:
     """Training episodes per run (the paper does not say; see the README's evidence)."""
     lr: float = 1e-3
     """Adam learning rate (paper: 0.001)."""
+    lr_end: float | None = None
+    """Learning rate reached at the last episode by linear decay from ``lr``; None = constant (paper)."""
     gamma: float = 0.99
     """Discount factor (paper: 0.99)."""
     batch_size: int = 32
@@ -49,12 +51,14 @@ class TrainConfig:
     """Squared TD error (paper) or Huber / smooth-L1 (minimal-marl)."""
     grad_clip: float | None = None
     """Clip each run's gradient norm (minimal-marl: 5); None = off (paper)."""
-    double_q: bool = False
-    """Double Q-learning targets (not in the paper)."""
-    mask_done: bool = False
-    """Leave agents already on their goal out of ``Q_tot`` and of the target (not in the paper).
-    Their future reward is exactly 0, but plain VDN still adds their ``max_a Q_i``: a max over
-    five estimates of one value, biased upwards at every step."""
+    double_q: bool = True
+    """Double Q-learning targets: the online nets pick ``a'``, the targets value it. Not in the
+    paper (a deviation, on by default): without it the followers of 3- and 4-agent teams wait too
+    long or never arrive (README)."""
+    mask_done: bool = True
+    """Leave agents already on their goal out of ``Q_tot`` and of the target. Not in the paper (a
+    deviation, on by default): a done agent's future reward is exactly 0, yet plain VDN adds its
+    ``max_a Q_i``, a max over five estimates of one value, biased upwards at every step."""
     test_every: int = 50
     """Episodes between greedy test episodes (paper: 50)."""
     clock: bool = True
@@ -80,6 +84,8 @@ class TrainConfig:
             raise GvdnError("updates-per-episode and warmup-episodes must be >= 0")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise GvdnError(f"lr must be positive, got {self.lr}")
+        if self.lr_end is not None and not (self.lr_end > 0 and math.isfinite(self.lr_end)):
+            raise GvdnError(f"lr-end must be positive, got {self.lr_end}")
         if not 0 <= self.gamma <= 1:
             raise GvdnError(f"gamma must lie in [0, 1], got {self.gamma}")
         for name in ("eps_start", "eps_end", "eps_decay_fraction"):
@@ -103,6 +109,12 @@ class TrainConfig:
             return self.eps_end
         frac = min(episode / decay, 1.0)
         return self.eps_start + (self.eps_end - self.eps_start) * frac
+
+    def learning_rate(self, episode: int) -> float:
+        """Adam's learning rate for the updates after episode ``episode`` (0-based)."""
+        if self.lr_end is None:
+            return self.lr
+        return self.lr + (self.lr_end - self.lr) * episode / max(self.episodes - 1, 1)
 
     def copies_target_after(self, episode: int) -> bool:
         """Whether the target networks are copied after episode ``episode`` (0-based, as minimal-marl)."""

@@ -240,6 +240,8 @@ class BatchTrainer:
         self.metrics["epsilon"][e] = epsilon
         self._generate_episode(epsilon)
         if e >= cfg.warmup_episodes and cfg.updates_per_episode:
+            for group in self.optimizer.param_groups:
+                group["lr"] = cfg.learning_rate(e)
             self.metrics["loss"][:, e] = self._update()
         if cfg.copies_target_after(e):
             self._copy_target()

@@ -66,6 +66,7 @@ def test_custom_network_string(tmp_path, capsys):
         (["--graph", "fig2b", "--seeds", "0"], "--seeds must be at least 1"),
         (["--graph", "fig2b", "--episodes", "-5"], "episodes must be a positive integer"),
         (["--graph", "fig2b", "--lr", "0"], "lr must be positive"),
+        (["--graph", "fig2b", "--lr-end", "-1"], "lr-end must be positive"),
         (["--graph", "fig2b", "--gamma", "1.5"], "gamma"),
         (["--graph", "R->B:1.5"], r"\[0, 1\]"),
         (["--graph", "R->Q"], "unknown agent"),

@@ -81,8 +81,17 @@ def test_epsilon_schedule_is_linear_then_floor():
     assert config.epsilon(500) == pytest.approx(0.1) and config.epsilon(999) == pytest.approx(0.1)
 
 
+def test_learning_rate_decays_linearly_to_lr_end_when_set():
+    assert TrainConfig(episodes=101).learning_rate(100) == 1e-3
+    config = TrainConfig(episodes=101, lr=1e-3, lr_end=1e-4)
+    assert config.learning_rate(0) == 1e-3 and config.learning_rate(100) == pytest.approx(1e-4)
+    assert config.learning_rate(50) == pytest.approx(5.5e-4)
+    trainer = trained(dataclasses.replace(FAST, episodes=5, lr_end=1e-4), [Run(RelationalNetwork.preset("fig2a"), 0)])
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4)
+
+
 def test_options_run(tmp_path):
-    config = dataclasses.replace(FAST, episodes=30, loss="huber", grad_clip=5.0, double_q=True,
+    config = dataclasses.replace(FAST, episodes=30, loss="huber", grad_clip=5.0, double_q=False, mask_done=False,
                                  joint_exploration=True, warmup_episodes=5, full_observable=True)
     trainer = trained(config, [Run(RelationalNetwork.preset("fig2h"), 0), Run(RelationalNetwork.preset("fig2i"), 1)])
     assert (trainer.metrics["loss"][:, :5] == 0).all() and (trainer.metrics["loss"][:, 5:] > 0).all()
@@ -135,7 +144,8 @@ def test_hand_written_backward_equals_autograd():
     from gvdn.qnets import backward, forward, pad_last
 
     rng = np.random.default_rng(0)
-    shapes = {"w1": (6, 3, 16), "b1": (6, 1, 16), "w2": (6, 16, 16), "b2": (6, 1, 16), "w3": (6, 16, 5), "b3": (6, 1, 5)}
+    shapes = {"w1": (6, 3, 16), "b1": (6, 1, 16), "w2": (6, 16, 16), "b2": (6, 1, 16),
+              "w3": (6, 16, 5), "b3": (6, 1, 5)}
     params = {k: torch.tensor(rng.normal(size=s).astype(np.float32)) for k, s in shapes.items()}
     params["b3"] = torch.tensor(pad_last(params["b3"].numpy()))
     x = torch.tensor(rng.normal(size=(6, 8, 3)).astype(np.float32))
