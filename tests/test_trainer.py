@@ -82,7 +82,7 @@ def test_epsilon_schedule_is_linear_then_floor():
 
 
 def test_learning_rate_decays_linearly_to_lr_end_when_set():
-    assert TrainConfig(episodes=101).learning_rate(100) == 1e-3
+    assert TrainConfig(episodes=101, lr_end=None).learning_rate(100) == 1e-3
     config = TrainConfig(episodes=101, lr=1e-3, lr_end=1e-4)
     assert config.learning_rate(0) == 1e-3 and config.learning_rate(100) == pytest.approx(1e-4)
     assert config.learning_rate(50) == pytest.approx(5.5e-4)
