@@ -7,9 +7,8 @@ evaluate them all, while each slice stays an independent network. The numpy twin
 
 The gradient is written out by hand (``forward`` keeps the activations, ``backward``
 turns dL/dQ into parameter gradients): an MLP's backward pass is six matmuls, and doing
-them directly skips autograd's bookkeeping and the broadcast copies of ``baddbmm``,
-which cost a third of an update at these small shapes. ``tests/test_trainer.py`` holds
-it equal to autograd.
+them directly skips autograd's bookkeeping and the broadcast copies of ``baddbmm``.
+``tests/test_trainer.py`` holds it equal to autograd.
 """
 
 from __future__ import annotations

@@ -10,6 +10,10 @@ epsilon-greedy agents, store its transitions, do ``updates_per_episode`` updates
 ``Q_tot = sum_i Q_i(o_i, a_i)`` against ``r_team + gamma * sum_i max_a Q_i^target(o_i', a)``
 (masked at episode end), copy the targets on schedule, and every ``test_every``
 episodes play one greedy test episode.
+
+Three default deviations, each one config flag (README: the evidence): the sums run over
+agents not yet on their goal (``mask_done``), the target values the online nets' choice
+(``double_q``), and the learning rate decays linearly to ``lr_end``.
 """
 
 from __future__ import annotations
