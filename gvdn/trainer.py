@@ -150,7 +150,7 @@ class BatchTrainer:
         batch = self.buffer.gather(self.buffer.sample_indices([r["sample"] for r in self.rngs], (m * B,)))
         x = self._stacked_obs(batch["cells"], batch["steps"])  # (P, m*B, d)
         actions = torch.from_numpy(batch["actions"].astype(np.int64).transpose(0, 2, 1).reshape(R * N, m * B, 1))
-        r_team = torch.einsum("rkn,rn->rk", torch.from_numpy(batch["rewards"]), self.team_weights)  # (R, m*B)
+        r_team = self._team_rewards(torch.from_numpy(batch["rewards"]))  # (R, m*B)
         not_end = torch.from_numpy(~batch["terminal"]).float()
         live, live_next = self._live_masks(batch["cells"]), self._live_masks(batch["next_cells"])
         q_next_all = self._target_q(batch["next_cells"], batch["next_steps"])  # (P, m*B, A): fixed during the updates
@@ -185,6 +185,17 @@ class BatchTrainer:
             self.optimizer.step()
             losses += per_run
         return (losses / max(m, 1)).numpy()
+
+    def _team_rewards(self, rewards: torch.Tensor) -> torch.Tensor:
+        """``sum_j c_j r_j`` per transition: rewards (R, K, N) -> (R, K).
+
+        Summed agent by agent in a fixed order: an ``einsum`` picks its kernel by the batch's
+        shape, and with four agents a different summation order changes the last bit.
+        """
+        total = torch.zeros(rewards.shape[:2])
+        for j in range(self.n_agents):
+            total += rewards[..., j] * self.team_weights[:, j : j + 1]
+        return total
 
     def _target_q(self, cells: np.ndarray, steps: np.ndarray) -> torch.Tensor:
         """Target networks' Q-values at the sampled next states: cells (R, K, N), steps (R, K) -> (P, K, A).
