@@ -1,6 +1,7 @@
 """Trainer speed: run-episodes/s of the batched trainer at R = 1, 10, 30, 90 (4 agents),
-as multiples of the naive one-run-at-a-time VDN (``naive_vdn.py``) and as a fraction of
-this machine's fp32 matmul rate, all measured in the same run (the machine is shared).
+as multiples of the naive one-run-at-a-time VDN (``naive_vdn.py``), as a fraction of this
+machine's fp32 matmul rate, and against the kernel ceiling (the same R's update kernels
+alone, timed on random data): all measured in the same run (the machine is shared).
 
     python scripts/bench_train.py [--runs 1 10 30 90] [--threads 1] [--episodes 20]
 """
