@@ -90,9 +90,10 @@ def main() -> None:
     p.add_argument("--target-rule", default="every", choices=["every", "except"])  # every 20 episodes (default)
     args = p.parse_args()
     network = RelationalNetwork.preset("fig2i")
-    # Own-position observations, as the naive baseline's Switch gives them (same arithmetic for both).
+    # The paper's protocol, as the naive baseline runs it: own-position observations and plain
+    # (not double) Q-learning targets, so both do the same arithmetic.
     config = dataclasses.replace(TrainConfig(episodes=10_000), threads=args.threads, target_rule=args.target_rule,
-                                 full_observable=False)
+                                 full_observable=False, double_q=False)
     peak = matmul_gflops(args.threads)
     naive = naive_rate(network, max(args.episodes, 20))
     flops = flops_per_run_episode(config, 4, 3)
