@@ -19,10 +19,11 @@ class TrainConfig:
     """Training episodes per run (the paper does not say; see the README's evidence)."""
     lr: float = 1e-3
     """Adam learning rate (paper: 0.001)."""
-    lr_end: float | None = 1e-4
+    lr_end: float | None = 1e-5
     """Learning rate reached at the last episode by linear decay from ``lr``; None = constant (the
     paper). A deviation, on by default: with a constant rate the final greedy policy still
-    oscillates (fig2c: a seed's follower fails in the last test although its last ten average 3.0)."""
+    oscillates (fig2c: a seed's follower fails in the last test although its last ten average 3.0),
+    and at 1e-4 a fig2i seed still collapsed in its last 200 episodes (README)."""
     gamma: float = 0.99
     """Discount factor (paper: 0.99)."""
     batch_size: int = 32
