@@ -153,11 +153,12 @@ class BatchTrainer:
         r_team = self._team_rewards(torch.from_numpy(batch["rewards"]))  # (R, m*B)
         not_end = torch.from_numpy(~batch["terminal"]).float()
         live, live_next = self._live_masks(batch["cells"]), self._live_masks(batch["next_cells"])
-        q_next_all = self._target_q(batch["next_cells"], batch["next_steps"])  # (P, m*B, A): fixed during the updates
+        # next observations only where a forward pass needs them: double Q, or no target table
+        x_next = (self._stacked_obs(batch["next_cells"], batch["next_steps"])
+                  if cfg.double_q or self._target_table is None else None)
+        q_next_all = self._target_q(batch["next_cells"], batch["next_steps"], x_next)  # (P, m*B, A): fixed here
         if not cfg.double_q:
             q_next = (q_next_all.amax(dim=-1) * live_next).reshape(R, N, m * B).sum(dim=1)
-        else:
-            x_next = self._stacked_obs(batch["next_cells"], batch["next_steps"])
         losses = torch.zeros(R)
         for u in range(m):
             sl = slice(u * B, (u + 1) * B)
@@ -197,15 +198,16 @@ class BatchTrainer:
             total += rewards[..., j] * self.team_weights[:, j : j + 1]
         return total
 
-    def _target_q(self, cells: np.ndarray, steps: np.ndarray) -> torch.Tensor:
+    def _target_q(self, cells: np.ndarray, steps: np.ndarray, x: torch.Tensor | None) -> torch.Tensor:
         """Target networks' Q-values at the sampled next states: cells (R, K, N), steps (R, K) -> (P, K, A).
 
         With own-position observations there are only ``21 x (max_steps + 1)`` distinct
         observations, so when the targets are copied rarely enough, a table of every one
         (computed once per copy) is cheaper than a forward pass per update, and exact.
+        Without a table, ``x`` (the stacked observations of those states) is evaluated.
         """
         if self._target_table is None:
-            return q_values(self.target, self._stacked_obs(cells, steps))
+            return q_values(self.target, x)
         rows = torch.from_numpy(cells.astype(np.int64) * (self.config.max_steps + 1) + steps[..., None])  # (R, K, N)
         rows = rows.permute(0, 2, 1).reshape(self.n_runs * self.n_agents, -1, 1)
         return self._target_table.gather(1, rows.expand(-1, -1, N_ACTIONS))

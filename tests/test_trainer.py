@@ -170,9 +170,10 @@ def test_target_table_equals_the_target_forward_pass():
     trainer = trained(TABLE, [Run(RelationalNetwork.preset("fig2i"), s) for s in range(2)])
     assert trainer._target_table is not None
     batch = trainer.buffer.gather(trainer.buffer.sample_indices([r["sample"] for r in trainer.rngs], (64,)))
-    from_table = trainer._target_q(batch["next_cells"], batch["next_steps"])
+    from_table = trainer._target_q(batch["next_cells"], batch["next_steps"], None)
     trainer._target_table = None
-    direct = trainer._target_q(batch["next_cells"], batch["next_steps"])
+    x_next = trainer._stacked_obs(batch["next_cells"], batch["next_steps"])
+    direct = trainer._target_q(batch["next_cells"], batch["next_steps"], x_next)
     torch.testing.assert_close(from_table, direct, rtol=1e-5, atol=1e-5)
     assert BatchTrainer(dataclasses.replace(TABLE, target_rule="except"), trainer.runs)._target_table is None
 
