@@ -1,7 +1,8 @@
 """Trainer speed: run-episodes/s of the batched trainer at R = 1, 10, 30, 90 (4 agents),
 as multiples of the naive one-run-at-a-time VDN (``naive_vdn.py``), as a fraction of this
-machine's fp32 matmul rate, and against the kernel ceiling (the same R's update kernels
-alone, timed on random data): all measured in the same run (the machine is shared).
+machine's fp32 matmul rate, against the kernel ceiling (the same R's update kernels alone,
+timed on random data) and against the hardware bound (those matmuls at the large-matmul rate,
+plus fused Adam): all measured in the same run (the machine is shared).
 
     python scripts/bench_train.py [--runs 1 10 30 90] [--threads 1] [--episodes 20]
 """
@@ -12,6 +13,7 @@ import argparse
 import dataclasses
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -42,25 +44,46 @@ def flops_per_run_episode(config: TrainConfig, n_agents: int, obs_dim: int) -> f
     return 3 * forward * config.updates_per_episode * n_agents
 
 
-def kernel_ceiling(config: TrainConfig, n_runs: int, n_agents: int, obs_dim: int, reps: int = 20) -> float:
+def _random_nets(config: TrainConfig, n_nets: int, obs_dim: int) -> dict[str, torch.Tensor]:
+    h = config.hidden
+    return {"w1": torch.randn(n_nets, obs_dim, h), "b1": torch.randn(n_nets, 1, h), "w2": torch.randn(n_nets, h, h),
+            "b2": torch.randn(n_nets, 1, h), "w3": torch.randn(n_nets, h, 5), "b3": torch.randn(n_nets, 1, 64)}
+
+
+def _seconds_per_call(fn: Callable[[], None], reps: int = 20) -> float:
+    fn()
+    start = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    return (time.perf_counter() - start) / reps
+
+
+def kernel_ceiling(config: TrainConfig, n_runs: int, n_agents: int, obs_dim: int) -> tuple[float, float]:
     """Run-episodes/s if an episode cost nothing but its updates' kernels: the stacked forward,
-    the hand-written backward and fused Adam on random data (no env, replay, acting or Python loop)."""
-    P, B, h = n_runs * n_agents, config.batch_size, config.hidden
-    params = {"w1": torch.randn(P, obs_dim, h), "b1": torch.randn(P, 1, h), "w2": torch.randn(P, h, h),
-              "b2": torch.randn(P, 1, h), "w3": torch.randn(P, h, 5), "b3": torch.randn(P, 1, 64)}
+    the hand-written backward and fused Adam on random data (no env, replay, acting or Python loop).
+
+    Also returns the seconds of one fused Adam step alone (memory-bound: it reads and writes
+    every parameter and both moments), which ``hardware_bound`` needs.
+    """
+    params = _random_nets(config, n_runs * n_agents, obs_dim)
     opt = torch.optim.Adam(params.values(), lr=1e-3, fused=True)
-    x, dq = torch.randn(P, B, obs_dim), torch.randn(P, B, 5)
+    x, dq = torch.randn(n_runs * n_agents, config.batch_size, obs_dim), torch.randn(n_runs * n_agents,
+                                                                                  config.batch_size, 5)
 
     def update() -> None:
         for k, g in backward(params, forward(params, x), dq).items():
             params[k].grad = g
         opt.step()
 
-    update()
-    start = time.perf_counter()
-    for _ in range(reps):
-        update()
-    return n_runs / ((time.perf_counter() - start) / reps * config.updates_per_episode)
+    ceiling = n_runs / (_seconds_per_call(update) * config.updates_per_episode)
+    return ceiling, _seconds_per_call(opt.step)
+
+
+def hardware_bound(config: TrainConfig, n_runs: int, flops: float, peak_gflops: float, adam_s: float) -> float:
+    """Run-episodes/s if every update's matmuls ran at the large-matmul rate and nothing else
+    cost time but fused Adam: no implementation of this protocol can beat it on this machine."""
+    per_update = n_runs * flops / config.updates_per_episode / (peak_gflops * 1e9) + adam_s
+    return n_runs / (per_update * config.updates_per_episode)
 
 
 def naive_rate(network: RelationalNetwork, episodes: int) -> float:
@@ -100,15 +123,19 @@ def main() -> None:
     print(f"fp32 matmul (2048^2, {args.threads} thread(s)): {peak:.0f} GFLOP/s")
     print(f"naive VDN, 4 agents, one run: {naive:.1f} run-episodes/s")
     print(f"protocol arithmetic: {flops / 1e6:.0f} MFLOP per 4-agent run-episode\n")
-    print("kernel ceiling: the updates' kernels alone (forward, backward, fused Adam on random data)\n")
-    print("| runs R | run-episodes/s | x naive | GFLOP/s | % of matmul | kernel ceiling (x naive) | % of ceiling |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    print("kernel ceiling: the updates' kernels alone (forward, backward, fused Adam on random data)")
+    print("hardware bound: the updates' matmuls at the 2048^2 matmul rate, plus fused Adam's time\n")
+    print("| runs R | run-episodes/s | x naive | GFLOP/s | % of matmul | kernel ceiling (x naive) | % of ceiling "
+          "| hardware bound (x naive) |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in args.runs:
         rate = batched_rate(config, network, r, args.episodes)
-        ceiling = kernel_ceiling(config, r, 4, 3)
+        ceiling, adam_s = kernel_ceiling(config, r, 4, 3)
+        bound = hardware_bound(config, r, flops, peak, adam_s)
         gflops = rate * flops / 1e9
         print(f"| {r} | {rate:.0f} | {rate / naive:.1f} | {gflops:.1f} | {100 * gflops / peak:.0f} % | "
-              f"{ceiling:.0f} ({ceiling / naive:.1f}) | {100 * rate / ceiling:.0f} % |", flush=True)
+              f"{ceiling:.0f} ({ceiling / naive:.1f}) | {100 * rate / ceiling:.0f} % | "
+              f"{bound:.0f} ({bound / naive:.1f}) |", flush=True)
 
 
 if __name__ == "__main__":
