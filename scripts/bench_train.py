@@ -81,7 +81,8 @@ def kernel_ceiling(config: TrainConfig, n_runs: int, n_agents: int, obs_dim: int
 
 def hardware_bound(config: TrainConfig, n_runs: int, flops: float, peak_gflops: float, adam_s: float) -> float:
     """Run-episodes/s if every update's matmuls ran at the large-matmul rate and nothing else
-    cost time but fused Adam: no implementation of this protocol can beat it on this machine."""
+    cost time but fused Adam: no fp32 implementation on torch's kernels can beat it here (only a
+    custom kernel that kept the Adam state in cache, or lower-precision matmuls, could)."""
     per_update = n_runs * flops / config.updates_per_episode / (peak_gflops * 1e9) + adam_s
     return n_runs / (per_update * config.updates_per_episode)
 
