@@ -87,6 +87,16 @@ def hardware_bound(config: TrainConfig, n_runs: int, flops: float, peak_gflops: 
     return n_runs / (per_update * config.updates_per_episode)
 
 
+def bf16_probe(config: TrainConfig, n_nets: int) -> tuple[float, float, float]:
+    """Seconds of one forward layer-2 ``bmm`` of ``n_nets`` nets in fp32 and in bf16, and of casting
+    those weights to bf16 (a bf16 trainer would have to, after every Adam step)."""
+    h = config.hidden
+    a, w = torch.randn(n_nets, config.batch_size, h), torch.randn(n_nets, h, h)
+    a16, w16 = a.bfloat16(), w.bfloat16()
+    return (_seconds_per_call(lambda: torch.bmm(a, w)), _seconds_per_call(lambda: torch.bmm(a16, w16)),
+            _seconds_per_call(lambda: w.bfloat16()))
+
+
 def naive_rate(network: RelationalNetwork, episodes: int) -> float:
     torch.set_num_threads(1)
     agent = NaiveVDN(network)
@@ -137,6 +147,9 @@ def main() -> None:
         print(f"| {r} | {rate:.0f} | {rate / naive:.1f} | {gflops:.1f} | {100 * gflops / peak:.0f} % | "
               f"{ceiling:.0f} ({ceiling / naive:.1f}) | {100 * rate / ceiling:.0f} % | "
               f"{bound:.0f} ({bound / naive:.1f}) |", flush=True)
+    fp32, bf16, cast = bf16_probe(config, max(args.runs) * 4)
+    print(f"\nlayer-2 bmm of {max(args.runs) * 4} nets: fp32 {1e3 * fp32:.2f} ms, bf16 {1e3 * bf16:.2f} ms "
+          f"({fp32 / bf16:.1f}x), casting the weights to bf16 {1e3 * cast:.2f} ms")
 
 
 if __name__ == "__main__":
