@@ -133,8 +133,12 @@ class BatchResult:
 
 def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume: bool = False,
                  checkpoint_every_s: float = 60.0, argv: Sequence[str] | None = None,
-                 on_episode: Callable[[BatchTrainer], None] | None = None) -> BatchResult:
-    """Train ``runs`` into the folder ``out``; Ctrl-C saves a checkpoint that ``resume`` continues."""
+                 on_episode: Callable[[BatchTrainer], None] | None = None,
+                 should_stop: Callable[[], bool] | None = None) -> BatchResult:
+    """Train ``runs`` into the folder ``out``; Ctrl-C saves a checkpoint that ``resume`` continues.
+
+    ``should_stop`` (asked after every episode) stops the same way as Ctrl-C.
+    """
     out = Path(out)
     config_path, ckpt_path = out / "config.json", out / "checkpoint.npz"
     if not resume and ckpt_path.exists():
@@ -156,7 +160,7 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
             trainer.train_episode()
             if on_episode is not None:
                 on_episode(trainer)
-            if stop.requested:
+            if stop.requested or (should_stop is not None and should_stop()):
                 interrupted = True
                 break
             if time.perf_counter() - last_save > checkpoint_every_s:
@@ -191,7 +195,8 @@ def finish_folder(out: Path, trainer: BatchTrainer, prov: dict[str, Any]) -> lis
         atomic_write_text(out / f"run-{k}_test.csv", "\n".join([header, *rows]) + "\n")
         policy = GridPolicy(params=trainer.agent_params(k), network=res.run.network, env_kwargs=cfg.env_kwargs,
                             meta={"config": cfg.to_dict(), "seed": res.run.seed, "provenance": prov,
-                                  "final": {"rewards": res.rewards.round(4).tolist(), "order": list(res.order)}})
+                                  "final": {"rewards": res.rewards.tolist(), "order": list(res.order),
+                                            "steps": res.steps}})
         save_policy(out / "policies" / f"run-{k}.npz", policy)
     summary = summarize(results)
     atomic_write_json(out / "summary.json", summary)

@@ -11,11 +11,6 @@ ten greedy tests (the last ``10 * test_every`` episodes) is reported beside it a
 
 from __future__ import annotations
 
-import json
-import multiprocessing as mp
-import queue
-import signal
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,12 +22,13 @@ from gvdn.checkpoint import atomic_write_json, atomic_write_text, load_npz
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.evaluate import greedy_rollout
-from gvdn.experiment import mean_ci, runs_to_json, train_folder
+from gvdn.experiment import mean_ci
+from gvdn.parallel import train_parallel
 from gvdn.planner import best_plans_by_order, optimal_plan
 from gvdn.policy import load_policy
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
-from gvdn.trainer import BatchTrainer, Run
+from gvdn.trainer import Run
 
 
 @dataclass(frozen=True)
@@ -68,37 +64,6 @@ def _group_runs(n_agents: int, seeds: int, columns: tuple[Column, ...]) -> list[
     return [Run(net, s) for net in nets if net.n_agents == n_agents for s in range(seeds)]
 
 
-def _worker(jobs: list[tuple[Path, list[Run]]], config: TrainConfig, resume: bool, progress: Any) -> None:
-    """One process: train its groups in turn; exit 0 when all finished, 3 when interrupted, 2 on bad input."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # train_folder handles Ctrl-C itself while it trains
-
-    def report(trainer: BatchTrainer) -> None:
-        progress.put(("episode", len(trainer.runs)))
-
-    try:
-        for folder, runs in jobs:
-            if (folder / "summary.json").exists():
-                _check_finished(folder, config, runs)
-                continue
-            started = (folder / "checkpoint.npz").exists()
-            result = train_folder(folder, config, runs, resume=resume and started, on_episode=report)
-            if result.interrupted:
-                sys.exit(3)
-    except GvdnError as exc:
-        progress.put(("error", str(exc)))
-        sys.exit(2)
-
-
-def _check_finished(folder: Path, config: TrainConfig, runs: list[Run]) -> None:
-    """A finished group folder is reused only if it holds exactly these runs with this config."""
-    try:
-        stored = json.loads((folder / "config.json").read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise GvdnError(f"unreadable {folder / 'config.json'}: {exc}") from None
-    if stored.get("config") != config.to_dict() or stored.get("runs") != runs_to_json(runs):
-        raise GvdnError(f"{folder} holds finished runs of another config or seeds; choose another --out")
-
-
 def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, workers: int = 2,
                  on_progress: Callable[[int], None] | None = None) -> bool:
     """Train every agent-count group in ``workers`` processes; True when all finished.
@@ -111,35 +76,8 @@ def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, wo
     for folder, _ in jobs:
         if not resume and (folder / "checkpoint.npz").exists():
             raise GvdnError(f"{out} already holds a reproduction: pass --resume to continue it")
-    # Greedy balance by cost (runs x agents): the biggest group alone, the others together.
-    shares: list[list[tuple[Path, list[Run]]]] = [[] for _ in range(max(1, min(workers, len(jobs))))]
-    for job in sorted(jobs, key=lambda j: -len(j[1]) * j[1][0].network.n_agents):
-        min(shares, key=lambda sh: sum(len(r) * r[0].network.n_agents for _, r in sh)).append(job)
-    ctx = mp.get_context("spawn")
-    progress = ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(share, config, resume, progress)) for share in shares]
-    for p in procs:
-        p.start()
-    errors: list[str] = []
-    try:
-        while any(p.is_alive() for p in procs) or not progress.empty():
-            try:
-                kind, value = progress.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            if kind == "error":
-                errors.append(value)
-            elif on_progress is not None:
-                on_progress(value)
-    except KeyboardInterrupt:
-        print("\nstopping: each worker saves a checkpoint after its current episode ...", file=sys.stderr)
-    for p in procs:
-        p.join()
-    if errors:
-        raise GvdnError(errors[0])
-    if any(p.exitcode not in (0, 3) for p in procs):
-        raise RuntimeError(f"a training worker failed (exit codes {[p.exitcode for p in procs]})")
-    return all(p.exitcode == 0 for p in procs)
+    report = None if on_progress is None else lambda _job, added, _test: on_progress(added)
+    return train_parallel(jobs, config, workers=workers, resume=resume, on_progress=report)
 
 
 # ---- scoring ---------------------------------------------------------------------------------

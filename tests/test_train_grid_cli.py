@@ -78,6 +78,7 @@ def test_custom_network_string(tmp_path, capsys):
         (["--graph", "fig2b", "--step-cost", "nan"], "step-cost must be a finite"),
         (["--graph", "fig2b", "--max-steps", "100000"], "max-steps must be at most"),
         (["--graph", "fig2b", "--checkpoint-every", "0"], "--checkpoint-every"),
+        (["--graph", "fig2b", "--workers", "0"], "--workers must be at least 1"),
         (["--graph", ""], "empty network"),
         (["--graph", "R->B:nan"], "NaN"),
         ([], "--graph is required"),
@@ -138,14 +139,17 @@ def _train_grid(*args: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
-def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path):
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path, workers):
     common = ["--graph", "fig2c", "--seeds", "2", "--episodes", "400", "--test-every", "50",
               "--buffer-size", "5000", "--target-rule", "except", "--quiet"]
-    straight = _train_grid(*common, "--out", str(tmp_path / "straight"))
-    interrupted = _train_grid(*common, "--out", str(tmp_path / "cut"), "--checkpoint-every", "1000")
-    ckpt = tmp_path / "cut" / "config.json"
+    straight = _train_grid(*common, "--out", str(tmp_path / "straight"))  # one process
+    interrupted = _train_grid(*common, "--out", str(tmp_path / "cut"), "--checkpoint-every", "1000",
+                              "--workers", workers)
+    # the folders that hold checkpoints: the run folder itself, or one per worker
+    folders = [tmp_path / "cut"] if workers == "1" else [tmp_path / "cut" / f"shard-{k}" for k in range(2)]
     deadline = time.time() + 120
-    while not ckpt.exists() and time.time() < deadline:
+    while not all((f / "config.json").exists() for f in folders) and time.time() < deadline:
         time.sleep(0.2)
     time.sleep(2.0)  # let it train for a while
     interrupted.send_signal(signal.SIGINT)
@@ -153,8 +157,9 @@ def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path):
     assert interrupted.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
     assert straight.wait(timeout=300) == 0
-    _, meta = load_npz(tmp_path / "cut" / "checkpoint.npz", kind="checkpoint")
-    assert 0 < meta["episode"] < 400, "interrupt came too late to test resuming"
+    for folder in folders:
+        _, meta = load_npz(folder / "checkpoint.npz", kind="checkpoint")
+        assert 0 < meta["episode"] < 400, "interrupt came too late to test resuming"
     resumed = subprocess.run([sys.executable, "-m", "gvdn.cli.train_grid", "--out", str(tmp_path / "cut"),
                               "--resume", "--quiet"], capture_output=True, text=True, timeout=300,
                              env={**os.environ})
@@ -166,3 +171,45 @@ def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path):
     pa, pb = (load_policy(Path(tmp_path / d / "policies" / "run-1.npz")) for d in ("straight", "cut"))
     for k in pa.params:
         np.testing.assert_array_equal(pa.params[k], pb.params[k])
+
+
+def test_workers_split_the_runs_and_give_the_one_process_result(tmp_path, capsys):
+    args = ["--graph", "fig2b", "--seeds", "3", *QUICK]
+    assert cli([*args, "--out", str(tmp_path / "one")], capsys)[0] == 0
+    code, stdout, _ = cli([*args, "--out", str(tmp_path / "two"), "--workers", "2"], capsys)
+    assert code == 0 and "in 2 processes" in stdout
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert json.loads((two / "config.json").read_text())["shards"] == 2
+    assert [len(load_npz(two / f"shard-{k}" / "metrics.npz", kind="metrics")[1]["runs"]) for k in (0, 1)] == [2, 1]
+    a, meta_a = load_npz(one / "metrics.npz", kind="metrics")
+    b, meta_b = load_npz(two / "metrics.npz", kind="metrics")
+    assert meta_a == meta_b and a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    for k in range(3):
+        pa, pb = load_policy(one / "policies" / f"run-{k}.npz"), load_policy(two / "policies" / f"run-{k}.npz")
+        assert pa.meta["seed"] == pb.meta["seed"] == k and pa.meta["final"] == pb.meta["final"]
+        for name in pa.params:
+            np.testing.assert_array_equal(pa.params[name], pb.params[name])
+        for kind in ("train", "test"):
+            assert (one / f"run-{k}_{kind}.csv").read_text() == (two / f"run-{k}_{kind}.csv").read_text()
+    assert (one / "summary.json").read_text() == (two / "summary.json").read_text()
+
+
+def test_sharded_folder_refusals(tmp_path, capsys):
+    sharded, single = tmp_path / "sharded", tmp_path / "single"
+    assert cli(["--graph", "fig2a", "--seeds", "2", "--out", str(sharded), "--workers", "2", *QUICK], capsys)[0] == 0
+    code, _, err = cli(["--graph", "fig2a", "--seeds", "2", "--out", str(sharded), "--workers", "2", *QUICK], capsys)
+    assert code == 2 and "--resume" in err
+    assert cli(["--graph", "fig2a", "--seeds", "1", "--out", str(single), *QUICK], capsys)[0] == 0
+    code, _, err = cli(["--out", str(single), "--resume", "--workers", "2", "--quiet"], capsys)
+    assert code == 2 and "one process" in err
+    # a finished shard whose record no longer matches, and a corrupted shard checkpoint
+    record = json.loads((sharded / "shard-1" / "config.json").read_text())
+    (sharded / "shard-1" / "config.json").write_text(json.dumps({**record, "runs": []}))
+    code, _, err = cli(["--out", str(sharded), "--resume", "--quiet"], capsys)
+    assert code == 2 and err.count("\n") == 1 and "another config or seeds" in err
+    (sharded / "shard-1" / "summary.json").unlink()
+    (sharded / "shard-1" / "checkpoint.npz").write_bytes(b"garbage")
+    code, _, err = cli(["--out", str(sharded), "--resume", "--quiet"], capsys)
+    assert code == 2 and err.count("\n") == 1 and "corrupted" in err

@@ -9,14 +9,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
+from gvdn.checkpoint import atomic_write_json
 from gvdn.cli.common import add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
-from gvdn.experiment import config_from_overrides, format_summary, runs_from_json, summarize, train_folder
+from gvdn.experiment import config_from_overrides, format_summary, runs_from_json, runs_to_json, summarize, train_folder
+from gvdn.parallel import shard_folders, split_runs, train_sharded
+from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from gvdn.trainer import BatchTrainer, Run
 
@@ -32,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="run folder (default: runs/<first graph>)")
     p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
     p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S", help="seconds between checkpoints")
+    p.add_argument("--workers", type=int, metavar="K",
+                   help="processes, one per core (default 1): the runs are split into K shard-k folders trained "
+                        "side by side and merged into --out at the end, with the same results as one process")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_dataclass_flags(p, TrainConfig)
     return p
@@ -46,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     overrides = dataclass_overrides(args, TrainConfig)
     if not (args.checkpoint_every > 0):
         raise GvdnError(f"--checkpoint-every must be a positive number of seconds, got {args.checkpoint_every}")
+    if args.workers is not None and args.workers < 1:
+        raise GvdnError(f"--workers must be at least 1, got {args.workers}")
+    shards = 1
     if args.resume:
         if args.out is None:
             raise GvdnError("--resume needs --out (the run folder to continue)")
@@ -60,8 +71,11 @@ def main(argv: list[str] | None = None) -> int:
             stored = json.loads(stored_path.read_text())
             config = config_from_overrides(TrainConfig.from_dict(stored["config"]), overrides)
             runs = runs_from_json(stored["runs"])
-        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            shards = int(stored.get("shards", 1))
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             raise GvdnError(f"corrupted {stored_path}: {exc}") from None
+        if shards == 1 and (args.workers or 1) > 1:
+            raise GvdnError(f"{args.out} was started in one process; resume it without --workers")
     else:
         if not args.graph:
             raise GvdnError("--graph is required (a preset such as fig2b, a network file, or edges like 'R->B')")
@@ -88,7 +102,11 @@ def main(argv: list[str] | None = None) -> int:
                     RelationalNetwork(n.weights, n.names, label=f"{n.label}-{k}", warn=False)
                     for k, n in enumerate(networks)]
         runs = [Run(net, seed_base + s) for net in networks for s in range(seeds)]
+        shards = min(args.workers or 1, len(runs))
     out = args.out or Path("runs") / _safe_name(args.graph[0])
+    argv_used = sys.argv[1:] if argv is None else argv
+    if shards > 1:
+        return _train_sharded(args, out, config, runs, shards, argv_used)
 
     names = runs[0].network.names
     bars: list[tqdm] = []  # made on the first episode, so input errors print without a bar
@@ -107,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
                                 + " ".join(f"{n[0].upper()} {x:+.2f}" for n, x in zip(names, test, strict=True)))
 
     result = train_folder(out, config, runs, resume=args.resume, checkpoint_every_s=args.checkpoint_every,
-                          argv=sys.argv[1:] if argv is None else argv, on_episode=on_episode)
+                          argv=argv_used, on_episode=on_episode)
     for bar in bars:
         bar.close()
     if result.interrupted:
@@ -118,6 +136,45 @@ def main(argv: list[str] | None = None) -> int:
     rate = len(runs) * result.episodes_trained / max(result.seconds, 1e-9)
     print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {result.seconds:.0f} s "
           f"({rate:.0f} run-episodes/s); outputs in {out}/")
+    return 0
+
+
+def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, runs: list[Run], shards: int,
+                   argv: list[str]) -> int:
+    """``--workers K``: the runs in K shard folders, one process each, merged into ``out`` at the end."""
+    if not args.resume:
+        busy = [f for f in shard_folders(out, shards) if (f / "checkpoint.npz").exists()]
+        if busy or (out / "checkpoint.npz").exists():
+            raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
+    record = {"config": config.to_dict(), "runs": runs_to_json(runs), "shards": shards, "provenance": provenance(argv)}
+    if args.resume:
+        record["provenance"]["resumed_from"] = json.loads((out / "config.json").read_text()).get("provenance")
+    atomic_write_json(out / "config.json", record)
+    names, latest = runs[0].network.names, {}
+    shard_sizes = [len(part) for part in split_runs(runs, shards)]
+    bar = tqdm(total=len(runs) * config.episodes, disable=args.quiet, unit="run-ep", dynamic_ncols=True,
+               desc=f"{len(runs)} run(s) in {shards} processes")
+
+    def on_progress(job: int, added: int, test: list[float] | None) -> None:
+        bar.update(added)
+        if test is not None:
+            latest[job] = np.asarray(test)
+            mean = sum(shard_sizes[j] * t for j, t in latest.items()) / sum(shard_sizes[j] for j in latest)
+            bar.set_postfix_str("test " + " ".join(f"{n[0].upper()} {x:+.2f}"
+                                                   for n, x in zip(names, mean, strict=True)))
+
+    start = time.perf_counter()
+    results = train_sharded(out, config, runs, shards=shards, workers=args.workers or shards, resume=args.resume,
+                            argv=argv, on_progress=on_progress)
+    bar.close()
+    if results is None:
+        print(f"interrupted: checkpoints saved in {out}/shard-*/\ncontinue with: train-grid --out {out} --resume",
+              file=sys.stderr)
+        return 130
+    print(format_summary(summarize(results)))
+    print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {shards} processes, "
+          f"{time.perf_counter() - start:.0f} s; outputs in {out}/ (each process's own folder and checkpoint "
+          f"in {out}/shard-*/)")
     return 0
 
 
