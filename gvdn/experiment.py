@@ -9,6 +9,9 @@ Layout of a run folder::
     run-K_test.csv     per run: the greedy test rewards every ``test_every`` episodes
     policies/run-K.npz the final greedy policy of run K (``load_policy``)
     summary.json/.md   the final table
+
+``gvdn.parallel`` trains a batch split over processes as ``shard-K`` run folders inside one,
+and merges them into this layout.
 """
 
 from __future__ import annotations
