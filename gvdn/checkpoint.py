@@ -61,14 +61,19 @@ def save_npz(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str, An
     atomic_write_bytes(path, buf.getvalue())
 
 
-def load_npz(path: str | Path, *, kind: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Load a file written by ``save_npz``; a missing, corrupted or foreign file raises ``GvdnError``."""
+def load_npz(path: str | Path, *, kind: str,
+             header_only: bool = False) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Load a file written by ``save_npz``; a missing, corrupted or foreign file raises ``GvdnError``.
+
+    ``header_only`` reads just the JSON header (arrays come back empty): cheap on a big checkpoint.
+    """
     path = Path(path)
     if not path.is_file():
         raise GvdnError(f"no such file: {path}")
     try:
         with np.load(path, allow_pickle=False) as archive:
-            arrays = {k: archive[k] for k in archive.files}
+            names = [META_KEY] if header_only and META_KEY in archive.files else archive.files
+            arrays = {k: archive[k] for k in names}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
         raise GvdnError(f"corrupted or unreadable file {path}: {exc}") from None
     if META_KEY not in arrays:

@@ -153,8 +153,11 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
         load_checkpoint(ckpt_path, trainer)
     record = {"config": config.to_dict(), "runs": runs_to_json(runs), "provenance": provenance(argv)}
     if resume and config_path.exists():
-        previous = json.loads(config_path.read_text())
-        record["provenance"]["resumed_from"] = previous.get("provenance")
+        try:
+            previous = json.loads(config_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise GvdnError(f"corrupted {config_path}: {exc}") from None
+        record["provenance"]["resumed_from"] = previous.get("provenance") if isinstance(previous, dict) else None
     atomic_write_json(config_path, record)
     start, last_save, first = time.perf_counter(), time.perf_counter(), trainer.episode
     interrupted = False

@@ -7,9 +7,10 @@ batch, so splitting them over processes changes no result: ``train_sharded`` spl
 batch into ``shard-K`` folders and merges their outputs into the usual run-folder
 layout, bit-identical to training the batch in one process (a test checks it).
 
-Ctrl-C reaches only the parent (workers run in their own session). It asks every worker
-to stop, and each saves a checkpoint after its current episode; a second Ctrl-C ends
-them at once (checkpoints are written atomically, so the last one stands).
+Ctrl-C is the parent's alone (workers keep SIGINT blocked). The first one asks every
+worker to stop, and each saves a checkpoint after its current episode; a second one
+ends them at once (checkpoints are written atomically, so the last one stands). A
+worker that fails stops the others the same way, and workers stop if the parent dies.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import os
 import queue
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,46 +33,63 @@ from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import RunResult, format_summary, runs_to_json, summarize, train_folder
 from gvdn.policy import load_policy
-from gvdn.trainer import BatchTrainer, Run
+from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run
 
 Job = tuple[Path, list[Run]]
 Progress = Callable[[int, int, "list[float] | None"], None]
 """``on_progress(job, run_episodes_added, latest_test_means_or_None)``."""
 
 _INTERRUPTED, _BAD_INPUT = 3, 2
+_MAX_AGENTS = 4
+_POLL_S = 0.2
+
+
+class _Shared:
+    """What workers tell the parent, in shared memory (a queue's pipe fills up if the parent is
+    suspended, and a worker then hangs on exit): per job, run-episodes done, the latest greedy
+    test means per agent and a counter of tests; plus a queue for a worker's one error message."""
+
+    def __init__(self, ctx: Any, n_jobs: int) -> None:
+        self.done = ctx.Array("q", n_jobs, lock=False)
+        self.tests = ctx.Array("d", n_jobs * _MAX_AGENTS, lock=False)
+        self.n_tests = ctx.Array("q", n_jobs, lock=False)
+        self.errors = ctx.Queue()
+        self.stop = ctx.Event()
 
 
 def _worker(jobs: list[tuple[int, Job]], config: TrainConfig, resume: bool, argv: list[str] | None,
-            progress: Any, stop: Any, parent: int) -> None:
+            checkpoint_every_s: float, shared: _Shared, parent: int) -> None:
     """One process: train its folders in turn; exit 0 when all finished, 3 when stopped, 2 on bad input."""
-    if hasattr(os, "setsid"):
-        os.setsid()  # the terminal's Ctrl-C goes to the parent alone, which sets ``stop``
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # inherited already; stays so
 
     def stopped() -> bool:
-        return stop.is_set() or os.getppid() != parent  # asked to, or the parent died
+        return shared.stop.is_set() or os.getppid() != parent  # asked to, or the parent died
 
     try:
         for index, (folder, runs) in jobs:
             if (folder / "summary.json").exists():
                 check_finished(folder, config, runs)
-                progress.put(("progress", index, len(runs) * config.episodes, None))
+                shared.done[index] = len(runs) * config.episodes
                 continue
             if stopped():
                 sys.exit(_INTERRUPTED)
 
             def report(trainer: BatchTrainer, index: int = index) -> None:
                 e, every = trainer.episode, trainer.config.test_every
-                test = trainer.metrics["test_rewards"][:, e // every - 1].mean(axis=0).tolist() if e % every == 0 \
-                    else None
-                progress.put(("progress", index, len(trainer.runs) * e, test))
+                if e % every == 0:
+                    means = trainer.metrics["test_rewards"][:, e // every - 1].mean(axis=0)
+                    shared.tests[index * _MAX_AGENTS: index * _MAX_AGENTS + len(means)] = means.tolist()
+                    shared.n_tests[index] += 1
+                shared.done[index] = len(trainer.runs) * e
 
             started = (folder / "checkpoint.npz").exists()
             result = train_folder(folder, config, runs, resume=resume and started, argv=argv, on_episode=report,
-                                  should_stop=stopped)
+                                  checkpoint_every_s=checkpoint_every_s, should_stop=stopped)
             if result.interrupted:
                 sys.exit(_INTERRUPTED)
     except GvdnError as exc:
-        progress.put(("error", str(exc)))
+        shared.errors.put(str(exc))
         sys.exit(_BAD_INPUT)
 
 
@@ -80,8 +99,23 @@ def check_finished(folder: Path, config: TrainConfig, runs: Sequence[Run]) -> No
         stored = json.loads((folder / "config.json").read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise GvdnError(f"unreadable {folder / 'config.json'}: {exc}") from None
-    if stored.get("config") != config.to_dict() or stored.get("runs") != runs_to_json(runs):
-        raise GvdnError(f"{folder} holds finished runs of another config or seeds; choose another --out")
+    if not isinstance(stored, dict) or stored.get("config") != config.to_dict() \
+            or stored.get("runs") != runs_to_json(runs):
+        raise GvdnError(f"{folder} holds finished runs of another config or seeds")
+
+
+def progress_so_far(jobs: Sequence[Job], config: TrainConfig) -> list[int]:
+    """Run-episodes already done per job: all of a finished folder, a checkpoint's episode otherwise."""
+    done = []
+    for folder, runs in jobs:
+        if (folder / "summary.json").exists():
+            done.append(len(runs) * config.episodes)
+        elif (folder / "checkpoint.npz").exists():
+            _, meta = load_npz(folder / "checkpoint.npz", kind="checkpoint", header_only=True)
+            done.append(len(runs) * int(meta.get("episode", 0)))
+        else:
+            done.append(0)
+    return done
 
 
 def _cost(job: Job) -> int:
@@ -90,11 +124,12 @@ def _cost(job: Job) -> int:
 
 
 def train_parallel(jobs: Sequence[Job], config: TrainConfig, *, workers: int, resume: bool,
-                   argv: Sequence[str] | None = None, on_progress: Progress | None = None) -> bool:
+                   argv: Sequence[str] | None = None, checkpoint_every_s: float = 60.0,
+                   on_progress: Progress | None = None) -> bool:
     """Train each ``(folder, runs)`` job with ``train_folder`` in ``workers`` processes; True when all finished.
 
     Jobs are balanced by cost (runs x agents), the biggest first. ``on_progress`` hears of
-    run-episodes as they are done (a resumed job first reports what it had already done).
+    run-episodes as they are done, counted from ``progress_so_far`` when resuming.
     """
     for folder, _ in jobs:
         if not resume and (folder / "checkpoint.npz").exists():
@@ -103,46 +138,69 @@ def train_parallel(jobs: Sequence[Job], config: TrainConfig, *, workers: int, re
     for index, job in sorted(enumerate(jobs), key=lambda ij: -_cost(ij[1])):
         min(shares, key=lambda share: sum(_cost(j) for _, j in share)).append((index, job))
     ctx = mp.get_context("spawn")
-    progress, stop = ctx.Queue(), ctx.Event()
+    shared = _Shared(ctx, len(jobs))
+    seen = progress_so_far(jobs, config) if resume else [0] * len(jobs)
+    shared.done[:] = seen
+    seen_tests = [0] * len(jobs)
     argv = None if argv is None else list(argv)
-    procs = [ctx.Process(target=_worker, args=(share, config, resume, argv, progress, stop, os.getpid()))
+    procs = [ctx.Process(target=_worker, args=(share, config, resume, argv, checkpoint_every_s, shared, os.getpid()))
              for share in shares]
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # workers start with Ctrl-C ignored
+    interrupts = [0]
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupts.__setitem__(0, interrupts[0] + 1))
+    mask = hasattr(signal, "pthread_sigmask")
+    errors: list[str] = []
     try:
+        if mask:  # workers start with SIGINT blocked; one pressed meanwhile waits for the unblock
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for p in procs:
+                p.start()
+        finally:
+            if mask:
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        handled, running = 0, True
+        while running:
+            running = any(p.is_alive() for p in procs)
+            if interrupts[0] > handled:
+                handled = interrupts[0]
+                if not shared.stop.is_set():
+                    print("\nstopping: each worker saves a checkpoint after its current episode "
+                          "(Ctrl-C again: stop now) ...", file=sys.stderr)
+                    shared.stop.set()
+                else:
+                    print("\nstopping now: the last checkpoints stand", file=sys.stderr)
+                    for p in procs:
+                        p.terminate()
+            try:
+                while True:
+                    errors.append(shared.errors.get_nowait())
+                    shared.stop.set()  # bad input in one folder: the others save and stop
+            except queue.Empty:
+                pass
+            if any(p.exitcode not in (None, 0, _INTERRUPTED, _BAD_INPUT) for p in procs):
+                shared.stop.set()  # a worker died: the others save and stop
+            for j in range(len(jobs)):
+                total, n_tests = shared.done[j], shared.n_tests[j]
+                test = None
+                if n_tests > seen_tests[j]:
+                    seen_tests[j] = n_tests
+                    n_agents = jobs[j][1][0].network.n_agents
+                    test = list(shared.tests[j * _MAX_AGENTS: j * _MAX_AGENTS + n_agents])
+                if (total > seen[j] or test is not None) and on_progress is not None:
+                    on_progress(j, total - seen[j], test)
+                seen[j] = total
+            if running:
+                time.sleep(_POLL_S)
         for p in procs:
-            p.start()
+            p.join()
     finally:
         signal.signal(signal.SIGINT, previous)
-    done = [0] * len(jobs)
-    errors: list[str] = []
-    while any(p.is_alive() for p in procs) or not progress.empty():
-        try:
-            try:
-                message = progress.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            if message[0] == "error":
-                errors.append(message[1])
-            else:
-                _, index, total, test = message
-                added, done[index] = total - done[index], total
-                if on_progress is not None:
-                    on_progress(index, added, test)
-        except KeyboardInterrupt:
-            if not stop.is_set():
-                print("\nstopping: each worker saves a checkpoint after its current episode "
-                      "(Ctrl-C again: stop now) ...", file=sys.stderr)
-                stop.set()
-            else:
-                print("\nstopping now: the last checkpoints stand", file=sys.stderr)
-                for p in procs:
-                    p.terminate()
-    for p in procs:
-        p.join()
     if errors:
         raise GvdnError(errors[0])
-    if any(p.exitcode not in (0, _INTERRUPTED, -signal.SIGTERM) for p in procs):
-        raise RuntimeError(f"a training worker failed (exit codes {[p.exitcode for p in procs]})")
+    crashed = [p.exitcode for p in procs if p.exitcode not in (0, _INTERRUPTED, -signal.SIGTERM)]
+    if crashed:
+        raise GvdnError(f"a training worker ended unexpectedly (exit code {crashed[0]}); the others saved "
+                        "checkpoints, so --resume continues from there")
     return all(p.exitcode == 0 for p in procs)
 
 
@@ -160,13 +218,18 @@ def split_runs(runs: Sequence[Run], shards: int) -> list[list[Run]]:
     return [list(runs[end - size - (k < extra):end]) for k, end in enumerate(ends)]
 
 
+def shard_jobs(out: Path, runs: Sequence[Run], shards: int) -> list[Job]:
+    return list(zip(shard_folders(out, shards), split_runs(runs, shards), strict=True))
+
+
 def train_sharded(out: Path, config: TrainConfig, runs: Sequence[Run], *, shards: int, workers: int,
-                  resume: bool, argv: Sequence[str] | None = None,
+                  resume: bool, argv: Sequence[str] | None = None, checkpoint_every_s: float = 60.0,
                   on_progress: Progress | None = None) -> list[RunResult] | None:
     """Train ``runs`` as ``shards`` run folders ``out/shard-K`` in ``workers`` processes, then merge
     them into ``out`` (the one-process layout); returns the results, or None when interrupted."""
-    jobs = list(zip(shard_folders(out, shards), split_runs(runs, shards), strict=True))
-    if not train_parallel(jobs, config, workers=workers, resume=resume, argv=argv, on_progress=on_progress):
+    jobs = shard_jobs(out, runs, shards)
+    if not train_parallel(jobs, config, workers=workers, resume=resume, argv=argv,
+                          checkpoint_every_s=checkpoint_every_s, on_progress=on_progress):
         return None
     return merge_shards(out, [folder for folder, _ in jobs], runs)
 
@@ -174,8 +237,8 @@ def train_sharded(out: Path, config: TrainConfig, runs: Sequence[Run], *, shards
 def merge_shards(out: Path, folders: Sequence[Path], runs: Sequence[Run]) -> list[RunResult]:
     """Write ``out``'s metrics, CSVs, policies and summary from its finished shard folders, runs renumbered."""
     parts = [load_npz(folder / "metrics.npz", kind="metrics") for folder in folders]
-    per_run = ("train_rewards", "train_steps", "loss", "test_rewards")
-    arrays = {k: np.concatenate([a[k] for a, _ in parts]) if k in per_run else parts[0][0][k] for k in parts[0][0]}
+    arrays = {k: np.concatenate([a[k] for a, _ in parts]) if k in PER_RUN_METRICS else parts[0][0][k]
+              for k in parts[0][0]}
     save_npz(out / "metrics.npz", arrays, {**parts[0][1], "runs": runs_to_json(runs)}, kind="metrics")
     results, k = [], 0
     for folder, (_, meta) in zip(folders, parts, strict=True):

@@ -34,6 +34,8 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import GOAL_CELLS, N_ACTIONS, N_CELLS, VecSwitch, obs_dim, observation
 
 _STREAMS = ("init", "explore", "sample")
+PER_RUN_METRICS = ("train_rewards", "train_steps", "loss", "test_rewards")
+"""The ``metrics`` arrays with a leading run axis (the others, epsilon and test episodes, are shared)."""
 
 
 @dataclass(frozen=True)

@@ -177,7 +177,7 @@ def test_workers_split_the_runs_and_give_the_one_process_result(tmp_path, capsys
     args = ["--graph", "fig2b", "--seeds", "3", *QUICK]
     assert cli([*args, "--out", str(tmp_path / "one")], capsys)[0] == 0
     code, stdout, _ = cli([*args, "--out", str(tmp_path / "two"), "--workers", "2"], capsys)
-    assert code == 0 and "in 2 processes" in stdout
+    assert code == 0 and "in 2 process(es)" in stdout
     one, two = tmp_path / "one", tmp_path / "two"
     assert json.loads((two / "config.json").read_text())["shards"] == 2
     assert [len(load_npz(two / f"shard-{k}" / "metrics.npz", kind="metrics")[1]["runs"]) for k in (0, 1)] == [2, 1]
@@ -201,6 +201,12 @@ def test_sharded_folder_refusals(tmp_path, capsys):
     assert cli(["--graph", "fig2a", "--seeds", "2", "--out", str(sharded), "--workers", "2", *QUICK], capsys)[0] == 0
     code, _, err = cli(["--graph", "fig2a", "--seeds", "2", "--out", str(sharded), "--workers", "2", *QUICK], capsys)
     assert code == 2 and "--resume" in err
+    code, _, err = cli(["--graph", "fig2a", "--seeds", "2", "--out", str(sharded), *QUICK], capsys)  # one process
+    assert code == 2 and "--resume" in err
+    stored = (sharded / "config.json").read_text()
+    code, _, err = cli(["--out", str(sharded), "--resume", "--episodes", "90", "--quiet"], capsys)
+    assert code == 2 and "another config" in err and (sharded / "config.json").read_text() == stored
+    assert cli(["--out", str(sharded), "--resume", "--quiet"], capsys)[0] == 0  # finished: merged again
     assert cli(["--graph", "fig2a", "--seeds", "1", "--out", str(single), *QUICK], capsys)[0] == 0
     code, _, err = cli(["--out", str(single), "--resume", "--workers", "2", "--quiet"], capsys)
     assert code == 2 and "one process" in err
@@ -213,3 +219,22 @@ def test_sharded_folder_refusals(tmp_path, capsys):
     (sharded / "shard-1" / "checkpoint.npz").write_bytes(b"garbage")
     code, _, err = cli(["--out", str(sharded), "--resume", "--quiet"], capsys)
     assert code == 2 and err.count("\n") == 1 and "corrupted" in err
+
+
+def test_ctrl_c_while_workers_start_is_not_lost(tmp_path):
+    out = tmp_path / "early"
+    args = ["--graph", "fig2b", "--seeds", "2", "--episodes", "300", "--test-every", "50", "--buffer-size", "2000",
+            "--quiet"]
+    proc = _train_grid(*args, "--out", str(out), "--workers", "2")
+    deadline = time.time() + 120
+    while not (out / "config.json").exists() and time.time() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)  # the parent is now starting its workers
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert not (out / "summary.json").exists()
+    resumed = subprocess.run([sys.executable, "-m", "gvdn.cli.train_grid", "--out", str(out), "--resume", "--quiet"],
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert len(json.loads((out / "summary.json").read_text())["fig2b"]["seeds"]) == 2

@@ -20,7 +20,7 @@ from gvdn.cli.common import add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import config_from_overrides, format_summary, runs_from_json, runs_to_json, summarize, train_folder
-from gvdn.parallel import shard_folders, split_runs, train_sharded
+from gvdn.parallel import progress_so_far, shard_jobs, train_sharded
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from gvdn.trainer import BatchTrainer, Run
@@ -69,11 +69,18 @@ def main(argv: list[str] | None = None) -> int:
             raise GvdnError(f"nothing to resume in {args.out} (no config.json)")
         try:
             stored = json.loads(stored_path.read_text())
-            config = config_from_overrides(TrainConfig.from_dict(stored["config"]), overrides)
+            stored_config = TrainConfig.from_dict(stored["config"])
             runs = runs_from_json(stored["runs"])
             shards = int(stored.get("shards", 1))
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             raise GvdnError(f"corrupted {stored_path}: {exc}") from None
+        if not 1 <= shards <= len(runs):
+            raise GvdnError(f"corrupted {stored_path}: {shards} shards for {len(runs)} runs")
+        config = config_from_overrides(stored_config, overrides)
+        if config != stored_config:
+            diff = [f"{k}: {v!r} (stored) vs {config.to_dict()[k]!r}" for k, v in stored_config.to_dict().items()
+                    if config.to_dict()[k] != v]
+            raise GvdnError(f"{args.out} was made with another config ({'; '.join(diff)}); drop those options")
         if shards == 1 and (args.workers or 1) > 1:
             raise GvdnError(f"{args.out} was started in one process; resume it without --workers")
     else:
@@ -104,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         runs = [Run(net, seed_base + s) for net in networks for s in range(seeds)]
         shards = min(args.workers or 1, len(runs))
     out = args.out or Path("runs") / _safe_name(args.graph[0])
+    if not args.resume and ((out / "checkpoint.npz").exists() or any(out.glob("shard-*/checkpoint.npz"))):
+        raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
     argv_used = sys.argv[1:] if argv is None else argv
     if shards > 1:
         return _train_sharded(args, out, config, runs, shards, argv_used)
@@ -112,22 +121,22 @@ def main(argv: list[str] | None = None) -> int:
     bars: list[tqdm] = []  # made on the first episode, so input errors print without a bar
 
     def on_episode(trainer: BatchTrainer) -> None:
-        if not bars:
-            bars.append(tqdm(total=config.episodes, disable=args.quiet, unit="ep", dynamic_ncols=True,
-                             desc=f"{len(runs)} run(s)"))
+        if not bars:  # starts where a resumed checkpoint was
+            bars.append(tqdm(total=config.episodes, initial=trainer.episode - 1, disable=args.quiet, unit="ep",
+                             dynamic_ncols=True, desc=f"{len(runs)} run(s)"))
         bar = bars[0]
-        if bar.n == 0 and trainer.episode > 1:
-            bar.update(trainer.episode - 1)  # resumed: jump to where the checkpoint was
         bar.update(1)
         if trainer.episode % trainer.config.test_every == 0:
             test = trainer.metrics["test_rewards"][:, trainer.episode // trainer.config.test_every - 1].mean(axis=0)
             bar.set_postfix_str(f"eps {trainer.config.epsilon(trainer.episode - 1):.2f} | test "
                                 + " ".join(f"{n[0].upper()} {x:+.2f}" for n, x in zip(names, test, strict=True)))
 
-    result = train_folder(out, config, runs, resume=args.resume, checkpoint_every_s=args.checkpoint_every,
-                          argv=argv_used, on_episode=on_episode)
-    for bar in bars:
-        bar.close()
+    try:
+        result = train_folder(out, config, runs, resume=args.resume, checkpoint_every_s=args.checkpoint_every,
+                              argv=argv_used, on_episode=on_episode)
+    finally:
+        for bar in bars:
+            bar.close()
     if result.interrupted:
         print(f"interrupted at episode {result.trainer.episode}: checkpoint saved in {out / 'checkpoint.npz'}\n"
               f"continue with: train-grid --out {out} --resume", file=sys.stderr)
@@ -142,18 +151,17 @@ def main(argv: list[str] | None = None) -> int:
 def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, runs: list[Run], shards: int,
                    argv: list[str]) -> int:
     """``--workers K``: the runs in K shard folders, one process each, merged into ``out`` at the end."""
-    if not args.resume:
-        busy = [f for f in shard_folders(out, shards) if (f / "checkpoint.npz").exists()]
-        if busy or (out / "checkpoint.npz").exists():
-            raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
+    jobs = shard_jobs(out, runs, shards)
+    done = sum(progress_so_far(jobs, config)) if args.resume else 0  # also checks the shard checkpoints
     record = {"config": config.to_dict(), "runs": runs_to_json(runs), "shards": shards, "provenance": provenance(argv)}
     if args.resume:
         record["provenance"]["resumed_from"] = json.loads((out / "config.json").read_text()).get("provenance")
     atomic_write_json(out / "config.json", record)
     names, latest = runs[0].network.names, {}
-    shard_sizes = [len(part) for part in split_runs(runs, shards)]
-    bar = tqdm(total=len(runs) * config.episodes, disable=args.quiet, unit="run-ep", dynamic_ncols=True,
-               desc=f"{len(runs)} run(s) in {shards} processes")
+    shard_sizes = [len(part) for _, part in jobs]
+    processes = min(args.workers or shards, shards)
+    bar = tqdm(total=len(runs) * config.episodes, initial=done, disable=args.quiet, unit="run-ep",
+               dynamic_ncols=True, desc=f"{len(runs)} run(s) in {processes} process(es)")
 
     def on_progress(job: int, added: int, test: list[float] | None) -> None:
         bar.update(added)
@@ -164,15 +172,17 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
                                                    for n, x in zip(names, mean, strict=True)))
 
     start = time.perf_counter()
-    results = train_sharded(out, config, runs, shards=shards, workers=args.workers or shards, resume=args.resume,
-                            argv=argv, on_progress=on_progress)
-    bar.close()
+    try:
+        results = train_sharded(out, config, runs, shards=shards, workers=processes, resume=args.resume, argv=argv,
+                                checkpoint_every_s=args.checkpoint_every, on_progress=on_progress)
+    finally:
+        bar.close()
     if results is None:
         print(f"interrupted: checkpoints saved in {out}/shard-*/\ncontinue with: train-grid --out {out} --resume",
               file=sys.stderr)
         return 130
     print(format_summary(summarize(results)))
-    print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {shards} processes, "
+    print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {processes} process(es), "
           f"{time.perf_counter() - start:.0f} s; outputs in {out}/ (each process's own folder and checkpoint "
           f"in {out}/shard-*/)")
     return 0
