@@ -64,6 +64,12 @@ def _group_runs(n_agents: int, seeds: int, columns: tuple[Column, ...]) -> list[
     return [Run(net, s) for net in nets if net.n_agents == n_agents for s in range(seeds)]
 
 
+def group_jobs(out: Path, seeds: int) -> list[tuple[Path, list[Run]]]:
+    """The run folders of a reproduction: one per agent count, with every column's seeds."""
+    groups = {n: _group_runs(n, seeds, COLUMNS) for n in GROUPS}
+    return [(out / GROUPS[n], runs) for n, runs in groups.items() if runs]
+
+
 def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, workers: int = 2,
                  on_progress: Callable[[int], None] | None = None) -> bool:
     """Train every agent-count group in ``workers`` processes; True when all finished.
@@ -71,8 +77,7 @@ def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, wo
     ``on_progress(run_episodes)`` is called as work is done. The first Ctrl-C lets every
     worker finish its episode and save a checkpoint; ``resume`` continues from there.
     """
-    groups = {n: _group_runs(n, seeds, COLUMNS) for n in GROUPS}
-    jobs = [(out / GROUPS[n], runs) for n, runs in groups.items() if runs]
+    jobs = group_jobs(out, seeds)
     for folder, _ in jobs:
         if not resume and (folder / "checkpoint.npz").exists():
             raise GvdnError(f"{out} already holds a reproduction: pass --resume to continue it")

@@ -20,8 +20,9 @@ from gvdn.cli.common import add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import config_from_overrides
+from gvdn.parallel import progress_so_far
 from gvdn.provenance import provenance
-from gvdn.reproduce import COLUMNS, table_markdown, train_groups, write_report
+from gvdn.reproduce import COLUMNS, group_jobs, table_markdown, train_groups, write_report
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,8 +67,9 @@ def main(argv: list[str] | None = None) -> int:
         if not args.resume or not record_path.exists():
             atomic_write_json(record_path, {"config": config.to_dict(), "seeds": args.seeds,
                                             "provenance": provenance(argv)})
-        bar = tqdm(total=total, disable=args.quiet, unit="run-ep", dynamic_ncols=True, smoothing=0.05,
-                   desc="reproduce-paper")
+        done = sum(progress_so_far(group_jobs(args.out, args.seeds), config)) if args.resume else 0
+        bar = tqdm(total=total, initial=done, disable=args.quiet, unit="run-ep", dynamic_ncols=True,
+                   smoothing=0.05, desc="reproduce-paper")
         finished = train_groups(args.out, config, seeds=args.seeds, resume=args.resume, workers=args.workers,
                                 on_progress=bar.update)
         bar.close()
