@@ -168,8 +168,9 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
         if test is not None:
             latest[job] = np.asarray(test)
             mean = sum(shard_sizes[j] * t for j, t in latest.items()) / sum(shard_sizes[j] for j in latest)
-            bar.set_postfix_str("test " + " ".join(f"{n[0].upper()} {x:+.2f}"
-                                                   for n, x in zip(names, mean, strict=True)))
+            epsilon = config.epsilon(max(bar.n // len(runs) - 1, 0))  # the shards' average episode
+            bar.set_postfix_str(f"eps {epsilon:.2f} | test " + " ".join(f"{n[0].upper()} {x:+.2f}"
+                                                                       for n, x in zip(names, mean, strict=True)))
 
     start = time.perf_counter()
     try:
