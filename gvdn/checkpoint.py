@@ -12,6 +12,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -74,7 +75,7 @@ def load_npz(path: str | Path, *, kind: str,
         with np.load(path, allow_pickle=False) as archive:
             names = [META_KEY] if header_only and META_KEY in archive.files else archive.files
             arrays = {k: archive[k] for k in names}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error) as exc:
         raise GvdnError(f"corrupted or unreadable file {path}: {exc}") from None
     if META_KEY not in arrays:
         raise GvdnError(f"{path} is not a gvdn {kind} file (no header)")

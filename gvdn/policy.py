@@ -45,8 +45,17 @@ class GridPolicy:
         return int(self.params["w1"].shape[1])
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        """obs (..., N, d) as returned by ``Switch`` -> Q-values (..., N, 5)."""
+        """obs (..., N, d) as returned by ``Switch`` -> Q-values (..., N, 5).
+
+        A full-observable policy also takes own-position observations (``Switch``'s default):
+        together they hold every agent's position, and concatenated they are exactly the
+        full observation each agent was trained on.
+        """
         obs = np.asarray(obs, dtype=np.float32)
+        own = 2 + int(self.env_kwargs["clock"])
+        if self.env_kwargs["full_observable"] and obs.ndim >= 2 and obs.shape[-2:] == (self.n_agents, own):
+            flat = obs.reshape(*obs.shape[:-2], 1, self.n_agents * own)
+            obs = np.repeat(flat, self.n_agents, axis=-2)
         if obs.shape[-2:] != (self.n_agents, self.obs_dim):
             raise GvdnError(f"observation shape {obs.shape} does not fit a policy for {self.n_agents} agents "
                             f"with {self.obs_dim}-d observations")
@@ -115,6 +124,9 @@ def load_policy(path: str | Path) -> GridPolicy:
     for k in LAYERS:
         if k not in arrays:
             raise GvdnError(f"policy file {path} lacks layer {k!r}")
+        if not np.issubdtype(arrays[k].dtype, np.floating) or arrays[k].ndim != 3:
+            raise GvdnError(f"policy file {path}: layer {k} must be a 3-d float array, got {arrays[k].dtype} "
+                            f"of shape {arrays[k].shape}")
         params[k] = arrays[k].astype(np.float32, copy=False)
     hidden = params["w2"].shape[-1]
     expected = {"w1": (n, d, hidden), "b1": (n, 1, hidden), "w2": (n, hidden, hidden), "b2": (n, 1, hidden),

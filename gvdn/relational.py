@@ -47,6 +47,24 @@ def _agent_index(token: str, n_max: int = 4) -> int:
     return AGENT_NAMES.index(name)
 
 
+def _in_switch_order(w: np.ndarray, names: Sequence[str]) -> np.ndarray:
+    """``w`` with rows and columns labelled ``names`` (the Switch colours in any order, or
+    R/B/G/Y), reordered to the env's agent order: red, blue, green, yellow."""
+    n = w.shape[0]
+    if isinstance(names, str) or not isinstance(names, Sequence):
+        raise GvdnError(f"agent names must be a list such as {list(AGENT_NAMES[:n])}, got {names!r}")
+    names = [str(x) for x in names]
+    if len(names) != n:
+        raise GvdnError(f"{len(names)} agent names for a {n}x{n} network")
+    if len(set(names)) != n or not all(names):
+        raise GvdnError(f"agent names must be distinct and non-empty, got {names}")
+    index = [_agent_index(x) for x in names]
+    if sorted(index) != list(range(n)):
+        raise GvdnError(f"a {n}-agent Switch has agents {', '.join(AGENT_NAMES[:n])}; the names {names} are not those")
+    order = [index.index(k) for k in range(n)]
+    return w[np.ix_(order, order)]
+
+
 def preset_key(name: str) -> str | None:
     """The preset a name means (``fig2i``, ``FIG2I``, ``i``), or None if it names none."""
     if not isinstance(name, str):
@@ -79,11 +97,9 @@ class RelationalNetwork:
         if ((w < 0) | (w > 1)).any():
             bad = w[(w < 0) | (w > 1)][0]
             raise GvdnError(f"relational network weights must lie in [0, 1], got {bad:g}")
-        names = tuple(AGENT_NAMES[:n]) if names is None else tuple(str(x) for x in names)
-        if len(names) != n:
-            raise GvdnError(f"{len(names)} agent names for a {n}x{n} network")
-        if len(set(names)) != n or not all(names):
-            raise GvdnError(f"agent names must be distinct and non-empty, got {list(names)}")
+        if names is not None:
+            w = _in_switch_order(w, names)
+        names = tuple(AGENT_NAMES[:n])
         w.setflags(write=False)
         self._weights, self._names, self.label = w, names, label
         if warn:
@@ -152,7 +168,7 @@ class RelationalNetwork:
             raise GvdnError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
         n, spec, _ = PRESETS[key]
         net = cls.from_string(spec, n_agents=n, warn=False)
-        return cls(net.weights, label=key, warn=False)
+        return cls(net.weights, label=key)  # fig2g warns: red's reward has zero weight
 
     @classmethod
     def vdn(cls, n_agents: int) -> RelationalNetwork:
@@ -213,9 +229,10 @@ class RelationalNetwork:
                 edges = [edges]
             if not isinstance(edges, list) or not all(isinstance(e, str) for e in edges):
                 raise GvdnError(f"network file {path}: 'edges' must be a string or a list of strings like 'R->B'")
-            spec = ", ".join(edges)
-            net = cls.from_string(spec, n_agents=n_agents)
-            return cls(net.weights, data.get("names"), label=path.stem, warn=False)
+            if "names" in data:
+                raise GvdnError(f"network file {path}: 'names' goes with 'weights'; edges name the agents themselves")
+            net = cls.from_string(", ".join(edges), n_agents=n_agents)
+            return cls(net.weights, label=path.stem, warn=False)
         net = cls(data["weights"], data.get("names"), label=path.stem)
         if n_agents is not None and net.n_agents != n_agents:
             raise GvdnError(f"network file {path} has {net.n_agents} agents, expected {n_agents}")

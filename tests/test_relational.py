@@ -119,12 +119,28 @@ def test_bad_files_are_refused(tmp_path):
         RelationalNetwork.from_file(both)
 
 
-def test_zero_weight_agent_warns_but_presets_do_not():
+def test_zero_weight_agent_warns_presets_included():
     with pytest.warns(UserWarning, match="red's reward has zero weight"):
         RelationalNetwork.from_string("R->B, B->B")
+    with pytest.warns(UserWarning, match="red's reward has zero weight"):
+        RelationalNetwork.preset("fig2g")  # the paper's network as reconstructed: red sacrifices
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        RelationalNetwork.preset("fig2g")
+        for name in PRESETS:
+            if name != "fig2g":
+                RelationalNetwork.preset(name)
+
+
+def test_names_label_rows_and_columns_and_are_put_in_switch_order():
+    net = RelationalNetwork([[1, 1], [0, 1]], names=["blue", "red"])  # blue->blue, blue->red, red->red
+    assert net.names == ("red", "blue")
+    np.testing.assert_array_equal(net.weights, [[1, 0], [1, 1]])
+    assert net == RelationalNetwork.from_string("B->B, B->R, R->R")
+    assert RelationalNetwork(np.eye(3), names=["G", "r", "Blue"]).names == ("red", "blue", "green")
+    for names, message in ((["red", "green"], "not those"), (["purple", "red"], "unknown agent"),
+                           ("rb", "must be a list"), ([1, 2], "unknown agent")):
+        with pytest.raises(GvdnError, match=message):
+            RelationalNetwork(np.eye(2), names=names)
 
 
 def test_weights_are_read_only():

@@ -49,3 +49,23 @@ def test_shipped_policies_follow_the_optimum_except_where_recorded():
 def test_unknown_name_is_not_a_shipped_policy():
     with pytest.raises(GvdnError, match="no such file"):
         load_policy("fig2z")
+
+
+@pytest.mark.parametrize("preset", ["fig2b", "fig2i"])
+def test_full_observable_policy_acts_on_a_default_switch(preset):
+    """Switch's default (own-position) observations, stacked, are the full observation: same actions."""
+    policy = load_policy(preset)
+    assert policy.env_kwargs["full_observable"]
+    own = Switch(n_agents=policy.n_agents)
+    full = Switch(n_agents=policy.n_agents, **policy.env_kwargs)
+    (o_own, _), (o_full, _) = own.reset(), full.reset()
+    done = False
+    while not done:
+        actions = policy.act(o_own)
+        np.testing.assert_array_equal(actions, policy.act(o_full))
+        np.testing.assert_array_equal(policy.act(np.stack([o_own, o_own])), [actions, actions])  # batched
+        o_own, _, term, trunc, _ = own.step(actions)
+        o_full, *_ = full.step(actions)
+        done = bool((term | trunc).all())
+    with pytest.raises(GvdnError, match="observation shape"):
+        policy.act(o_own[:, :2])
