@@ -94,11 +94,18 @@ def observation(cells: np.ndarray, steps: np.ndarray, *, clock: bool, full_obser
     return own
 
 
-def _check_options(n_agents: int, max_steps: int) -> None:
-    if not 2 <= n_agents <= 4:
-        raise GvdnError(f"n_agents must be 2, 3 or 4, got {n_agents}")
-    if not 1 <= max_steps <= MAX_STEPS_LIMIT:
-        raise GvdnError(f"max_steps must lie in 1..{MAX_STEPS_LIMIT}, got {max_steps}")
+def _check_options(n_agents: int, max_steps: int, step_cost: float) -> None:
+    if not isinstance(n_agents, (int, np.integer)) or isinstance(n_agents, bool) or not 2 <= n_agents <= 4:
+        raise GvdnError(f"n_agents must be 2, 3 or 4, got {n_agents!r}")
+    if not isinstance(max_steps, (int, np.integer)) or isinstance(max_steps, bool) \
+            or not 1 <= max_steps <= MAX_STEPS_LIMIT:
+        raise GvdnError(f"max_steps must be an integer in 1..{MAX_STEPS_LIMIT}, got {max_steps!r}")
+    try:
+        finite = np.isfinite(float(step_cost))
+    except (TypeError, ValueError):
+        finite = False
+    if not finite:
+        raise GvdnError(f"step_cost must be a finite number, got {step_cost!r}")
 
 
 class VecSwitch:
@@ -121,7 +128,7 @@ class VecSwitch:
         step_cost: float = -0.1,
         max_steps: int = 50,
     ) -> None:
-        _check_options(n_agents, max_steps)
+        _check_options(n_agents, max_steps, step_cost)
         self.n_envs, self.n_agents = n_envs, n_agents
         self.clock, self.full_observable = clock, full_observable
         self.step_cost, self.max_steps = float(step_cost), max_steps
@@ -224,7 +231,7 @@ class Switch(gym.Env):
         max_steps: int = 50,
         render_mode: str | None = None,
     ) -> None:
-        _check_options(n_agents, max_steps)
+        _check_options(n_agents, max_steps, step_cost)
         self.n_agents, self.max_steps = n_agents, max_steps
         self.clock, self.full_observable, self.step_cost = clock, full_observable, float(step_cost)
         self.agent_names = AGENT_NAMES[:n_agents]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from gvdn import load_policy
 from gvdn.checkpoint import atomic_write_json
-from gvdn.cli.common import run_cli
+from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
 from gvdn.provenance import provenance
@@ -40,7 +40,7 @@ class ResolvedPolicy:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog="rollout-physics",
         description="Drive MuJoCo TurtleBot4-like robots through the Switch grid with a trained G-VDN policy; "
         "check timing and collisions; write a Rerun recording and a JSON report.",

@@ -178,6 +178,12 @@ def test_render_text():
 def test_bad_options_and_actions_are_refused():
     with pytest.raises(ValueError, match="n_agents"):
         Switch(n_agents=5)
+    for options, name in (({"n_agents": 2.0}, "n_agents"), ({"n_agents": "2"}, "n_agents"),
+                          ({"max_steps": 2.5}, "max_steps"), ({"step_cost": float("nan")}, "step_cost")):
+        with pytest.raises(ValueError, match=name):
+            Switch(**options)
+        with pytest.raises(ValueError, match=name):
+            VecSwitch(3, **options)
     env = Switch(n_agents=2)
     with pytest.raises(RuntimeError):
         env.step([N, N])

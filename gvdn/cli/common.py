@@ -17,6 +17,13 @@ from typing import Any
 from gvdn.errors import GvdnError
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, but a bad argument is one ``error:`` line (with a pointer to ``--help``), not the usage block."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring written under each field of a dataclass (the CleanRL/tyro convention)."""
     try:

@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 
-from gvdn.cli.common import run_cli
+from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.design import design_network
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="design-network",
         description="Find relational weights in [0, 1] that make a crossing order the exact optimum of Switch, "
                     "with the largest margin over every other order (linear program, checked by the exact planner).")

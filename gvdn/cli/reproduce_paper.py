@@ -16,7 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gvdn.checkpoint import atomic_write_json
-from gvdn.cli.common import add_dataclass_flags, dataclass_overrides, run_cli
+from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import config_from_overrides
@@ -26,7 +26,7 @@ from gvdn.reproduce import COLUMNS, group_jobs, table_markdown, train_groups, wr
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="reproduce-paper", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="reproduce-paper", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
     p.add_argument("--seeds", type=int, default=10, help="seeds per column (paper: 10)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (one per core)")

@@ -16,7 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from gvdn.checkpoint import atomic_write_json
-from gvdn.cli.common import add_dataclass_flags, dataclass_overrides, run_cli
+from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import config_from_overrides, format_summary, runs_from_json, runs_to_json, summarize, train_folder
@@ -27,7 +27,7 @@ from gvdn.trainer import BatchTrainer, Run
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="train-grid", description=__doc__.split("\n\n")[0],
+    p = ArgumentParser(prog="train-grid", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--graph", nargs="+", metavar="NET",
                    help="relational network(s): a preset (fig2a..fig2i), a .toml/.json file, or edges like "
