@@ -18,6 +18,7 @@ agents not yet on their goal (``mask_done``), the target values the online nets'
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -46,6 +47,26 @@ class Run:
     seed: int
 
 
+def memory_needed(config: TrainConfig, n_runs: int, n_agents: int) -> int:
+    """Bytes a batch holds, roughly: five copies of every net (online, target, gradient, Adam's two
+    moments), one update round's activations, replay memory and metrics."""
+    d, h, nets = obs_dim(clock=config.clock, full_observable=config.full_observable, n_agents=n_agents), \
+        config.hidden, n_runs * n_agents
+    per_net = d * h + h + h * h + h + h * N_ACTIONS + 64
+    rows = config.updates_per_episode * config.batch_size
+    activations = nets * rows * (2 * d + 4 * h + 3 * N_ACTIONS)
+    replay = n_runs * config.buffer_size * (7 * n_agents + 5)
+    metrics = n_runs * config.episodes * (4 * n_agents + 6)
+    return 4 * (5 * nets * per_net + activations) + replay + metrics
+
+
+def _physical_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
 def run_rngs(seed: int) -> dict[str, np.random.Generator]:
     """A run's private random streams (init, explore, sample), derived from its seed only."""
     children = np.random.SeedSequence(seed).spawn(len(_STREAMS))
@@ -61,6 +82,11 @@ class BatchTrainer:
         n_agents = runs[0].network.n_agents
         if any(r.network.n_agents != n_agents for r in runs):
             raise GvdnError("all runs of a batch must have the same number of agents")
+        needed, available = memory_needed(config, len(runs), n_agents), _physical_memory()
+        if available is not None and needed > available:
+            raise GvdnError(f"{len(runs)} run(s) of this config need about {needed / 2**30:.1f} GiB of memory, more "
+                            f"than this machine's {available / 2**30:.1f} GiB: train fewer runs at once, or lower "
+                            "--hidden, --buffer-size, --batch-size or --episodes")
         torch.set_num_threads(config.threads)
         torch.set_flush_denormal(True)  # Adam's moments decay into denormals and halve the speed otherwise
         self.config, self.runs = config, list(runs)

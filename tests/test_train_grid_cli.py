@@ -79,6 +79,8 @@ def test_custom_network_string(tmp_path, capsys):
         (["--graph", "fig2b", "--max-steps", "100000"], "max-steps must be at most"),
         (["--graph", "fig2b", "--checkpoint-every", "0"], "--checkpoint-every"),
         (["--graph", "fig2b", "--workers", "0"], "--workers must be at least 1"),
+        (["--graph", "fig2b", "--hidden", "100000"], "GiB of memory"),
+        (["--graph", "fig2b", "--buffer-size", "10000000000"], "GiB of memory"),
         (["--graph", ""], "empty network"),
         (["--graph", "R->B:nan"], "NaN"),
         ([], "--graph is required"),
@@ -89,6 +91,14 @@ def test_bad_input_is_one_line_error(argv, message, tmp_path, capsys):
     assert code == 2
     assert err.startswith("error: ") and err.count("\n") == 1
     assert re.search(message, err, re.IGNORECASE), err
+
+
+@pytest.mark.parametrize("argv", [["--seeds", "abc"], ["--episodes", "1e3"], ["--bogus"]])
+def test_bad_arguments_are_one_line_too(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--graph", "fig2b", *argv])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.startswith("error: ") and err.count("\n") == 1 and "--help" in err
 
 
 def test_existing_folder_resume_and_mismatch(tmp_path, capsys):

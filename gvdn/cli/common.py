@@ -90,6 +90,9 @@ def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = No
     except GvdnError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except MemoryError:
+        print("error: out of memory: train fewer runs at once or use smaller sizes", file=sys.stderr)
+        return 2
     except OSError as exc:
         where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
         print(f"error: {exc.strerror or exc}{where}", file=sys.stderr)

@@ -143,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     print(format_summary(summarize(result.results)))
     rate = len(runs) * result.episodes_trained / max(result.seconds, 1e-9)
-    print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {result.seconds:.0f} s "
+    now = "" if result.episodes_trained == config.episodes else f", {result.episodes_trained} of them after the resume,"
+    print(f"\n{len(runs)} run(s) x {config.episodes} episodes{now} in {result.seconds:.0f} s "
           f"({rate:.0f} run-episodes/s); outputs in {out}/")
     return 0
 
