@@ -68,14 +68,18 @@ def save_checkpoint(path: Path, trainer: BatchTrainer) -> None:
     save_npz(path, state["arrays"], meta, kind=CHECKPOINT_KIND, compress=False)
 
 
+def config_differences(saved: dict[str, Any], config: TrainConfig, *, saved_as: str) -> str:
+    """``key: saved (saved_as) vs now`` for every field where ``config`` differs from ``saved``."""
+    return "; ".join(f"{k}: {saved.get(k)!r} ({saved_as}) vs {v!r}" for k, v in config.to_dict().items()
+                     if saved.get(k) != v)
+
+
 def load_checkpoint(path: Path, trainer: BatchTrainer) -> None:
     """Restore ``trainer`` from ``path``; refuses a checkpoint of another config or other runs."""
     arrays, meta = load_npz(path, kind=CHECKPOINT_KIND)
     if meta.get("config") != trainer.config.to_dict():
-        saved = meta.get("config") or {}
-        diff = [f"{k}: {saved.get(k)!r} (checkpoint) vs {v!r}" for k, v in trainer.config.to_dict().items()
-                if saved.get(k) != v]
-        raise GvdnError(f"checkpoint {path} was made with another config ({'; '.join(diff)})")
+        diff = config_differences(meta.get("config") or {}, trainer.config, saved_as="checkpoint")
+        raise GvdnError(f"checkpoint {path} was made with another config ({diff})")
     if meta.get("runs") != runs_to_json(trainer.runs):
         raise GvdnError(f"checkpoint {path} is for other runs (networks, agent count or seeds differ)")
     try:

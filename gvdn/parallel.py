@@ -33,6 +33,7 @@ from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import RunResult, format_summary, runs_to_json, summarize, train_folder
 from gvdn.policy import load_policy
+from gvdn.switch import AGENT_NAMES
 from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run
 
 Job = tuple[Path, list[Run]]
@@ -40,7 +41,7 @@ Progress = Callable[[int, int, "list[float] | None"], None]
 """``on_progress(job, run_episodes_added, latest_test_means_or_None)``."""
 
 _INTERRUPTED, _BAD_INPUT = 3, 2
-_MAX_AGENTS = 4
+_MAX_AGENTS = len(AGENT_NAMES)
 _POLL_S = 0.2
 
 
@@ -131,9 +132,6 @@ def train_parallel(jobs: Sequence[Job], config: TrainConfig, *, workers: int, re
     Jobs are balanced by cost (runs x agents), the biggest first. ``on_progress`` hears of
     run-episodes as they are done, counted from ``progress_so_far`` when resuming.
     """
-    for folder, _ in jobs:
-        if not resume and (folder / "checkpoint.npz").exists():
-            raise GvdnError(f"{folder} already holds a run: pass --resume to continue it or choose another --out")
     shares: list[list[tuple[int, Job]]] = [[] for _ in range(max(1, min(workers, len(jobs))))]
     for index, job in sorted(enumerate(jobs), key=lambda ij: -_cost(ij[1])):
         min(shares, key=lambda share: sum(_cost(j) for _, j in share)).append((index, job))

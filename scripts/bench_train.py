@@ -27,14 +27,18 @@ from gvdn.qnets import backward, forward
 from gvdn.trainer import BatchTrainer, Run
 
 
+def _seconds_per_call(fn: Callable[[], None], reps: int = 20) -> float:
+    fn()
+    start = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    return (time.perf_counter() - start) / reps
+
+
 def matmul_gflops(threads: int, n: int = 2048, reps: int = 8) -> float:
     torch.set_num_threads(threads)
     a, b = torch.randn(n, n), torch.randn(n, n)
-    a @ b
-    start = time.perf_counter()
-    for _ in range(reps):
-        a @ b
-    return 2 * n**3 * reps / (time.perf_counter() - start) / 1e9
+    return 2 * n**3 / _seconds_per_call(lambda: a @ b, reps) / 1e9
 
 
 def flops_per_run_episode(config: TrainConfig, n_agents: int, obs_dim: int) -> float:
@@ -48,14 +52,6 @@ def _random_nets(config: TrainConfig, n_nets: int, obs_dim: int) -> dict[str, to
     h = config.hidden
     return {"w1": torch.randn(n_nets, obs_dim, h), "b1": torch.randn(n_nets, 1, h), "w2": torch.randn(n_nets, h, h),
             "b2": torch.randn(n_nets, 1, h), "w3": torch.randn(n_nets, h, 5), "b3": torch.randn(n_nets, 1, 64)}
-
-
-def _seconds_per_call(fn: Callable[[], None], reps: int = 20) -> float:
-    fn()
-    start = time.perf_counter()
-    for _ in range(reps):
-        fn()
-    return (time.perf_counter() - start) / reps
 
 
 def kernel_ceiling(config: TrainConfig, n_runs: int, n_agents: int, obs_dim: int) -> tuple[float, float]:

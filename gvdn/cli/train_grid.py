@@ -19,7 +19,15 @@ from gvdn.checkpoint import atomic_write_json
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
-from gvdn.experiment import config_from_overrides, format_summary, runs_from_json, runs_to_json, summarize, train_folder
+from gvdn.experiment import (
+    config_differences,
+    config_from_overrides,
+    format_summary,
+    runs_from_json,
+    runs_to_json,
+    summarize,
+    train_folder,
+)
 from gvdn.parallel import progress_so_far, shard_jobs, train_sharded
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
@@ -78,9 +86,8 @@ def main(argv: list[str] | None = None) -> int:
             raise GvdnError(f"corrupted {stored_path}: {shards} shards for {len(runs)} runs")
         config = config_from_overrides(stored_config, overrides)
         if config != stored_config:
-            diff = [f"{k}: {v!r} (stored) vs {config.to_dict()[k]!r}" for k, v in stored_config.to_dict().items()
-                    if config.to_dict()[k] != v]
-            raise GvdnError(f"{args.out} was made with another config ({'; '.join(diff)}); drop those options")
+            diff = config_differences(stored_config.to_dict(), config, saved_as="stored")
+            raise GvdnError(f"{args.out} was made with another config ({diff}); drop those options")
         if shards == 1 and (args.workers or 1) > 1:
             raise GvdnError(f"{args.out} was started in one process; resume it without --workers")
     else:
@@ -115,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
     argv_used = sys.argv[1:] if argv is None else argv
     if shards > 1:
-        return _train_sharded(args, out, config, runs, shards, argv_used)
+        return _train_sharded(args, out, config, runs, shards, argv_used,
+                              resumed_from=stored.get("provenance") if args.resume else None)
 
     names = runs[0].network.names
     bars: list[tqdm] = []  # made on the first episode, so input errors print without a bar
@@ -150,13 +158,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, runs: list[Run], shards: int,
-                   argv: list[str]) -> int:
+                   argv: list[str], *, resumed_from: dict | None) -> int:
     """``--workers K``: the runs in K shard folders, one process each, merged into ``out`` at the end."""
     jobs = shard_jobs(out, runs, shards)
     done = sum(progress_so_far(jobs, config)) if args.resume else 0  # also checks the shard checkpoints
     record = {"config": config.to_dict(), "runs": runs_to_json(runs), "shards": shards, "provenance": provenance(argv)}
     if args.resume:
-        record["provenance"]["resumed_from"] = json.loads((out / "config.json").read_text()).get("provenance")
+        record["provenance"]["resumed_from"] = resumed_from
     atomic_write_json(out / "config.json", record)
     names, latest = runs[0].network.names, {}
     shard_sizes = [len(part) for _, part in jobs]
