@@ -1,9 +1,10 @@
-"""Waypoint controller for differential drive, in the manner of the Create 3's rotate-then-go.
+"""Waypoint controllers for differential drive: the Create 3's rotate-then-go, and TurtleBot4's nav2.
 
 Each robot: turn in place to face the target, drive towards it with heading correction and a
-stopping profile, stop within a tolerance, never reverse. Commands respect the drive limits
-(speed, turn rate, linear and angular acceleration) and are converted to wheel speeds that
-never exceed the wheel's top speed. Vectorised over robots: arrays are (n_robots,).
+stopping profile, stop within a tolerance, optionally turn to a final heading, never reverse.
+Commands respect the drive limits (speed, turn rate, linear and angular acceleration), scaled per
+robot (a slow robot), and are converted to wheel speeds that never exceed the wheel's top speed.
+Vectorised over robots: arrays are (n_robots,). ``PROFILES`` names the two ways of driving.
 """
 
 from __future__ import annotations
@@ -12,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-HOLD, ROTATE, DRIVE = 0, 1, 2
-MODE_NAMES = ("hold", "rotate", "drive")
+HOLD, ROTATE, DRIVE, ALIGN = 0, 1, 2, 3
+MODE_NAMES = ("hold", "rotate", "drive", "align")
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,41 @@ class WaypointConfig:
     max_drive_heading_error: float = 0.35
     settle_speed: float = 0.01
     settle_turn: float = 0.05
+    final_heading: bool = False
+    """Once within ``position_tolerance``, turn in place to the goal's heading (nav2's goal yaw)."""
+    yaw_tolerance: float = 0.25
+    """rad: the final heading is reached this well."""
+
+
+@dataclass(frozen=True)
+class ControllerProfile:
+    """How a robot is driven to its next cell: the controller's limits and tuning, and the navigator's
+    timing around each goal (``goal_latency`` s before a goal is acted on, ``waypoint_pause`` s of
+    standing still after it is reached, as nav2's waypoint follower does)."""
+
+    name: str
+    limits: DriveLimits
+    waypoint: WaypointConfig
+    goal_latency: float = 0.0
+    waypoint_pause: float = 0.0
+
+
+PROFILES: dict[str, ControllerProfile] = {
+    # The Create 3's own drive goals: its top speed and turn rate, a tight stop.
+    "create3": ControllerProfile(name="create3", limits=DriveLimits(), waypoint=WaypointConfig()),
+    # TurtleBot4's shipped nav2 settings (turtlebot4_navigation/config/nav2.yaml): max_vel_x 0.26 m/s,
+    # max_vel_theta 1.0 rad/s, xy_goal_tolerance 0.25 m, yaw_goal_tolerance 0.25 rad, a goal heading along
+    # the move, waypoint_pause_duration 200 ms, and about 0.3 s for the planner and behaviour tree per goal.
+    "tb4-nav2": ControllerProfile(
+        name="tb4-nav2",
+        limits=DriveLimits(max_linear=0.26, max_angular=1.0),
+        waypoint=WaypointConfig(position_tolerance=0.25, heading_tolerance=0.4, reengage_distance=0.35,
+                                drive_heading_gain=2.0, max_drive_heading_error=0.8, final_heading=True,
+                                yaw_tolerance=0.25),
+        goal_latency=0.3,
+        waypoint_pause=0.2,
+    ),
+}
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -75,9 +111,15 @@ class WaypointController:
         self.sent = np.zeros(n_robots, dtype=bool)  # the target came from set_target (not hold)
         self.v = np.zeros(n_robots)
         self.w = np.zeros(n_robots)
+        self.goal_yaw = np.full(n_robots, np.nan)  # final heading of the current goal (nan: none)
+        self.speed_scale = np.ones(n_robots)  # per-robot scale of the top speeds (a slower robot)
+        self.anchor = np.full((n_robots, 2), np.nan)  # where each holding robot stopped (odometry)
+        self.mode_before = self.mode.copy()
 
-    def set_target(self, robot: int, xy: np.ndarray) -> None:
-        """Send one robot to (x, y); it turns first, then drives."""
+    def set_target(self, robot: int, xy: np.ndarray, yaw: float | None = None) -> None:
+        """Send one robot to (x, y), with a final heading ``yaw`` when the profile asks for one; it turns
+        first, then drives."""
+        self.goal_yaw[robot] = np.nan if yaw is None or not self.config.final_heading else yaw
         self.targets[robot] = xy
         self.active[robot] = True
         self.sent[robot] = True
@@ -87,14 +129,26 @@ class WaypointController:
         """Keep one robot at (x, y) (NOOP or a blocked move): it only moves back if pushed away."""
         if not np.array_equal(self.targets[robot], xy):
             self.sent[robot] = False
+        self.goal_yaw[robot] = np.nan
+        if self.mode[robot] != HOLD:
+            self.anchor[robot] = np.nan  # set from the next update's odometry
         self.targets[robot] = xy
         self.active[robot] = True
         self.mode[robot] = HOLD
 
-    def update(self, poses: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, poses: np.ndarray, dt: float, *,
+               odometry: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """One control tick: poses (n, 3) x, y, yaw -> commanded forward speeds v (n,) m/s and yaw rates w (n,)
-        rad/s, within the speed and acceleration limits over ``dt`` seconds (v >= 0: never reverse)."""
+        rad/s, within the speed and acceleration limits over ``dt`` seconds (v >= 0: never reverse).
+
+        A holding robot starts again only when it is pushed: when ``odometry`` (n, 3) (what the wheels
+        measure; default ``poses``) has moved more than ``reengage_distance`` from where it stopped. A
+        drifting localization estimate alone never moves a robot that has stopped, as on a real robot.
+        """
         cfg, lim = self.config, self.limits
+        ref = poses[:, :2] if odometry is None else odometry[:, :2]
+        unset = np.isnan(self.anchor[:, 0])
+        self.anchor[unset] = ref[unset]
         delta = self.targets - poses[:, :2]
         dist = np.hypot(delta[:, 0], delta[:, 1])
         bearing = np.arctan2(delta[:, 1], delta[:, 0])
@@ -102,11 +156,18 @@ class WaypointController:
         along = dist * np.cos(err)
 
         mode = self.mode
+        self.mode_before = mode.copy()
         # Transitions.
-        pushed = (mode == HOLD) & (dist > cfg.reengage_distance) & self.active
+        pushed = (mode == HOLD) & self.active & (np.hypot(*(ref - self.anchor).T) > cfg.reengage_distance)
         mode[pushed] = ROTATE
         close = dist < cfg.position_tolerance
-        mode[(mode != HOLD) & close] = HOLD
+        has_yaw = ~np.isnan(self.goal_yaw)
+        yaw_err = wrap_angle(np.where(has_yaw, self.goal_yaw, poses[:, 2]) - poses[:, 2])
+        mode[(mode != HOLD) & (mode != ALIGN) & close & has_yaw] = ALIGN
+        mode[(mode != HOLD) & (mode != ALIGN) & close] = HOLD
+        mode[(mode == ALIGN) & (np.abs(yaw_err) < cfg.yaw_tolerance)] = HOLD
+        stopped = (mode == HOLD) & (self.mode_before != HOLD)
+        self.anchor[stopped] = ref[stopped]
         aligned = (mode == ROTATE) & (np.abs(err) < cfg.heading_tolerance)
         mode[aligned] = DRIVE
         # Never reverse: a target behind (overshoot) or far off the heading means stop and turn again.
@@ -120,15 +181,22 @@ class WaypointController:
         w_des[rot] = np.sign(err[rot]) * np.minimum(
             lim.max_angular, np.sqrt(2 * lim.max_angular_accel * 0.8 * np.abs(err[rot]))
         )
+        aln = mode == ALIGN
+        w_des[aln] = np.sign(yaw_err[aln]) * np.minimum(
+            lim.max_angular, np.sqrt(2 * lim.max_angular_accel * 0.8 * np.abs(yaw_err[aln]))
+        )
         drv = mode == DRIVE
         v_des[drv] = np.minimum(lim.max_linear, np.sqrt(2 * lim.max_linear_accel * 0.8 * np.maximum(along[drv], 0)))
         w_des[drv] = cfg.drive_heading_gain * err[drv]
+        max_v, max_w = lim.max_linear * self.speed_scale, lim.max_angular * self.speed_scale
+        v_des = np.minimum(v_des, max_v)
+        w_des = np.maximum(np.minimum(w_des, max_w), -max_w)
 
         # Acceleration limits, then the speed limits (v >= 0: never reverse). (minimum/maximum: np.clip is slow.)
         dv, dw = lim.max_linear_accel * dt, lim.max_angular_accel * dt
         v = np.maximum(np.minimum(v_des, self.v + dv), self.v - dv)
         w = np.maximum(np.minimum(w_des, self.w + dw), self.w - dw)
-        w = np.maximum(np.minimum(w, lim.max_angular), -lim.max_angular)
+        w = np.maximum(np.minimum(w, max_w), -max_w)
         # Keep the outer wheel within its top speed: give turning priority, slow the forward speed.
         v_cap = np.maximum(lim.max_linear - np.abs(w) * (lim.wheel_separation / 2), 0.0)
         self.v = np.maximum(np.minimum(v, v_cap), 0.0)
@@ -141,13 +209,13 @@ class WaypointController:
         return (v - w * half) / r, (v + w * half) / r
 
     def arrived(self, poses: np.ndarray, velocities: np.ndarray) -> np.ndarray:
-        """(n,) bool: holding, physically still, and within tolerance of the target.
+        """(n,) bool: holding (the controller judged its goal reached, within ``position_tolerance``, and
+        has not been pushed since) and physically still (``velocities`` (n, 2) from odometry).
 
-        The tolerance is ``position_tolerance`` (plus 5 mm of settling) for a robot that was sent
-        somewhere, and ``reengage_distance`` for one told to hold where it stood.
+        ``poses`` (n, 3) is accepted for symmetry with ``update``; a noisy estimate does not un-arrive a
+        robot, as nav2's stateful goal checker does not.
         """
         cfg = self.config
-        dist = np.hypot(*(self.targets - poses[:, :2]).T)
+        del poses
         still = (np.abs(velocities[:, 0]) < cfg.settle_speed) & (np.abs(velocities[:, 1]) < cfg.settle_turn)
-        tol = np.where(self.sent, cfg.position_tolerance + 0.005, cfg.reengage_distance)
-        return (dist < tol) & (self.mode == HOLD) & still
+        return (self.mode == HOLD) & still

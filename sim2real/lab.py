@@ -190,7 +190,14 @@ class Lab:
             root_body = model.body(f"{n}/base").id
             body_robot[model.body_rootid == root_body] = i
         self.geom_robot = body_robot[model.geom_bodyid]
-        self.geom_is_wall = np.array([model.geom(g).name.startswith("wall_") for g in range(model.ngeom)])
+        self.geom_names = [model.geom(g).name for g in range(model.ngeom)]
+        self.geom_is_wall = np.array([name.startswith("wall_") for name in self.geom_names])
+        # geom id -> robot index for each robot's collision hull (-1 for every other geom)
+        hulls = {model.geom(f"{n}/hull").id: i for i, n in enumerate(self.names)}
+        self.geom_hull_robot = np.array([hulls.get(g, -1) for g in range(model.ngeom)])
+        self._wheel_geoms = np.array([[model.geom(f"{n}/{side}_wheel").id for side in ("left", "right")]
+                                      for n in self.names])
+        self._floor = model.geom("floor").id
         self.hull_radius = float(model.geom(f"{self.names[0]}/hull").size[0])
         self.max_wheel_speed = float(model.actuator(f"{self.names[0]}/left_wheel").ctrlrange[1])
         mujoco.mj_forward(model, self.data)
@@ -262,22 +269,36 @@ class Lab:
         """Advance the physics by ``n`` MuJoCo steps (commands held)."""
         mujoco.mj_step(self.model, self.data, nstep=n)
 
-    def contacts(self) -> list[tuple[str, int, int, np.ndarray]]:
-        """Current robot-robot and robot-wall contacts: (kind, robot a, robot b or -1, position (3,))."""
+    def contacts(self) -> list[tuple[str, int, int, float, np.ndarray, str, str]]:
+        """Current contacts of a robot's hull with another hull or a wall, classified by geom pair:
+        (kind, robot a, robot b or -1, penetration depth m >= 0, position (3,), geom names)."""
         ncon = self.data.ncon
         if ncon == 0:
             return []
         con = self.data.contact
         g1, g2 = con.geom1[:ncon], con.geom2[:ncon]
-        r1, r2 = self.geom_robot[g1], self.geom_robot[g2]
+        h1, h2 = self.geom_hull_robot[g1], self.geom_hull_robot[g2]
         out = []
-        for k in np.flatnonzero((r1 >= 0) | (r2 >= 0)):
-            a, b = int(r1[k]), int(r2[k])
+        for k in np.flatnonzero((h1 >= 0) | (h2 >= 0)):
+            a, b = int(h1[k]), int(h2[k])
+            depth = max(0.0, -float(con.dist[k]))
+            names = (self.geom_names[g1[k]], self.geom_names[g2[k]])
             if a >= 0 and b >= 0 and a != b:
-                out.append(("robot-robot", min(a, b), max(a, b), con.pos[k].copy()))
+                out.append(("robot-robot", min(a, b), max(a, b), depth, con.pos[k].copy(), *names))
             elif self.geom_is_wall[g1[k]] or self.geom_is_wall[g2[k]]:
-                out.append(("robot-wall", max(a, b), -1, con.pos[k].copy()))
+                out.append(("robot-wall", max(a, b), -1, depth, con.pos[k].copy(), *names))
         return out
+
+    def set_floor_friction(self, factors: np.ndarray) -> None:
+        """Scale the sliding friction under each robot's wheels by ``factors`` (n,) (a dusty or waxed floor).
+
+        MuJoCo takes the larger friction of the two geoms in contact, so the floor's own is lowered
+        to the smallest factor and each robot's wheels carry their factor.
+        """
+        base = float(self.model.geom_friction[self._wheel_geoms[0, 0], 0])
+        self.model.geom_friction[self._floor, 0] = base * float(np.min(factors))
+        for i, f in enumerate(factors):
+            self.model.geom_friction[self._wheel_geoms[i], 0] = base * float(f)
 
     def warnings(self) -> dict[str, int]:
         """MuJoCo warnings raised so far (name -> count), empty when healthy."""

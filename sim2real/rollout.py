@@ -1,17 +1,24 @@
-"""Run a grid policy through the physics: the grid env decides, the robots execute and are checked.
+"""Run a grid policy through the physics: the grid decides the plan, the robots execute it and are judged.
 
-At each grid step every agent's policy acts on its own observation, ``gvdn.Switch`` resolves the
-moves, and each robot is sent to its resulting cell (a NOOP, a blocked move or a done agent holds).
-Barrier mode (default) runs the physics until every robot has arrived or ``step_timeout`` passes;
-fixed-period mode starts each grid step on a clock (``step_period``) and reports late robots.
+The policy is played in ``gvdn.Switch`` (the grid is the source of truth, and the game is
+deterministic), which gives every robot's cell sequence. The robots then drive it in the MuJoCo
+lab, each through its own navigator (goal latency, lost goals sent again, a waypoint pause), under
+one of three ways of deciding when a robot may start its next move:
 
-Following: the grid lets an agent enter the cell a lower-index agent leaves in the same step.
-Driving both at once could ram the leader while it still turns in place, so a mover is held until
-every other robot is ``follow_clearance`` away from its target; the report lists these waits.
+- ``barrier``: grid step k starts when every robot has finished step k - 1 and stands still; a
+  robot following another into the cell it leaves waits for the dependency graph's edge.
+- ``period``: time-triggered; each robot starts its move of step k at (k - 1) x ``step_period`` on its
+  own clock (skewed by its start delay), once its earlier moves are done and no other robot is
+  within ``2 r + min_clearance`` of its target (the follow lock). Late moves are reported.
+- ``adg``: the Action Dependency Graph (``sim2real.adg``); no clock: a robot starts a move as soon
+  as every robot that occupies the target cell earlier in the plan has left it, i.e. its shell (as
+  its localization reports it) is clear of the cell by ``min_clearance``.
 
-Crossing order: ``gvdn.analysis.crossing_order`` (first entry into the goal-side room, ties by
-index) of the grid's cell trace and of the physical one, where a robot is in the cell whose
-centre for that robot (calibrated, else nominal) is nearest (``GridLayout.locate``).
+Judged on the true poses (``sim2real.safety``): contact intervals, clearance violations below
+``min_clearance``, a stall when nothing progresses for ``step_timeout`` s (who waits for whom since
+when), moves that end off their grid cell (divergence), late moves (period), the makespan, and
+the crossing order (``gvdn.analysis.crossing_order`` of the grid's trace and the physical one, where
+a robot is in the cell whose centre for that robot is nearest, ``GridLayout.locate``).
 """
 
 from __future__ import annotations
@@ -26,10 +33,16 @@ import numpy as np
 
 from gvdn.analysis import crossing_order
 from gvdn.errors import GvdnError
-from gvdn.switch import ACTION_DELTAS, ACTION_NAMES, AGENT_NAMES, COLS, GOALS, NOOP, ROWS, Switch, is_open
-from sim2real.controller import DriveLimits, WaypointConfig, WaypointController
+from gvdn.switch import ACTION_NAMES, AGENT_NAMES, COLS, GOALS, NOOP, Switch
+from sim2real.adg import DependencyGraph, Move, build_graph
+from sim2real.controller import PROFILES, ControllerProfile, WaypointController
+from sim2real.disturbances import Disturbances, TrialDisturbance
 from sim2real.lab import Lab, LabConfig, start_yaw
 from sim2real.layout import GridLayout
+from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor, square_clearance, wall_rects
+
+EXECUTIONS = ("barrier", "period", "adg")
+DEFAULT_EXECUTION = "adg"
 
 
 class PolicyLike(Protocol):
@@ -50,30 +63,49 @@ class PolicyLike(Protocol):
 class RolloutConfig:
     """Rollout options; times in seconds of simulated time, distances in metres.
 
-    ``step_period``: None for barrier mode, else the fixed period of a grid step.
-    ``control_rate`` (Hz): waypoint controller rate (nav2's default controller rate is 20 Hz).
-    ``record_rate`` (Hz): physics samples written to the recording. ``seed``: jitter of the
-    robots' start poses (``start_jitter`` m, ``yaw_jitter`` rad), as robots are never placed exactly.
-    ``contact_watch``: below this clearance contacts are checked after every physics step.
+    ``execution``: barrier, period or adg (None: period when ``step_period`` is given, else adg).
+    ``step_timeout``: a run in which nothing progresses (no move starts or ends) for this long is
+    stalled. ``min_clearance``: shell-to-shell and shell-to-wall distance below which a run is
+    unsafe, and the margin by which a robot must be clear of a cell before another enters it.
+    ``control_rate`` (Hz): controller rate (nav2's default is 20 Hz). ``record_rate`` (Hz):
+    physics samples written to the recording. ``seed``: start-pose jitter (``start_jitter`` m,
+    ``yaw_jitter`` rad) and the disturbances' draw. ``contact_watch``: below this clearance
+    contacts are checked after every physics step. ``max_time``: None for 30 s per grid step.
     """
 
+    execution: str | None = None
     step_period: float | None = None
-    step_timeout: float = 15.0
+    step_timeout: float = 30.0
+    controller: str = "create3"
+    min_clearance: float = DEFAULT_MIN_CLEARANCE
+    disturbances: Disturbances = field(default_factory=Disturbances)
     control_rate: float = 20.0
     record_rate: float = 30.0
     timestep: float = 0.01
     seed: int = 0
     start_jitter: float = 0.02
     yaw_jitter: float = 0.05
-    follow_clearance: float = 0.5
     contact_watch: float = 0.06
     settle_time: float = 0.2
+    max_time: float | None = None
 
     def __post_init__(self) -> None:
+        if self.execution is None:
+            object.__setattr__(self, "execution", "period" if self.step_period is not None else DEFAULT_EXECUTION)
+        if self.execution not in EXECUTIONS:
+            raise GvdnError(f"--execution must be one of {', '.join(EXECUTIONS)}, got {self.execution!r}")
+        if self.execution == "period" and self.step_period is None:
+            raise GvdnError("--execution period needs --step-period S (the seconds per grid step)")
+        if self.execution != "period" and self.step_period is not None:
+            raise GvdnError(f"--step-period is the period of --execution period, not of {self.execution}")
         if self.step_period is not None and not (math.isfinite(self.step_period) and self.step_period > 0):
             raise GvdnError(f"--step-period must be a positive number of seconds, got {self.step_period}")
         if not (math.isfinite(self.step_timeout) and self.step_timeout > 0):
             raise GvdnError(f"--step-timeout must be a positive number of seconds, got {self.step_timeout}")
+        if self.controller not in PROFILES:
+            raise GvdnError(f"--controller must be one of {', '.join(PROFILES)}, got {self.controller!r}")
+        if not (math.isfinite(self.min_clearance) and 0 <= self.min_clearance < 0.5):
+            raise GvdnError(f"--min-clearance must be in [0, 0.5) m, got {self.min_clearance}")
         if not 1 <= self.control_rate <= 1 / self.timestep:
             raise GvdnError(f"control rate must be 1-{1 / self.timestep:g} Hz, got {self.control_rate}")
         if not 0 < self.record_rate <= 1 / self.timestep:  # also refuses nan
@@ -92,91 +124,253 @@ class RolloutConfig:
         """Seconds of simulated time per control tick (``substeps * timestep``)."""
         return self.substeps * self.timestep
 
+    @property
+    def profile(self) -> ControllerProfile:
+        """The controller profile (``sim2real.controller.PROFILES``)."""
+        return PROFILES[self.controller]
+
+    @property
+    def label(self) -> str:
+        """``adg``, ``barrier`` or ``period:4``."""
+        return f"period:{self.step_period:g}" if self.execution == "period" else str(self.execution)
+
+
+def check_passable(layout: GridLayout, *, radius: float, min_clearance: float) -> None:
+    """Refuse cells in which a robot centred in the corridor is closer than ``min_clearance`` to its walls."""
+    need = 2 * (radius + min_clearance)
+    if layout.cell_size < need - 1e-9:
+        raise GvdnError(f"cell size {layout.cell_size:g} m is too small: a {2 * radius:.3f} m robot needs "
+                        f"{need:.3f} m cells to pass the corridor with {min_clearance:g} m clearance")
+
+
+@dataclass(frozen=True)
+class GridPlan:
+    """The grid's episode: cells after each step (T + 1, n, 2), actions (T, n), blocked agents per step
+    and each agent's arrival step, as ``Switch`` played it."""
+
+    trace: np.ndarray
+    actions: np.ndarray
+    blocked: list[list[int]]
+    arrival_step: dict[str, int | None]
+
+    @property
+    def n_steps(self) -> int:
+        """Grid steps until every agent was done."""
+        return len(self.actions)
+
+
+def play_grid(policy: PolicyLike, *, seed: int = 0) -> GridPlan:
+    """Play ``policy`` in the ``Switch`` it was trained in until every agent is done."""
+    n = int(policy.n_agents)
+    env = Switch(n_agents=n, **policy.env_kwargs)
+    obs, info = env.reset(seed=seed)
+    trace, actions, blocked = [list(info["positions"])], [], []
+    arrival: dict[str, int | None] = dict.fromkeys(AGENT_NAMES[:n])
+    while not env.agent_done.all():
+        a = _check_actions(policy.act(obs), n)
+        before, was_done = list(env.positions), env.agent_done.copy()
+        obs, _, terminated, _, info = env.step(a)
+        after = list(info["positions"])
+        trace.append(after)
+        actions.append(a)
+        blocked.append([i for i in range(n) if not was_done[i] and a[i] != NOOP and after[i] == before[i]])
+        for i in np.flatnonzero(terminated):
+            if arrival[AGENT_NAMES[i]] is None:
+                arrival[AGENT_NAMES[i]] = env.step_count
+    return GridPlan(trace=np.array(trace, dtype=np.int64).reshape(len(trace), n, 2),
+                    actions=np.array(actions, dtype=np.int64).reshape(-1, n), blocked=blocked, arrival_step=arrival)
+
+
+@dataclass
+class MoveRecord:
+    """One robot's move from ``src`` to ``dst`` (grid step ``step``); times in s of simulated time.
+
+    ``ready``: it could have started (its earlier moves done); ``released``: the executor sent the
+    goal; ``started``: the robot acted on it (after latency and lost goals); ``reached``: the
+    navigator reported success; ``done``: after the waypoint pause. ``waited_for``: what held it
+    between ready and released. ``in_cell``: the true pose was in ``dst`` when it was reached.
+    """
+
+    robot: str
+    index: int
+    step: int
+    src: list[int]
+    dst: list[int]
+    ready: float | None = None
+    released: float | None = None
+    started: float | None = None
+    reached: float | None = None
+    done: float | None = None
+    retries: int = 0
+    waited_for: list[str] = field(default_factory=list)
+    in_cell: bool | None = None
+    late_by: float | None = None
+    """Period: seconds after the end of its grid step's slot that the move was done (None: on time)."""
+
+    @property
+    def wait(self) -> float:
+        """Seconds between ready and released."""
+        return (self.released - self.ready) if self.released is not None and self.ready is not None else 0.0
+
 
 @dataclass
 class StepRecord:
-    """What happened in one grid step (times relative to the step's start unless noted)."""
+    """One grid step: its moves and what happened to them (times absolute, s).
+
+    ``start``: barrier: when the step began; period: its slot (k - 1) x period; adg: the first
+    release of its moves (steps have no common start there). ``end``: the last of its moves done.
+    """
 
     step: int
-    start_time: float
+    start: float
+    end: float
     actions: dict[str, str]
     cells: dict[str, list[int]]
     moved: list[str]
     blocked: list[str]
     followers: list[list[str]]
+    """[follower, leader]: the follower enters the cell the leader leaves in this step."""
     arrival: dict[str, float | None]
-    duration: float = 0.0
-    slack: float | None = None
-    late: list[str] = field(default_factory=list)
-    contacts: list[dict[str, Any]] = field(default_factory=list)
-    min_distance: float = math.inf
-    min_clearance: float = math.inf
-    min_wall_clearance: float = math.inf
-    divergence: list[dict[str, Any]] = field(default_factory=list)
+    """Each mover's seconds from its release to done (None: never done)."""
     waits: dict[str, float] = field(default_factory=dict)
-    """Movers held back because another robot was still near their target: seconds waited."""
-    positions: dict[str, list[float]] = field(default_factory=dict)
-    """Each robot's world x, y (m) at the end of the step, where divergence is judged."""
+    late: list[str] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        """end - start."""
+        return self.end - self.start
+
+
+@dataclass
+class Stall:
+    """Nothing progressed for ``step_timeout``: each unfinished robot, what it waits for, since when."""
+
+    time: float
+    since: float
+    robots: list[dict[str, Any]]
+
+    def describe(self) -> str:
+        """One line per robot: ``green waits until blue has left (1, 3) since 41.20 s``."""
+        return "; ".join(f"{r['robot']} {r['state']} since {r['since']:.2f} s" for r in self.robots)
 
 
 @dataclass
 class RolloutReport:
-    """The whole run: per-step records, and the executed order/arrivals against the grid's."""
+    """The whole run: the plan, each move and grid step, and the verdict's evidence."""
 
     graph: str
     policy: str
     n_agents: int
     mode: str
+    controller: str
     cell_size: float
     step_period: float | None
     seed: int
     steps: list[StepRecord]
+    moves: list[MoveRecord]
+    contacts: list[Interval]
+    violations: list[Interval]
+    stall: Stall | None
     grid_arrival_step: dict[str, int | None]
     physics_arrival_step: dict[str, int | None]
+    arrival_time: dict[str, float | None]
     grid_crossing_order: list[str]
     physics_crossing_order: list[str]
+    divergence: list[dict[str, Any]]
+    min_pair_clearance: dict[str, float]
+    min_wall_clearance: dict[str, float]
+    makespan: float | None
     sim_time: float
     wall_time: float
     warnings: dict[str, int]
+    min_clearance: float = DEFAULT_MIN_CLEARANCE
+    disturbance: dict[str, Any] = field(default_factory=dict)
+    dependencies: list[dict[str, Any]] = field(default_factory=list)
     config: dict[str, Any] = field(default_factory=dict)
     """The rollout options, the layout (with calibration tables) and the grid env's options."""
     recording: str | None = None
 
     @property
     def collisions(self) -> int:
-        """Contacts of all kinds (robot-robot and robot-wall), each counted once per grid step."""
-        return sum(len(s.contacts) for s in self.steps)
+        """Contact intervals of all kinds (robot-robot and robot-wall), each once however long."""
+        return len(self.contacts)
 
     @property
     def robot_collisions(self) -> int:
-        """Robot-robot contacts, each counted once per grid step."""
-        return sum(c["kind"] == "robot-robot" for s in self.steps for c in s.contacts)
+        """Robot-robot contact intervals."""
+        return sum(c.kind == "robot-robot" for c in self.contacts)
 
     @property
     def divergences(self) -> int:
-        """Robot-steps that ended off their grid cell or not settled on their target."""
-        return sum(len(s.divergence) for s in self.steps)
+        """Moves that ended off their grid cell, and robots not settled in their final cell at the end."""
+        return len(self.divergence)
+
+    @property
+    def late_moves(self) -> int:
+        """Period mode: moves done after the end of their grid step's slot."""
+        return sum(m.late_by is not None for m in self.moves)
 
     @property
     def late_robots(self) -> int:
-        """Fixed-period mode: robot-steps that had not arrived when the next step began."""
-        return sum(len(s.late) for s in self.steps)
+        """Alias of ``late_moves`` (robot-steps that were late)."""
+        return self.late_moves
+
+    @property
+    def min_robot_clearance(self) -> float:
+        """The smallest shell-to-shell clearance (m)."""
+        return min(self.min_pair_clearance.values(), default=math.inf)
+
+    @property
+    def min_wall(self) -> float:
+        """The smallest shell-to-wall clearance (m)."""
+        return min(self.min_wall_clearance.values(), default=math.inf)
+
+    @property
+    def unsafe(self) -> bool:
+        """A contact, or a clearance below ``min_clearance``."""
+        return bool(self.contacts or self.violations)
+
+    @property
+    def completed(self) -> bool:
+        """Every move done, no stall."""
+        return self.stall is None and all(m.done is not None for m in self.moves)
 
     @property
     def agrees(self) -> bool:
-        """Same crossing order and the same goal-arrival step for every robot."""
-        return (
-            self.grid_crossing_order == self.physics_crossing_order
-            and self.grid_arrival_step == self.physics_arrival_step
-        )
+        """Safe, complete, no divergence, the same crossing order and the same goal-arrival steps."""
+        return (not self.unsafe and self.completed and not self.divergence
+                and self.grid_crossing_order == self.physics_crossing_order
+                and self.grid_arrival_step == self.physics_arrival_step)
 
     @property
     def real_time_factor(self) -> float:
         """Simulated seconds per wall-clock second of the rollout."""
         return self.sim_time / self.wall_time if self.wall_time > 0 else math.inf
 
+    def summary(self) -> dict[str, Any]:
+        """The figures a sweep tabulates and ``--strict`` judges."""
+        return {
+            "grid_steps": len(self.steps),
+            "makespan": self.makespan,
+            "completed": self.completed,
+            "stalled": self.stall is not None,
+            "unsafe": self.unsafe,
+            "collisions": self.collisions,
+            "robot_robot_collisions": self.robot_collisions,
+            "clearance_violations": len(self.violations),
+            "near_miss": self.min_robot_clearance < DEFAULT_MIN_CLEARANCE or self.min_wall < DEFAULT_MIN_CLEARANCE,
+            "divergences": self.divergences,
+            "late_moves": self.late_moves,
+            "retries": sum(m.retries for m in self.moves),
+            "order_agrees": self.grid_crossing_order == self.physics_crossing_order,
+            "agrees_with_grid": self.agrees,
+            "real_time_factor": self.real_time_factor,
+            "min_clearance": self.min_robot_clearance,
+            "min_wall_clearance": self.min_wall,
+        }
+
     def to_dict(self) -> dict[str, Any]:
-        """The report as JSON-ready data: every field, the steps, and a ``summary``; floats rounded, inf -> None."""
+        """The report as JSON-ready data: every field and a ``summary``; floats rounded, inf -> None."""
 
         def clean(x: Any) -> Any:
             if isinstance(x, float):
@@ -185,48 +379,21 @@ class RolloutReport:
                 return {k: clean(v) for k, v in x.items()}
             if isinstance(x, list | tuple):
                 return [clean(v) for v in x]
+            if hasattr(x, "__dataclass_fields__"):
+                return clean(asdict(x))
             return x
 
-        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "steps"}
-        out["steps"] = [s.__dict__ for s in self.steps]
-        out["summary"] = {
-            "grid_steps": len(self.steps),
-            "collisions": self.collisions,
-            "robot_robot_collisions": self.robot_collisions,
-            "divergences": self.divergences,
-            "late_robots": self.late_robots,
-            "agrees_with_grid": self.agrees,
-            "real_time_factor": self.real_time_factor,
-            "min_clearance": min((s.min_clearance for s in self.steps), default=math.inf),
-            "min_wall_clearance": min((s.min_wall_clearance for s in self.steps), default=math.inf),
-        }
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out["summary"] = self.summary()
         return clean(out)
 
 
 def _config_dict(config: RolloutConfig, layout: GridLayout, policy: PolicyLike) -> dict[str, Any]:
     calibration = {robot: {f"{r},{c}": list(xy) for (r, c), xy in table.items()}
                    for robot, table in layout.calibration.items()}
-    return {**asdict(config), "layout": {"cell_size": layout.cell_size, "origin": list(layout.origin),
-                                         "calibration": calibration},
+    return {**asdict(config), "execution": config.execution,
+            "layout": {"cell_size": layout.cell_size, "origin": list(layout.origin), "calibration": calibration},
             "env": dict(policy.env_kwargs)}
-
-
-def _wall_rects(layout: GridLayout) -> np.ndarray:
-    """(W, 4) wall rectangles cx, cy, half x, half y: wall cells, and the fence round the grid."""
-    half = layout.cell_size / 2
-    rects = [[*layout.nominal(r, c), half, half] for r in range(ROWS) for c in range(COLS) if not is_open(r, c)]
-    lo, hi = layout.extent()
-    mid = (lo + hi) / 2
-    big = 10.0
-    rects += [[mid[0], hi[1] + big, big, big], [mid[0], lo[1] - big, big, big]]
-    rects += [[hi[0] + big, mid[1], big, big], [lo[0] - big, mid[1], big, big]]
-    return np.array(rects)
-
-
-def _wall_clearance(xy: np.ndarray, rects: np.ndarray, radius: float) -> np.ndarray:
-    """(n,) distance from each robot's hull (circle at xy (n, 2)) to the nearest wall."""
-    d = np.abs(xy[:, None, :] - rects[None, :, :2]) - rects[None, :, 2:]
-    return np.hypot(*np.maximum(d, 0.0).transpose(2, 0, 1)).min(axis=1) - radius
 
 
 def _check_actions(actions: Any, n: int) -> np.ndarray:
@@ -247,16 +414,22 @@ class Hooks(Protocol):
 
     def grid_step(self, *, t: float, step: int, before: list, after: list, actions: np.ndarray,
                   blocked: list[int], targets: np.ndarray) -> None:
-        """A grid step begins: the agents' cells before and after, actions, blocked agents, targets (n, 2)."""
+        """A grid step: the agents' cells before and after, actions, blocked agents, targets (n, 2)."""
 
     def step_done(self, *, t: float, record: StepRecord) -> None:
-        """A grid step has ended, with its checked record."""
+        """A grid step has ended, with its record."""
 
     def event(self, *, t: float, step: int, text: str, level: str) -> None:
-        """A line for the event log (arrived, blocked, collision, divergence, ...)."""
+        """A line for the event log (released, waits, arrived, contact, stall, ...)."""
 
     def contact(self, *, t: float, step: int, position: np.ndarray) -> None:
         """A new contact at ``position`` (3,)."""
+
+    def interval(self, *, what: str, interval: Interval) -> None:
+        """A finished contact or clearance-violation interval (``what``: contact or clearance)."""
+
+    def wait(self, *, robot: str, start: float, end: float, step: int, reason: str) -> None:
+        """A robot held from ``start`` to ``end`` (s) before its move of grid step ``step``."""
 
 
 def run_rollout(
@@ -268,199 +441,351 @@ def run_rollout(
     graph: str = "",
     policy_label: str = "",
     progress: Callable[[int, StepRecord], None] | None = None,
+    lab: Lab | None = None,
 ) -> RolloutReport:
-    """Play one episode of ``policy`` on the grid and in the physics; returns the checked report."""
+    """Play ``policy`` on the grid, execute its plan in the physics, and judge it.
+
+    ``lab``: a compiled ``Lab`` to reuse (sweeps); it is reset, and must have this layout's size.
+    """
     config = config or RolloutConfig()
     layout = layout or GridLayout()
-    n = int(policy.n_agents)
-    env = Switch(n_agents=n, **policy.env_kwargs)
-    obs, info = env.reset(seed=config.seed)
-    episode = _Episode(n=n, config=config, layout=layout, hooks=hooks, starts=list(info["positions"]))
     wall_start = time.perf_counter()
-    steps: list[StepRecord] = []
-    while not env.agent_done.all():
-        actions = _check_actions(policy.act(obs), n)
-        before, was_done = list(env.positions), env.agent_done
-        obs, _, terminated, _, info = env.step(actions)
-        record = episode.play_step(step=env.step_count, actions=actions, before=before, after=list(info["positions"]),
-                                   was_done=was_done, terminated=terminated)
-        steps.append(record)
-        if progress is not None:
-            progress(record.step, record)
-    wall_time = time.perf_counter() - wall_start
-    return RolloutReport(
-        graph=graph,
-        policy=policy_label,
-        n_agents=n,
-        mode="barrier" if config.step_period is None else "fixed-period",
-        cell_size=layout.cell_size,
-        step_period=config.step_period,
-        seed=config.seed,
-        steps=steps,
-        grid_arrival_step=episode.grid_arrival,
-        physics_arrival_step=episode.physics_arrival,
-        grid_crossing_order=list(crossing_order(np.array(episode.grid_trace), n)),
-        physics_crossing_order=list(crossing_order(np.array(episode.physics_trace), n)),
-        sim_time=episode.t,
-        wall_time=wall_time,
-        warnings=episode.lab.warnings(),
-        config=_config_dict(config, layout, policy),
-    )
+    plan = play_grid(policy, seed=config.seed)
+    dag = build_graph(plan.trace)
+    n = plan.trace.shape[1]
+    run = _Execution(plan=plan, graph=dag, config=config, layout=layout, hooks=hooks, lab=lab)
+    run.run()
+    report = run.report(graph=graph, policy_label=policy_label, wall_start=wall_start)
+    report.config = _config_dict(config, layout, policy)
+    assert report.n_agents == n
+    if progress is not None:
+        for s in report.steps:
+            progress(s.step, s)
+    return report
 
 
-class _Episode:
-    """The physics side of one rollout: the lab, the controller, the robots' waypoint queues and the
-    running checks. ``play_step`` executes one grid step that the env has already resolved.
-    """
+IDLE, SENT, DRIVING, PAUSED = range(4)
 
-    def __init__(self, *, n: int, config: RolloutConfig, layout: GridLayout, hooks: Hooks | None,
-                 starts: list[tuple[int, int]]) -> None:
-        self.n, self.config, self.layout, self.hooks = n, config, layout, hooks
+
+class _Execution:
+    """The physics side of one rollout: the lab, the controller, each robot's navigator and
+    the release rule of the execution mode, ticking at the control rate until every move is done,
+    nothing progresses for ``step_timeout`` (a stall) or ``max_time`` passes."""
+
+    def __init__(self, *, plan: GridPlan, graph: DependencyGraph, config: RolloutConfig, layout: GridLayout,
+                 hooks: Hooks | None, lab: Lab | None) -> None:
+        n = plan.trace.shape[1]
+        self.plan, self.graph, self.config, self.layout, self.hooks, self.n = plan, graph, config, layout, hooks, n
         self.names = AGENT_NAMES[:n]
-        self.lab = Lab(LabConfig(n_robots=n, cell_size=layout.cell_size, origin=layout.origin,
-                                 timestep=config.timestep))
-        self.ctrl = WaypointController(n_robots=n, limits=DriveLimits(), config=WaypointConfig())
-        self.rects = _wall_rects(layout)
-        self.radius = self.lab.hull_radius
-        self.pi, self.pj = np.triu_indices(n, 1)
-        self.goal_xy = np.array([self.world(i, GOALS[i]) for i in range(n)])
-        # Each robot's cell centres (its calibration, else nominal): the cell it is in is the nearest one.
-        cells = [layout.cell_centres(name) for name in self.names]
-        self.cell_ids = np.array([r * COLS + c for r, c in cells[0][0]])
-        self.centres = np.stack([xy for _, xy in cells])  # (n, C, 2)
-        self.queue: list[list[np.ndarray]] = [[] for _ in range(n)]  # waypoints each robot has still to take
-        self.reached_goal = np.zeros(n, dtype=bool)
-        self.grid_arrival: dict[str, int | None] = dict.fromkeys(self.names)
-        self.physics_arrival: dict[str, int | None] = dict.fromkeys(self.names)
-        # Cell traces for gvdn.analysis.crossing_order: the grid's after every step (T + 1, n, 2), and the
-        # physical one (cell indices, one row per change of any robot's cell, so ties stay ties).
-        self.grid_trace: list[list[tuple[int, int]]] = [list(starts)]
-        self.physics_trace: list[np.ndarray] = []
+        self.profile = config.profile
+        if lab is None:
+            lab = Lab(LabConfig(n_robots=n, cell_size=layout.cell_size, origin=layout.origin,
+                                timestep=config.timestep))
+        elif lab.config.n_robots != n or lab.config.cell_size != layout.cell_size:
+            raise GvdnError("the lab to reuse was built for another team or cell size")
+        self.lab = lab
+        self.radius = lab.hull_radius
+        check_passable(layout, radius=self.radius, min_clearance=config.min_clearance)
+        self.ctrl = WaypointController(n_robots=n, limits=self.profile.limits, config=self.profile.waypoint)
+        self.safety = SafetyMonitor(n=n, radius=self.radius, rects=wall_rects(layout),
+                                    min_clearance=config.min_clearance)
+        cells, _ = layout.cell_centres()
+        self.cell_index = {cell: k for k, cell in enumerate(cells)}
+        self.cell_ids = np.array([r * COLS + c for r, c in cells])
+        self.centres = np.stack([layout.cell_centres(name)[1] for name in self.names])  # (n, C, 2) true cells
+        d = config.disturbances
+        self.dist: TrialDisturbance | None = None if d.is_zero else d.draw(
+            n_robots=n, n_cells=len(cells), seed=[config.seed, 7919])
+        # Where each robot believes each cell is: its calibrated centre plus the calibration error.
+        self.believed = self.centres + (self.dist.calibration_offset if self.dist is not None else 0.0)
+        self.moves = [list(ms) for ms in graph.moves]
+        self.records = {(m.robot, m.index): MoveRecord(robot=self.names[m.robot], index=m.index, step=m.step,
+                                                        src=list(m.src), dst=list(m.dst))
+                        for ms in graph.moves for m in ms}
+        self.next_move = [0] * n  # index of each robot's next move to release
+        self.nav = [IDLE] * n
+        self.nav_until = [0.0] * n  # SENT: when the goal takes effect (or is re-sent); PAUSED: end of the pause
+        self.nav_lost = [False] * n
+        self.satisfied: set[tuple[int, int]] = set()  # (robot, move index) of departures that have happened
+        self.step_of = [0] * n  # each robot's grid step: that of its latest released move
         self.t = 0.0
         self.next_sample = 0.0
-
+        self.last_progress = 0.0
+        self.stall: Stall | None = None
+        self.divergence: list[dict[str, Any]] = []
+        self.physics_trace: list[np.ndarray] = []
+        self.arrival_time: dict[str, float | None] = dict.fromkeys(self.names)
+        self.physics_arrival: dict[str, int | None] = dict.fromkeys(self.names)
+        self.blocking: list[tuple[float, list[str]]] = [(0.0, [])] * n  # since when and for what each robot waits
+        # barrier mode: the grid step in progress and when each began
+        self.barrier_step = 1
+        self.step_start: dict[int, float] = {1: 0.0}
+        self.start_delay = self.dist.start_delay if self.dist is not None else np.zeros(n)
+        if self.dist is not None:
+            self.ctrl.speed_scale = self.dist.speed_factor.copy()
+            if d.friction_loss:
+                lab.set_floor_friction(self.dist.friction_factor)
         rng = np.random.default_rng(config.seed)
-        poses = np.array([[*self.world(i, starts[i]), start_yaw(i)] for i in range(n)])
+        starts = [tuple(map(int, c)) for c in plan.trace[0]]
+        poses = np.array([[*self.believed_xy(i, starts[i]), start_yaw(i)] for i in range(n)])
         poses[:, :2] += rng.uniform(-config.start_jitter, config.start_jitter, (n, 2))
         poses[:, 2] += rng.uniform(-config.yaw_jitter, config.yaw_jitter, n)
-        self.lab.reset(poses)
+        lab.reset(poses)
         for i in range(n):
-            self.ctrl.hold(i, self.world(i, starts[i]))
-        self.lab.set_wheel_speeds(np.zeros(n), np.zeros(n))
-        self.lab.step(max(1, round(config.settle_time / config.timestep)))
-        self.floor_contacts = self.lab.data.ncon  # wheels and casters at rest; more means something else touches
-        self.physics_trace.append(self.cells_of(self.lab.poses()[:, :2]))
+            self.ctrl.hold(i, self.believed_xy(i, starts[i]))
+        lab.set_wheel_speeds(np.zeros(n), np.zeros(n))
+        lab.step(max(1, round(config.settle_time / config.timestep)))
+        self.physics_trace.append(self.cells_of(lab.poses()[:, :2]))
+        steps = max(plan.n_steps, 1)
+        self.max_time = config.max_time if config.max_time is not None else 30.0 * steps + 60.0
+        self.follow_lock = 2 * self.radius + config.min_clearance
 
-    def world(self, i: int, cell: tuple[int, int]) -> np.ndarray:
-        """(2,) where robot ``i`` stands in ``cell``: its calibrated target, else the nominal centre."""
-        return self.layout.cell_to_world(*cell, robot=self.names[i])
+    # --- geometry -----------------------------------------------------------------------------------
+    def believed_xy(self, i: int, cell: tuple[int, int]) -> np.ndarray:
+        """(2,) where robot ``i`` is sent to stand in ``cell``: its measured centre (with calibration error)."""
+        return self.believed[i, self.cell_index[cell]]
+
+    def true_xy(self, i: int, cell: tuple[int, int]) -> np.ndarray:
+        """(2,) the cell's centre for robot ``i`` as the layout declares it (where divergence is judged)."""
+        return self.centres[i, self.cell_index[cell]]
 
     def cells_of(self, xy: np.ndarray) -> np.ndarray:
         """(n,) cell index (row * 7 + col) each robot is in (``GridLayout.locate``, vectorised); xy (n, 2)."""
         d = ((self.centres - xy[:, None, :]) ** 2).sum(axis=-1)  # (n, C)
         return self.cell_ids[d.argmin(axis=1)]
 
-    def _event(self, k: int, level: str, text: str) -> None:
+    def _event(self, level: str, text: str, step: int | None = None) -> None:
         if self.hooks is not None:
-            self.hooks.event(t=self.t, step=k, level=level, text=f"step {k}: {text}")
+            k = max(self.step_of) if step is None else step
+            self.hooks.event(t=self.t, step=k, level=level, text=f"{self.t:7.2f} s: {text}")
 
-    def play_step(self, *, step: int, actions: np.ndarray, before: list, after: list, was_done: np.ndarray,
-                  terminated: np.ndarray) -> StepRecord:
-        """Send the robots to the grid's new cells, run the physics for the step, check the outcome."""
-        n, names, k = self.n, self.names, step
-        moved = [i for i in range(n) if after[i] != before[i]]
-        blocked = [i for i in range(n) if not was_done[i] and actions[i] != NOOP and i not in moved]
-        for i in np.flatnonzero(terminated):
-            if self.grid_arrival[names[i]] is None:
-                self.grid_arrival[names[i]] = k
-        self.grid_trace.append(list(after))
-        leader = {i: j for i in moved for j in moved if j != i and after[i] == before[j]}
-        targets = np.array([self.world(i, after[i]) for i in range(n)])
-        # Each robot drives cell by cell through its queue of waypoints (a late robot first finishes
-        # its previous moves instead of cutting a corner), and takes the next waypoint only once no
-        # other robot is within follow_clearance of it: the leader it follows, or a late robot.
-        for i in moved:
-            self.queue[i].append(targets[i])
-        for i in range(n):
-            if i not in moved and not self.queue[i] and not np.array_equal(self.ctrl.targets[i], targets[i]):
-                self.ctrl.hold(i, targets[i])
-        record = StepRecord(
-            step=k,
-            start_time=self.t,
-            actions={names[i]: ACTION_NAMES[actions[i]] for i in range(n)},
-            cells={names[i]: list(after[i]) for i in range(n)},
-            moved=[names[i] for i in moved],
-            blocked=[names[i] for i in blocked],
-            followers=[[names[i], names[j]] for i, j in leader.items()],
-            arrival={names[i]: None for i in moved},
-        )
-        if self.hooks is not None:
-            self.hooks.grid_step(t=self.t, step=k, before=before, after=after, actions=actions, blocked=blocked,
-                                 targets=targets)
-        for i in blocked:
-            dr, dc = ACTION_DELTAS[actions[i]]
-            self._event(k, "WARN", f"{names[i]} blocked moving {ACTION_NAMES[actions[i]]} from {before[i]} "
-                                   f"towards {(before[i][0] + dr, before[i][1] + dc)}")
-        for i, j in leader.items():
-            self._event(k, "INFO", f"{names[i]} follows {names[j]} into {before[j]}")
-        self._run_physics(record, moved=moved, after=after)
-        self._finish(record, targets=targets, after=after)
-        if self.hooks is not None:
-            self.hooks.step_done(t=self.t, record=record)
-        return record
-
-    def _run_physics(self, record: StepRecord, *, moved: list[int], after: list) -> None:
-        """Control ticks until the barrier (all arrived), the timeout, or the end of the period."""
-        cfg, ctrl, lab, names, k = self.config, self.ctrl, self.lab, self.names, record.step
-        touching: set[tuple[str, int, int]] = set()
-        step_start = self.t
+    # --- the loop -----------------------------------------------------------------------------------
+    def run(self) -> None:
+        cfg, ctrl, lab = self.config, self.ctrl, self.lab
+        dt = cfg.control_dt
         while True:
-            poses = lab.poses()
-            xy = poses[:, :2]
-            arrived = ctrl.arrived(poses, lab.velocities(poses[:, 2]))
-            for i in range(self.n):  # the head of a queue is taken once the robot stands still and it is clear
-                if self.queue[i] and arrived[i] and not _crowded(i, xy, self.queue[i][0], cfg.follow_clearance):
-                    ctrl.set_target(i, self.queue[i].pop(0))
-                    arrived[i] = False
-                    if i in moved and not self.queue[i] and self.t > step_start:
-                        record.waits[names[i]] = self.t - step_start
-                        self._event(k, "INFO", f"{names[i]} starts after waiting {self.t - step_start:.2f} s "
-                                               f"for {after[i]} to clear")
-            for i in moved:
-                if not self.queue[i] and arrived[i] and record.arrival[names[i]] is None:
-                    record.arrival[names[i]] = self.t - step_start
-                    self._event(k, "INFO", f"{names[i]} arrived at {after[i]} after {self.t - step_start:.2f} s")
-            self._track(k, xy, arrived)
-            dist = np.hypot(*(xy[self.pi] - xy[self.pj]).T) if self.n > 1 else np.array([math.inf])
-            wall = _wall_clearance(xy, self.rects, self.radius)
-            record.min_distance = min(record.min_distance, float(dist.min()))
-            record.min_clearance = min(record.min_clearance, float(dist.min()) - 2 * self.radius)
-            record.min_wall_clearance = min(record.min_wall_clearance, float(wall.min()))
-            elapsed = self.t - step_start
-            if cfg.step_period is None:
-                if (elapsed > 0 and arrived.all() and not any(self.queue)) or elapsed >= cfg.step_timeout - 1e-9:
-                    break
-            elif elapsed >= cfg.step_period - 1e-9:
+            true = lab.poses()
+            seen = self.dist.observe(true, dt) if self.dist is not None else true
+            vel = lab.velocities(true[:, 2])
+            arrived = ctrl.arrived(seen, vel)
+            progressed = self._navigate(seen, true, arrived)
+            progressed |= self._release(seen, arrived)
+            if progressed:
+                self.last_progress = self.t
+            self._track(true[:, :2])
+            closest, new = self.safety.check(t=self.t, xy=true[:, :2], steps=self.step_of)
+            for iv in new:
+                self._event("ERROR", f"clearance {iv.kind} below {cfg.min_clearance:g} m: {' & '.join(iv.who)} "
+                                     f"({iv.value:.3f} m)")
+            if self._finished(arrived):
                 break
-            v, w = ctrl.update(poses, cfg.control_dt)
+            if self.t - self.last_progress >= cfg.step_timeout - 1e-9:
+                self._stalled()
+                break
+            if self.t >= self.max_time:
+                self._stalled()
+                break
+            v, w = ctrl.update(seen, dt, odometry=true)
             lab.set_wheel_speeds(*ctrl.wheel_speeds(v, w))
-            near = min(float(dist.min()) - 2 * self.radius, float(wall.min())) < cfg.contact_watch
-            self._advance(record, touching, near=near)
-        record.duration = self.t - step_start
+            self._advance(near=closest < cfg.contact_watch)
+        self._final_checks()
 
-    def _track(self, k: int, xy: np.ndarray, arrived: np.ndarray) -> None:
-        """Goal arrivals (grid step of the physical arrival), and the robots' cells for the crossing order."""
-        at_goal = arrived & (np.hypot(*(xy - self.goal_xy).T) < 0.05)
-        for i in np.flatnonzero(at_goal & ~self.reached_goal):
-            self.physics_arrival[self.names[i]] = k
-            self.reached_goal[i] = True
+    def _finished(self, arrived: np.ndarray) -> bool:
+        """Every move done (each was reached and settled), and every robot still."""
+        all_done = all(self.next_move[i] == len(self.moves[i]) and self.nav[i] == IDLE for i in range(self.n))
+        return all_done and bool(arrived.all()) and self.t > 0
+
+    def _navigate(self, seen: np.ndarray, true: np.ndarray, arrived: np.ndarray) -> bool:
+        """Each robot's navigator: goals take effect after their latency, lost ones are sent again,
+        a reached goal is followed by the waypoint pause, then the move is done."""
+        progressed = False
+        for i in range(self.n):
+            state = self.nav[i]
+            if state == IDLE:
+                continue
+            move = self.moves[i][self.next_move[i] - 1]
+            rec = self.records[(i, move.index)]
+            if state == SENT and self.t >= self.nav_until[i] - 1e-9:
+                if self.nav_lost[i]:
+                    rec.retries += 1
+                    self._event("WARN", f"{self.names[i]}'s goal {move.dst} was lost; sent again", move.step)
+                    self._send(i, rec)
+                else:
+                    yaw = math.atan2(-(move.dst[0] - move.src[0]), move.dst[1] - move.src[1])
+                    self.ctrl.set_target(i, self.believed_xy(i, move.dst), yaw=yaw)
+                    self.nav[i] = DRIVING
+                    rec.started = self.t
+                    arrived[i] = False
+            elif state == DRIVING and arrived[i]:
+                rec.reached = self.t
+                self.nav[i] = PAUSED
+                self.nav_until[i] = self.t + self.profile.waypoint_pause
+            if self.nav[i] == PAUSED and self.t >= self.nav_until[i] - 1e-9:
+                self._complete(i, move, rec, true)
+                progressed = True
+        return progressed
+
+    def _send(self, i: int, rec: MoveRecord) -> None:
+        latency, lost = self.dist.command() if self.dist is not None else (0.0, False)
+        self.nav[i] = SENT
+        self.nav_lost[i] = lost
+        wait = self.dist.ranges.retry_timeout if lost else latency + self.profile.goal_latency
+        self.nav_until[i] = self.t + wait
+
+    def _complete(self, i: int, move: Move, rec: MoveRecord, true: np.ndarray) -> None:
+        name = self.names[i]
+        self.nav[i] = IDLE
+        rec.done = self.t
+        cell = int(self.cells_of(true[:, :2])[i])
+        rec.in_cell = cell == move.dst[0] * COLS + move.dst[1]
+        if not rec.in_cell:
+            off = float(np.hypot(*(true[i, :2] - self.true_xy(i, move.dst))))
+            self.divergence.append({"robot": name, "step": move.step, "reason": f"ended its move off {move.dst}",
+                                    "distance": off, "time": self.t})
+            self._event("ERROR", f"divergence: {name} ended its move {off:.3f} m from {move.dst}, "
+                                 f"in cell {divmod(cell, COLS)}", move.step)
+        if self.config.execution == "period":
+            slot_end = move.step * self.config.step_period
+            if self.t > slot_end + 1e-9:
+                rec.late_by = self.t - slot_end
+                self._event("WARN", f"{name} late: move of step {move.step} done {rec.late_by:.2f} s after its slot",
+                            move.step)
+        if tuple(move.dst) == GOALS[i] and rec.in_cell:
+            self.arrival_time[name] = self.t
+            self.physics_arrival[name] = self._step_now(move)
+            self._event("INFO", f"{name} arrived at its goal {move.dst}", move.step)
+        if self.next_move[i] == len(self.moves[i]):
+            self.ctrl.hold(i, self.believed_xy(i, move.dst))
+
+    def _step_now(self, move: Move) -> int:
+        """The grid step a robot's arrival counts for: the barrier's step, the period's slot, or (adg,
+        where steps have no common clock) the step of the move itself."""
+        if self.config.execution == "barrier":
+            return self.barrier_step
+        if self.config.execution == "period":
+            return max(1, math.ceil(self.t / self.config.step_period - 1e-9))
+        return move.step
+
+    def _release(self, seen: np.ndarray, arrived: np.ndarray) -> bool:
+        """Start each robot's next move when the mode's rule allows it."""
+        cfg, progressed = self.config, False
+        self._satisfy(seen)
+        if cfg.execution == "barrier":
+            progressed |= self._advance_barrier(arrived)
+        for i in range(self.n):
+            m = self.next_move[i]
+            if self.nav[i] != IDLE or m == len(self.moves[i]):
+                continue
+            move = self.moves[i][m]
+            if self._gate(i, move) is not None:
+                continue
+            rec = self.records[(i, m)]
+            if rec.ready is None:
+                rec.ready = self.t
+            blockers = self._blockers(i, move, seen)
+            if blockers:
+                if blockers != self.blocking[i][1]:
+                    if not self.blocking[i][1]:
+                        self.blocking[i] = (self.t, blockers)
+                        self._event("INFO", f"{self.names[i]} waits: {'; '.join(blockers)}", move.step)
+                    else:
+                        self.blocking[i] = (self.blocking[i][0], blockers)
+                    for b in blockers:
+                        if b not in rec.waited_for:
+                            rec.waited_for.append(b)
+                continue
+            if self.blocking[i][1] and self.hooks is not None:
+                self.hooks.wait(robot=self.names[i], start=self.blocking[i][0], end=self.t, step=move.step,
+                                reason="; ".join(rec.waited_for))
+            self.blocking[i] = (self.t, [])
+            rec.released = self.t
+            self.next_move[i] = m + 1
+            self.step_of[i] = move.step
+            self._send(i, rec)
+            progressed = True
+        return progressed
+
+    def _gate(self, i: int, move: Move) -> str | None:
+        """Why robot i's next move is not due yet (its executor has not started, its clock, the barrier),
+        or None once it is: from then on it is ready, and anything else that holds it is a wait."""
+        cfg = self.config
+        if self.t < self.start_delay[i] - 1e-9:
+            return f"its executor starts at {self.start_delay[i]:.2f} s"
+        if cfg.execution == "period":
+            slot = self.start_delay[i] + (move.step - 1) * cfg.step_period
+            if self.t < slot - 1e-9:
+                return f"its clock: step {move.step} starts at {slot:.2f} s"
+        if cfg.execution == "barrier" and move.step > self.barrier_step:
+            late = [self.names[j] for j in range(self.n) if self._step_open(j, self.barrier_step)]
+            return f"the barrier of step {self.barrier_step}" + (f" ({', '.join(late)} not done)" if late else "")
+        return None
+
+    def _blockers(self, i: int, move: Move, seen: np.ndarray) -> list[str]:
+        """What holds robot i's due move back now (empty: it may go): the follow lock (period) or the
+        dependency graph's edges (barrier, adg)."""
+        if self.config.execution == "period":
+            target = self.believed_xy(i, move.dst)
+            d = np.hypot(*(seen[:, :2] - target).T)
+            d[i] = np.inf
+            near = [self.names[j] for j in np.flatnonzero(d < self.follow_lock)]
+            return [f"{self.names[i]} waits until {j} is {self.follow_lock:.2f} m from {move.dst}" for j in near]
+        return [dep.describe() for dep in self.graph.deps.get((i, move.index), ())
+                if (dep.before.robot, dep.before.index) not in self.satisfied]
+
+    def _satisfy(self, seen: np.ndarray) -> None:
+        """Mark departures that have happened: a released move whose robot's shell, as reported, is clear
+        of the source cell (a square centred where the waiting robot will stand) by ``min_clearance``."""
+        half = self.layout.cell_size / 2
+        for deps in self.graph.deps.values():
+            for dep in deps:
+                b = dep.before
+                k = (b.robot, b.index)
+                if k in self.satisfied or self.next_move[b.robot] <= b.index:
+                    continue
+                centre = self.believed_xy(dep.after.robot, dep.cell)
+                if square_clearance(seen[b.robot, :2], centre, half, self.radius) >= self.config.min_clearance:
+                    self.satisfied.add(k)
+
+    def _step_open(self, j: int, k: int) -> bool:
+        """Whether robot j still has an unfinished move of grid step k."""
+        return any(m.step == k and self.records[(j, m.index)].done is None for m in self.moves[j])
+
+    def _advance_barrier(self, arrived: np.ndarray) -> bool:
+        """Barrier: step k ends when its moves are done and every robot stands still; then k + 1 begins."""
+        progressed = False
+        while self.barrier_step <= self.plan.n_steps:
+            k = self.barrier_step
+            if any(self._step_open(j, k) for j in range(self.n)) or not arrived.all():
+                break
+            if self.t <= self.step_start[k] and k <= self.plan.n_steps:
+                break
+            self.step_end_barrier(k)
+            self.barrier_step = k + 1
+            self.step_start[k + 1] = self.t
+            progressed = True
+        return progressed
+
+    def step_end_barrier(self, k: int) -> None:
+        """Barrier mode: check every robot at the end of step k, as the grid has them (holders pushed away)."""
+        poses = self.lab.poses()
+        cells = self.cells_of(poses[:, :2])
+        for i in range(self.n):
+            r, c = map(int, self.plan.trace[k, i])
+            if int(cells[i]) != r * COLS + c and not any(d["robot"] == self.names[i] and d["step"] == k
+                                                         for d in self.divergence):
+                off = float(np.hypot(*(poses[i, :2] - self.true_xy(i, (r, c)))))
+                self.divergence.append({"robot": self.names[i], "step": k, "reason": f"not in {(r, c)} at the barrier",
+                                        "distance": off, "time": self.t})
+                self._event("ERROR", f"divergence: {self.names[i]} not in {(r, c)} at the end of step {k}", k)
+
+    def _track(self, xy: np.ndarray) -> None:
         cells = self.cells_of(xy)
-        if not self.physics_trace or not np.array_equal(cells, self.physics_trace[-1]):
+        if not np.array_equal(cells, self.physics_trace[-1]):
             self.physics_trace.append(cells)
 
-    def _advance(self, record: StepRecord, touching: set, *, near: bool) -> None:
-        """One control tick of physics, stopping at each recording sample and, when robots are
-        close to each other or to a wall, after every physics step to look for contacts."""
+    def _advance(self, *, near: bool) -> None:
+        """One control tick of physics, stopping at each recording sample and, when a shell is close to
+        another or to a wall, after every physics step to look for contacts."""
         cfg, lab = self.config, self.lab
         done = 0
         while done < cfg.substeps:
@@ -468,60 +793,139 @@ class _Episode:
             if self.hooks is not None:
                 due = math.ceil((self.next_sample - self.t) / cfg.timestep - 1e-9) - done
                 chunk = min(chunk, max(due, 0))
-            for n_steps in ([1] * chunk if near else [chunk] if chunk else []):
-                lab.step(n_steps)
-                if lab.data.ncon > self.floor_contacts:
-                    _note_contacts(lab, record, touching, self.t, record.step, self.hooks, self.names)
+            for k in range(chunk if near else 1 if chunk else 0):  # one physics step at a time when near
+                lab.step(1 if near else chunk)
+                self._contacts(self.t + (done + (k + 1 if near else chunk)) * cfg.timestep)
             done += chunk
             if self.hooks is not None and self.t + done * cfg.timestep >= self.next_sample - 1e-9:
-                self.hooks.sample(t=self.t + done * cfg.timestep, step=record.step, lab=lab)
+                self.hooks.sample(t=self.t + done * cfg.timestep, step=max(self.step_of), lab=lab)
                 self.next_sample += 1.0 / cfg.record_rate
         self.t += cfg.control_dt
+        self.safety.tick(self.t)
 
-    def _finish(self, record: StepRecord, *, targets: np.ndarray, after: list) -> None:
-        """Slack and late robots (fixed period), and divergence: a robot off its cell or still moving.
+    def _contacts(self, t: float) -> None:
+        found = self.lab.contacts()
+        if not found:
+            return
+        for iv in self.safety.note_contacts(t=t, found=found, steps=self.step_of):
+            self._event("ERROR", f"contact {iv.kind}: {' & '.join(iv.who)} at {iv.position[:2]}")
+            if self.hooks is not None:
+                self.hooks.contact(t=t, step=max(self.step_of), position=np.array(iv.position))
 
-        A robot is in its grid cell when, of its own cell targets (calibrated, else nominal), the
-        one of that cell is the nearest; ``distance`` is how far it stands from that target.
-        """
-        cfg, names = self.config, self.names
-        if cfg.step_period is not None:
-            times = [a for a in record.arrival.values() if a is not None]
-            record.late = [name for name, a in record.arrival.items() if a is None]
-            record.slack = cfg.step_period - max(times) if times and not record.late else None
+    def _stalled(self) -> None:
+        robots = []
+        for i in range(self.n):
+            m = self.next_move[i]
+            if self.nav[i] != IDLE:
+                move = self.moves[i][m - 1]
+                xy = self.lab.poses()[i, :2]
+                state = (f"has not reached {move.dst} ({np.hypot(*(xy - self.true_xy(i, move.dst))):.2f} m away)"
+                         if self.nav[i] == DRIVING else f"has not started its move to {move.dst}")
+                since = self.records[(i, move.index)].released
+            elif m < len(self.moves[i]):
+                gate = self._gate(i, self.moves[i][m])
+                if gate is not None:
+                    state, since = f"waits for {gate}", self.last_progress
+                else:
+                    state, since = f"waits: {'; '.join(self.blocking[i][1]) or 'nothing'}", self.blocking[i][0]
+            else:
+                continue
+            robots.append({"robot": self.names[i], "state": state, "since": since or 0.0,
+                           "next_move": m, "step": self.moves[i][min(m, len(self.moves[i]) - 1)].step})
+        self.stall = Stall(time=self.t, since=self.last_progress, robots=robots)
+        self._event("ERROR", f"STALL: nothing progressed for {self.t - self.last_progress:.1f} s: "
+                             f"{self.stall.describe()}")
+
+    def _final_checks(self) -> None:
+        """Every robot that finished its moves must stand still in its final cell."""
         poses = self.lab.poses()
         vel = self.lab.velocities(poses[:, 2])
-        arrived = self.ctrl.arrived(poses, vel)
+        cells = self.cells_of(poses[:, :2])
+        final = self.plan.trace[-1]
         for i in range(self.n):
-            record.positions[names[i]] = [float(v) for v in poses[i, :2]]
-            off = float(np.hypot(*(poses[i, :2] - targets[i])))
-            in_cell = self.layout.locate(*poses[i, :2], robot=names[i]) == tuple(after[i])
-            if not in_cell or not arrived[i]:
-                reason = "not in its grid cell" if not in_cell else "not settled on its target"
-                record.divergence.append({"robot": names[i], "reason": reason, "distance": off,
-                                          "speed": float(abs(vel[i, 0]))})
-                self._event(record.step, "ERROR", f"divergence: {names[i]} {reason} ({off:.3f} m from {after[i]})")
+            if self.next_move[i] < len(self.moves[i]) or self.nav[i] != IDLE:
+                continue
+            r, c = map(int, final[i])
+            moving = abs(vel[i, 0]) > 0.05
+            if int(cells[i]) != r * COLS + c or moving:
+                reason = "not settled at the end" if int(cells[i]) == r * COLS + c else f"not in {(r, c)} at the end"
+                off = float(np.hypot(*(poses[i, :2] - self.true_xy(i, (r, c)))))
+                self.divergence.append({"robot": self.names[i], "step": self.plan.n_steps, "reason": reason,
+                                        "distance": off, "time": self.t})
 
+    # --- the report ---------------------------------------------------------------------------------
+    def _steps(self) -> list[StepRecord]:
+        plan, names, cfg = self.plan, self.names, self.config
+        out: list[StepRecord] = []
+        prev_end = 0.0
+        for k in range(1, plan.n_steps + 1):
+            before, after = plan.trace[k - 1], plan.trace[k]
+            moved = [i for i in range(self.n) if tuple(after[i]) != tuple(before[i])]
+            recs = {i: next(self.records[(i, m.index)] for m in self.moves[i] if m.step == k) for i in moved}
+            if cfg.execution == "barrier":
+                start = self.step_start.get(k, prev_end)
+            elif cfg.execution == "period":
+                start = (k - 1) * cfg.step_period
+            else:
+                released = [r.released for r in recs.values() if r.released is not None]
+                start = min(released) if released else prev_end
+            done = [r.done for r in recs.values() if r.done is not None]
+            end = self.step_start.get(k + 1, max(done, default=start)) if cfg.execution == "barrier" else \
+                max(done, default=start)
+            out.append(StepRecord(
+                step=k, start=start, end=max(end, start),
+                actions={names[i]: ACTION_NAMES[plan.actions[k - 1, i]] for i in range(self.n)},
+                cells={names[i]: after[i].tolist() for i in range(self.n)},
+                moved=[names[i] for i in moved],
+                blocked=[names[i] for i in plan.blocked[k - 1]],
+                followers=[[names[i], names[j]] for i in moved for j in moved
+                           if j != i and tuple(after[i]) == tuple(before[j])],
+                arrival={names[i]: (r.done - r.released if r.done is not None and r.released is not None else None)
+                         for i, r in recs.items()},
+                waits={names[i]: r.wait for i, r in recs.items() if r.wait > 1e-9 and r.waited_for},
+                late=[names[i] for i, r in recs.items() if r.late_by is not None],
+            ))
+            prev_end = max(end, start)
+        return out
 
-def _crowded(i: int, xy: np.ndarray, target: np.ndarray, clearance: float) -> bool:
-    """Whether a robot other than ``i`` (positions xy (n, 2)) is within ``clearance`` of ``target`` (2,)."""
-    d = np.hypot(*(xy - target).T)
-    d[i] = np.inf
-    return bool(d.min() < clearance)
-
-
-def _note_contacts(lab: Lab, record: StepRecord, touching: set, t: float, k: int, hooks: Hooks | None,
-                   names: tuple[str, ...]) -> None:
-    """Record each new robot-robot / robot-wall contact once per grid step."""
-    for kind, a, b, pos in lab.contacts():
-        key = (kind, a, b)
-        if key in touching:
-            continue
-        touching.add(key)
-        who = [names[a]] + ([names[b]] if b >= 0 else [])
-        record.contacts.append({"kind": kind, "robots": who, "time": t - record.start_time,
-                                "position": [round(float(p), 3) for p in pos]})
-        if hooks is not None:
-            hooks.contact(t=t, step=k, position=pos)
-            hooks.event(t=t, step=k, level="ERROR",
-                        text=f"step {k}: collision {kind}: {' & '.join(who)} at {np.round(pos[:2], 2).tolist()}")
+    def report(self, *, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
+        cfg, n = self.config, self.n
+        steps = self._steps()
+        if self.hooks is not None:
+            for s in steps:
+                k = s.step
+                targets = np.array([self.believed_xy(i, tuple(map(int, self.plan.trace[k, i]))) for i in range(n)])
+                self.hooks.grid_step(t=s.start, step=k, before=[tuple(c) for c in self.plan.trace[k - 1].tolist()],
+                                     after=[tuple(c) for c in self.plan.trace[k].tolist()],
+                                     actions=self.plan.actions[k - 1], blocked=self.plan.blocked[k - 1],
+                                     targets=targets)
+                self.hooks.step_done(t=s.end, record=s)
+            for iv in self.safety.contacts.all():
+                self.hooks.interval(what="contact", interval=iv)
+            for iv in self.safety.violations.all():
+                self.hooks.interval(what="clearance", interval=iv)
+        done = [m.done for m in self.records.values()]
+        makespan = max(done) if done and all(d is not None for d in done) else None
+        if not done:
+            makespan = 0.0
+        grid_trace = self.plan.trace
+        physics_trace = np.stack([np.stack(divmod(c, COLS), axis=-1) for c in self.physics_trace])
+        moves = sorted(self.records.values(), key=lambda m: (m.step, AGENT_NAMES.index(m.robot)))
+        return RolloutReport(
+            graph=graph, policy=policy_label, n_agents=n, mode=cfg.label, controller=cfg.controller,
+            cell_size=self.layout.cell_size, step_period=cfg.step_period, seed=cfg.seed, steps=steps, moves=moves,
+            contacts=self.safety.contacts.all(), violations=self.safety.violations.all(), stall=self.stall,
+            grid_arrival_step=dict(self.plan.arrival_step), physics_arrival_step=self.physics_arrival,
+            arrival_time=self.arrival_time,
+            grid_crossing_order=list(crossing_order(grid_trace, n)),
+            physics_crossing_order=list(crossing_order(physics_trace, n)),
+            divergence=self.divergence, min_pair_clearance=self.safety.min_pair,
+            min_wall_clearance=self.safety.min_wall, makespan=makespan, sim_time=self.t,
+            wall_time=time.perf_counter() - wall_start, warnings=self.lab.warnings(),
+            min_clearance=cfg.min_clearance,
+            disturbance={"ranges": cfg.disturbances.to_dict(),
+                         **(self.dist.summary() if self.dist is not None else {})},
+            dependencies=[{"robot": AGENT_NAMES[d.after.robot], "step": d.after.step, "move": d.after.index,
+                           "waits_for": AGENT_NAMES[d.before.robot], "leaving": list(d.cell),
+                           "their_move": d.before.index} for d in self.graph.edges],
+        )

@@ -33,7 +33,7 @@ def test_robot_figures() -> None:
     robot_bodies = model.body_rootid == base
     assert model.body_mass[robot_bodies].sum() == pytest.approx(3.945, abs=1e-6)
     assert 2 * model.geom("base_shell").size[0] == pytest.approx(0.342)
-    assert 2 * model.geom("hull").size[0] == pytest.approx(0.33)
+    assert 2 * model.geom("hull").size[0] == pytest.approx(0.342)  # the real shell
     hull = model.geom("hull")
     assert hull.pos[2] + hull.size[1] == pytest.approx(0.351)
     assert model.geom("left_wheel").size[0] == pytest.approx(LIMITS.wheel_radius)
@@ -141,7 +141,7 @@ def test_lab_compiles_with_prefixed_robots_and_steps(n_robots: int, cell_size: f
     for name in lab.names:
         for part in ("left_wheel", "right_wheel"):
             assert model.actuator(f"{name}/{part}").trnid[0] == model.joint(f"{name}/{part}").id
-        assert model.geom(f"{name}/hull").size[0] == pytest.approx(0.165)
+        assert model.geom(f"{name}/hull").size[0] == pytest.approx(0.171)
     # each robot's marker keeps its own colour: attach copied one fresh spec per robot
     colours = {tuple(model.mat_rgba[model.material(f"{n}/marker").id]) for n in lab.names}
     assert len(colours) == n_robots

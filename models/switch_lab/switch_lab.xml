@@ -131,7 +131,7 @@
       <body name="red/base" childclass="red/turtlebot4">
         <inertial pos="0.03 0 0.08" mass="3.745" diaginertia="0.057 0.057 0.051"/>
         <joint name="red/root" type="free"/>
-        <geom name="red/hull" class="red/hull" size="0.165 0.168" pos="0 0 0.183"/>
+        <geom name="red/hull" class="red/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="red/caster" class="red/caster" pos="0.13 0 0.015"/>
         <geom name="red/rear_skid" class="red/caster" pos="-0.13 0 0.02"/>
         <geom name="red/base_shell" class="red/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>
@@ -163,7 +163,7 @@
       <body name="blue/base" childclass="blue/turtlebot4">
         <inertial pos="0.03 0 0.08" mass="3.745" diaginertia="0.057 0.057 0.051"/>
         <joint name="blue/root" type="free"/>
-        <geom name="blue/hull" class="blue/hull" size="0.165 0.168" pos="0 0 0.183"/>
+        <geom name="blue/hull" class="blue/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="blue/caster" class="blue/caster" pos="0.13 0 0.015"/>
         <geom name="blue/rear_skid" class="blue/caster" pos="-0.13 0 0.02"/>
         <geom name="blue/base_shell" class="blue/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>
@@ -195,7 +195,7 @@
       <body name="green/base" childclass="green/turtlebot4">
         <inertial pos="0.03 0 0.08" mass="3.745" diaginertia="0.057 0.057 0.051"/>
         <joint name="green/root" type="free"/>
-        <geom name="green/hull" class="green/hull" size="0.165 0.168" pos="0 0 0.183"/>
+        <geom name="green/hull" class="green/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="green/caster" class="green/caster" pos="0.13 0 0.015"/>
         <geom name="green/rear_skid" class="green/caster" pos="-0.13 0 0.02"/>
         <geom name="green/base_shell" class="green/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>
@@ -227,7 +227,7 @@
       <body name="yellow/base" childclass="yellow/turtlebot4">
         <inertial pos="0.03 0 0.08" mass="3.745" diaginertia="0.057 0.057 0.051"/>
         <joint name="yellow/root" type="free"/>
-        <geom name="yellow/hull" class="yellow/hull" size="0.165 0.168" pos="0 0 0.183"/>
+        <geom name="yellow/hull" class="yellow/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="yellow/caster" class="yellow/caster" pos="0.13 0 0.015"/>
         <geom name="yellow/rear_skid" class="yellow/caster" pos="-0.13 0 0.02"/>
         <geom name="yellow/base_shell" class="yellow/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>

@@ -38,8 +38,9 @@
       <freejoint name="root"/>
       <!-- 3.945 kg in all: 3.745 kg here + two 0.1 kg wheels; COM 3 cm ahead of the axle. -->
       <inertial pos="0.03 0 0.08" mass="3.745" diaginertia="0.057 0.057 0.051"/>
-      <!-- Collision envelope: the Create 3 URDF's 0.33 m cylinder, up to the 0.351 m top. -->
-      <geom name="hull" class="hull" size="0.165 0.168" pos="0 0 0.183"/>
+      <!-- Collision envelope: the Create 3 base shell's 0.342 m diameter, up to the 0.351 m top (the URDF's
+           0.33 m collision cylinder is smaller than the real shell; judging safety on it would be too kind). -->
+      <geom name="hull" class="hull" size="0.171 0.168" pos="0 0 0.183"/>
       <geom name="caster" class="caster" pos="0.13 0 0.015"/>
       <!-- The shell's rear edge, 5 mm above the floor: it stops a backward pitch, as on the real base. -->
       <geom name="rear_skid" class="caster" pos="-0.13 0 0.02"/>

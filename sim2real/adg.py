@@ -1,0 +1,144 @@
+"""The Action Dependency Graph of a grid plan (Hönig et al., "Persistent and Robust Execution of MAPF
+Schedules in Warehouses", RA-L 2019): what each robot must wait for, with no global clock.
+
+The grid's cell trace is the plan. Each robot's moves (a change of cell; waits and no-ops are not
+moves) are the graph's nodes, in order per robot. An edge says "robot A must have left cell c
+before robot B's move into c": for every move of B into c, each other robot that occupied c
+earlier in the plan must first have made the move that took it out of c. Only the latest such
+departure per robot is kept (its earlier ones precede it along its own sequence). Executing the
+graph keeps the plan's order of visits to every cell, whatever the robots' speeds, so two robots
+are never sent into one cell; a cycle (a swap) cannot be executed and is refused.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gvdn.errors import GvdnError
+from gvdn.switch import AGENT_NAMES
+
+Cell = tuple[int, int]
+
+
+@dataclass(frozen=True)
+class Move:
+    """Robot ``robot``'s ``index``-th move: from ``src`` to ``dst`` at grid step ``step`` (1-based)."""
+
+    robot: int
+    index: int
+    step: int
+    src: Cell
+    dst: Cell
+
+    @property
+    def name(self) -> str:
+        """``"blue#3"``: robot colour and move index."""
+        return f"{AGENT_NAMES[self.robot]}#{self.index}"
+
+
+@dataclass(frozen=True)
+class Dependency:
+    """``after`` may start only once robot ``before.robot`` has left cell ``cell`` by ``before``."""
+
+    before: Move
+    after: Move
+
+    @property
+    def cell(self) -> Cell:
+        """The cell the earlier robot must have left (its move's source, the later one's target)."""
+        return self.before.src
+
+    def describe(self) -> str:
+        """``"green waits until blue has left (1, 3)"``."""
+        return f"{AGENT_NAMES[self.after.robot]} waits until {AGENT_NAMES[self.before.robot]} has left {self.cell}"
+
+
+@dataclass(frozen=True)
+class DependencyGraph:
+    """Nodes: each robot's moves in order (``moves[i]``); edges: ``deps[(i, m)]``, the moves that
+    robot i's move m waits for (other robots leaving its target cell)."""
+
+    moves: tuple[tuple[Move, ...], ...]
+    deps: dict[tuple[int, int], tuple[Dependency, ...]]
+
+    @property
+    def n_robots(self) -> int:
+        """Number of robots in the plan."""
+        return len(self.moves)
+
+    @property
+    def edges(self) -> list[Dependency]:
+        """Every cross-robot edge, ordered by the waiting move's step and robot."""
+        return sorted((d for ds in self.deps.values() for d in ds), key=lambda d: (d.after.step, d.after.robot))
+
+    def topological_order(self) -> list[Move]:
+        """Every move, each after all it waits for (its robot's earlier moves and its edges).
+
+        Raises ``GvdnError`` naming the moves on a cycle: such a plan cannot be executed.
+        """
+        pending = {(m.robot, m.index): m for ms in self.moves for m in ms}
+        indegree = {key: len(self.deps.get(key, ())) + (key[1] > 0) for key in pending}
+        children: dict[tuple[int, int], list[tuple[int, int]]] = {key: [] for key in pending}
+        for key, ds in self.deps.items():
+            for d in ds:
+                children[(d.before.robot, d.before.index)].append(key)
+        for robot, ms in enumerate(self.moves):
+            for m in ms[1:]:
+                children[(robot, m.index - 1)].append((robot, m.index))
+        ready = sorted(key for key, deg in indegree.items() if deg == 0)
+        order: list[Move] = []
+        while ready:
+            key = ready.pop(0)
+            order.append(pending.pop(key))
+            for child in children[key]:
+                indegree[child] -= 1
+                if indegree[child] == 0:
+                    ready.append(child)
+            ready.sort(key=lambda k: (pending[k].step, k))
+        if pending:
+            stuck = ", ".join(m.name + f" {m.src}->{m.dst} (step {m.step})" for m in pending.values())
+            raise GvdnError(f"the plan's dependency graph has a cycle (robots swap cells?): {stuck}")
+        return order
+
+
+def build_graph(trace: Sequence | np.ndarray) -> DependencyGraph:
+    """The dependency graph of a cell trace (T + 1, n, 2): the cells of n robots after each grid step.
+
+    Raises ``GvdnError`` for a trace two robots share a cell in, one with a jump of more than one
+    cell, or one whose graph has a cycle.
+    """
+    cells = np.asarray(trace, dtype=np.int64)
+    if cells.ndim != 3 or cells.shape[2] != 2 or len(cells) < 1:
+        raise GvdnError(f"a cell trace is (T + 1, n, 2) cells, got shape {cells.shape}")
+    steps, n = len(cells) - 1, cells.shape[1]
+    for t in range(steps + 1):
+        seen = {tuple(c) for c in cells[t]}
+        if len(seen) < n:
+            raise GvdnError(f"two robots share a cell after grid step {t}: {cells[t].tolist()}")
+    moves: list[list[Move]] = [[] for _ in range(n)]
+    for t in range(1, steps + 1):
+        for i in range(n):
+            src, dst = tuple(map(int, cells[t - 1, i])), tuple(map(int, cells[t, i]))
+            if src != dst:
+                if abs(src[0] - dst[0]) + abs(src[1] - dst[1]) != 1:
+                    raise GvdnError(f"{AGENT_NAMES[i]} jumps from {src} to {dst} at grid step {t}")
+                moves[i].append(Move(robot=i, index=len(moves[i]), step=t, src=src, dst=dst))
+    deps: dict[tuple[int, int], tuple[Dependency, ...]] = {}
+    for j in range(n):
+        for move in moves[j]:
+            found = []
+            for i in range(n):
+                if i == j:
+                    continue
+                # i's latest departure from move.dst at or before this step (i was there earlier).
+                leaving = [m for m in moves[i] if m.src == move.dst and m.step <= move.step]
+                if leaving:
+                    found.append(Dependency(before=leaving[-1], after=move))
+            if found:
+                deps[(j, move.index)] = tuple(found)
+    graph = DependencyGraph(moves=tuple(tuple(ms) for ms in moves), deps=deps)
+    graph.topological_order()  # refuse a cycle now
+    return graph
