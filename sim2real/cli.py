@@ -1,17 +1,18 @@
-"""``rollout-physics``: play a grid policy with MuJoCo robots in the lab replica, check it, record it.
+"""``rollout-physics``: play a grid policy with MuJoCo robots in the lab replica, judge it, record it.
 
     rollout-physics --graph fig2i [--policy PATH] [--out fig2i.rrd] [--cell-size M]
-                    [--step-period S] [--seed N] [--strict]
+                    [--execution barrier|period|adg] [--step-period S] [--controller create3|tb4-nav2]
+                    [--disturb nominal|moderate|harsh|FILE.toml] [--min-clearance M] [--seed N] [--strict]
 
 Writes the Rerun recording (``--out``) and a JSON report next to it, prints a progress line per
-grid step and a summary table. Bad input: one ``error:`` line and exit status 2; ``--strict``
-exits 1 on any collision or divergence.
+grid step, the summary table and the verdict (every contact and clearance violation named).
+Bad input: one ``error:`` line and exit status 2; ``--strict`` exits 1 on an unsafe, stalled,
+diverging or late run.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -24,9 +25,12 @@ from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
+from sim2real.controller import PROFILES
+from sim2real.disturbances import LEVELS, load_disturbances
 from sim2real.layout import DEFAULT_CELL_SIZE, GridLayout, load_layout
 from sim2real.recording import Recorder
-from sim2real.rollout import PolicyLike, RolloutConfig, RolloutReport, StepRecord, run_rollout
+from sim2real.rollout import EXECUTIONS, PolicyLike, RolloutConfig, RolloutReport, StepRecord, run_rollout
+from sim2real.safety import DEFAULT_MIN_CLEARANCE
 
 
 @dataclass(frozen=True)
@@ -53,11 +57,24 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
     p.add_argument("--cell-size", type=float, help="grid cell size in metres (default 0.8, or the layout file's)")
     p.add_argument("--layout", help="layout TOML: cell size, origin, per-robot calibrated cell coordinates")
-    p.add_argument("--step-period", type=float, help="fixed-period mode: start a grid step every S seconds")
-    p.add_argument("--step-timeout", type=float, default=15.0, help="barrier mode: give up a step after S s")
+    p.add_argument("--execution", choices=EXECUTIONS,
+                   help="when a robot may start its next move: adg (the dependency graph, default), barrier "
+                   "(every grid step together) or period (a clock; needs --step-period)")
+    p.add_argument("--step-period", type=float, help="the period of --execution period: S seconds per grid step")
+    p.add_argument("--step-timeout", type=float, default=30.0,
+                   help="a run in which nothing progresses for S s is stalled (default 30)")
+    p.add_argument("--controller", choices=list(PROFILES), default="create3",
+                   help="create3: rotate-then-go at the Create 3 limits (default); tb4-nav2: TurtleBot4's "
+                   "shipped nav2 limits, tolerances, final heading and waypoint pause")
+    p.add_argument("--disturb", default="nominal",
+                   help=f"disturbances: {', '.join(LEVELS)} or a TOML file (default nominal)")
+    p.add_argument("--min-clearance", type=float, default=DEFAULT_MIN_CLEARANCE,
+                   help="shell-to-shell and shell-to-wall distance in m below which a run is unsafe (default 0.05)")
     p.add_argument("--record-rate", type=float, default=30.0, help="physics samples per simulated second")
-    p.add_argument("--seed", type=int, default=0, help="seed of the robots' start-pose jitter (default 0)")
-    p.add_argument("--strict", action="store_true", help="exit 1 on any collision or divergence")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the start-pose jitter and the disturbances' draw (default 0)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 on a contact, a clearance below --min-clearance, a stall, a divergence or a late move")
     p.add_argument("--quiet", action="store_true", help="no per-step progress lines")
     return p
 
@@ -105,54 +122,93 @@ def _check_writable(path: Path) -> None:
 
 
 def _progress(k: int, r: StepRecord) -> None:
-    arrivals = " ".join(f"{n}:{a:.2f}s" if a is not None else f"{n}:late" for n, a in r.arrival.items())
+    arrivals = " ".join(f"{n}:{a:.2f}s" if a is not None else f"{n}:never" for n, a in r.arrival.items())
     extra = []
     if r.blocked:
         extra.append("blocked " + ",".join(r.blocked))
     if r.followers:
         extra.append("follow " + ",".join(f"{a}<-{b}" for a, b in r.followers))
-    if r.contacts:
-        extra.append(f"CONTACTS {len(r.contacts)}")
-    if r.divergence:
-        extra.append("DIVERGED " + ",".join(d["robot"] for d in r.divergence))
-    print(f"  step {k:2d}  {r.duration:5.2f}s  moved [{arrivals}]  {'  '.join(extra)}", flush=True)
+    if r.waits:
+        extra.append("waited " + ",".join(f"{n} {w:.1f}s" for n, w in r.waits.items()))
+    if r.late:
+        extra.append("LATE " + ",".join(r.late))
+    print(f"  step {k:2d}  {r.start:6.2f}-{r.end:6.2f}s  moved [{arrivals}]  {'  '.join(extra)}", flush=True)
 
 
 def summary_table(report: RolloutReport) -> str:
-    """The end-of-run table: per robot, grid vs physics; then the totals."""
+    """The end-of-run table: per robot, grid vs physics; then the totals and the verdict."""
     names = list(report.grid_arrival_step)
-    rows = [("robot", "grid arrival", "physics arrival", "crossing (grid)", "crossing (physics)", "mean move s")]
+    rows = [("robot", "grid arrival", "physics arrival", "arrived at", "crossing (grid)", "crossing (physics)",
+             "mean move s", "waited s")]
     for name in names:
-        moves = [s.arrival[name] for s in report.steps if s.arrival.get(name) is not None]
-        mean = f"{sum(moves) / len(moves):.2f}" if moves else "-"
+        moves = [m for m in report.moves if m.robot == name]
+        times = [m.done - m.released for m in moves if m.done is not None and m.released is not None]
+        mean = f"{sum(times) / len(times):.2f}" if times else "-"
+        waited = f"{sum(m.wait for m in moves):.1f}"
 
         def pos(order: list[str], name: str = name) -> str:
             """1-based place of ``name`` in a crossing order, or '-'."""
             return str(order.index(name) + 1) if name in order else "-"
 
+        at = report.arrival_time[name]
         rows.append((name, str(report.grid_arrival_step[name] or "-"), str(report.physics_arrival_step[name] or "-"),
-                     pos(report.grid_crossing_order), pos(report.physics_crossing_order), mean))
+                     "-" if at is None else f"{at:.1f} s", pos(report.grid_crossing_order),
+                     pos(report.physics_crossing_order), mean, waited))
     widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    clear = min((s.min_clearance for s in report.steps), default=math.inf)
-    wall = min((s.min_wall_clearance for s in report.steps), default=math.inf)
-    durations = [s.duration for s in report.steps]
+    makespan = "never (stalled)" if report.makespan is None else f"{report.makespan:.1f} s"
     lines += [
         "",
-        f"grid steps {len(report.steps)}   sim time {report.sim_time:.1f} s   wall {report.wall_time:.2f} s   "
-        f"real-time factor {report.real_time_factor:.0f}x",
-        f"step duration mean {sum(durations) / max(len(durations), 1):.2f} s  max {max(durations, default=0):.2f} s"
-        + (f"   late robots {report.late_robots} (period {report.step_period:g} s)" if report.step_period else ""),
-        f"collisions {report.collisions} (robot-robot {report.robot_collisions})   divergences {report.divergences}   "
-        f"min robot clearance {clear:.3f} m   min wall clearance {wall:.3f} m",
+        f"execution {report.mode}, controller {report.controller}   grid steps {len(report.steps)}   "
+        f"makespan {makespan}   wall {report.wall_time:.2f} s   real-time factor {report.real_time_factor:.0f}x",
+        f"contacts {report.collisions} (robot-robot {report.robot_collisions})   clearance violations "
+        f"{len(report.violations)} (< {report.min_clearance:g} m)   "
+        f"min robot clearance {report.min_robot_clearance:.3f} m   min wall clearance {report.min_wall:.3f} m",
+        f"divergences {report.divergences}   late moves {report.late_moves}   "
+        f"lost goals re-sent {sum(m.retries for m in report.moves)}",
         f"crossing order: grid {', '.join(report.grid_crossing_order) or '(nobody crossed)'} | physics "
-        f"{', '.join(report.physics_crossing_order) or '(nobody crossed)'}   "
-        f"-> {'AGREES' if report.agrees else 'DIFFERS'} with the grid",
+        f"{', '.join(report.physics_crossing_order) or '(nobody crossed)'}",
     ]
+    lines += verdict_lines(report)
     if report.warnings:
         lines.append(f"MuJoCo warnings: {report.warnings}")
     return "\n".join(lines)
+
+
+def verdict_lines(report: RolloutReport) -> list[str]:
+    """UNSAFE / STALLED / DIVERGED / LATE lines naming who, where and when; one AGREES line for a clean run."""
+    out = [f"UNSAFE {iv.describe('contact')}" for iv in report.contacts]
+    out += [f"UNSAFE {iv.describe('clearance')} (< {report.min_clearance:g} m)" for iv in report.violations]
+    if report.stall is not None:
+        out.append(f"STALLED at {report.stall.time:.1f} s (nothing progressed since {report.stall.since:.1f} s): "
+                   f"{report.stall.describe()}")
+    out += [f"DIVERGED {d['robot']} at step {d['step']} ({d['time']:.1f} s): {d['reason']}, {d['distance']:.3f} m "
+            "from the cell's centre" for d in report.divergence]
+    late = [m for m in report.moves if m.late_by is not None]
+    if late:
+        worst = max(late, key=lambda m: m.late_by or 0.0)
+        out.append(f"LATE {len(late)} move(s) after their slot; worst {worst.robot} at step {worst.step}, "
+                   f"{worst.late_by:.2f} s late")
+    if report.agrees and not late:
+        out.append("verdict: SAFE and AGREES with the grid (same crossing order and arrival steps)")
+    elif report.agrees:
+        out.append("verdict: SAFE and AGREES with the grid's order, but LATE")
+    elif not report.unsafe and report.completed and not report.divergence:
+        out.append("verdict: SAFE, but DIFFERS from the grid (crossing order or arrival steps)")
+    else:
+        out.append("verdict: " + ", ".join(w for w, bad in (("UNSAFE", report.unsafe),
+                                                              ("STALLED", report.stall is not None),
+                                                              ("DIVERGED", bool(report.divergence))) if bad))
+    return out
+
+
+def strict_failures(report: RolloutReport) -> list[str]:
+    """What ``--strict`` fails on: contacts, clearance violations, a stall, divergences, late moves."""
+    counts = (("contact(s)", report.collisions), ("clearance violation(s)", len(report.violations)),
+              ("stall", int(report.stall is not None)), ("divergence(s)", report.divergences),
+              ("late move(s)", report.late_moves))
+    return [f"{n} {what}" for what, n in counts if n]
 
 
 def run(argv: list[str] | None = None) -> int:
@@ -164,8 +220,9 @@ def run(argv: list[str] | None = None) -> int:
     cell_size = args.cell_size
     layout = (load_layout(args.layout, cell_size=cell_size) if args.layout
               else GridLayout(cell_size=DEFAULT_CELL_SIZE if cell_size is None else cell_size))
-    config = RolloutConfig(step_period=args.step_period, step_timeout=args.step_timeout,
-                           record_rate=args.record_rate, seed=args.seed)
+    config = RolloutConfig(execution=args.execution, step_period=args.step_period, step_timeout=args.step_timeout,
+                           controller=args.controller, min_clearance=args.min_clearance,
+                           disturbances=load_disturbances(args.disturb), record_rate=args.record_rate, seed=args.seed)
     resolved = resolve_policy(args.graph, args.policy)
     graph = args.graph if args.graph is not None else (resolved.network.label or "rollout")
     stem = resolved.network.label or "rollout"
@@ -174,16 +231,18 @@ def run(argv: list[str] | None = None) -> int:
         _check_writable(out)
     report_path = Path(args.report) if args.report else (out.with_suffix(".json") if out else Path(f"{stem}.json"))
     _check_writable(report_path)
+    if out is not None and out.resolve() == report_path.resolve():
+        raise GvdnError(f"the recording and the report would both be written to {out}: pass another --report")
 
     print(f"rollout-physics: network {stem} ({resolved.network.n_agents} agents), policy: {resolved.label}")
     if resolved.note:
         print(resolved.note)
-    mode = f"fixed period {args.step_period:g} s" if args.step_period else "barrier"
-    print(f"lab: cell {layout.cell_size:g} m, {mode}, seed {args.seed}"
-          + (f", layout {args.layout}" if args.layout else ""))
+    print(f"lab: cell {layout.cell_size:g} m, execution {config.label}, controller {config.controller}, "
+          f"disturbances {args.disturb}, seed {args.seed}" + (f", layout {args.layout}" if args.layout else ""))
 
     prov = provenance(argv)
-    recorder = Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem) if out else None
+    recorder = (Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem, network=resolved.network,
+                         min_clearance=config.min_clearance) if out else None)
     report = run_rollout(policy=resolved.policy, config=config, layout=layout, hooks=recorder, graph=stem,
                          policy_label=resolved.label, progress=None if args.quiet else _progress)
     if recorder is not None:
@@ -199,8 +258,9 @@ def run(argv: list[str] | None = None) -> int:
     print(f"report: {report_path}")
     if out is not None:
         print(f"recording: {out}   open it with: rerun {out}")
-    if args.strict and (report.collisions or report.divergences):
-        print(f"strict: {report.collisions} collision(s), {report.divergences} divergence(s)", file=sys.stderr)
+    failures = strict_failures(report)
+    if args.strict and failures:
+        print(f"strict: {', '.join(failures)}", file=sys.stderr)
         return 1
     return 0
 

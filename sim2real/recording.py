@@ -1,6 +1,10 @@
-"""Rerun recording of a rollout: the grid layer (2D), the physics layer (3D), time series, events.
+"""Rerun recording of a rollout: the grid layer (2D), the physics layer (3D), time series, safety, events.
 
-Timelines: ``grid_step`` (sequence) and ``sim_time`` (duration, seconds of simulated time).
+Timelines: ``grid_step`` (sequence) and ``sim_time`` (duration, seconds of simulated time); the
+default blueprint opens on ``sim_time``. The "Safety" tab plots each robot pair's and each
+robot's wall clearance (true poses, real shell) against the ``min_clearance`` line, and
+``safety/*`` holds the labelled contact and clearance intervals and each robot's waits (whom it
+waited for). ``network`` is the relational network itself, as a graph and as text.
 Everything is buffered in memory during the rollout (physics samples at ``record_rate`` as raw
 states, grid steps and events as small records) and written once at the end as columns
 (``send_columns``): no Rerun stream or writer thread competes with the simulation while it runs.
@@ -18,12 +22,15 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from gvdn.errors import GvdnError
+from gvdn.relational import RelationalNetwork
 from gvdn.switch import ACTION_DELTAS, AGENT_NAMES, COLS, GOALS, ROWS, is_open
 from sim2real.lab import COLOURS, Lab, robot_outline
 from sim2real.layout import GridLayout
+from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor, wall_rects
 
 APP_ID = "gvdn_sim2real"
 TRAIL_EVERY = 3
+SIM_TIME, GRID_STEP = "sim_time", "grid_step"
 
 
 def _rgb(name: str, alpha: float = 1.0) -> list[int]:
@@ -32,17 +39,26 @@ def _rgb(name: str, alpha: float = 1.0) -> list[int]:
 
 
 def default_blueprint() -> rrb.Blueprint:
-    """Grid view and event log on the left; 3D lab view and time series on the right."""
+    """Grid view, network and event log on the left; 3D lab view and the tabs of plots (Safety first) on the right."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/grid", name="Grid (source of truth)"),
-                rrb.TextLogView(origin="/events", name="Events"),
+                rrb.Tabs(
+                    rrb.TextLogView(origin="/events", name="Events"),
+                    rrb.TextLogView(origin="/safety", name="Safety events"),
+                    rrb.GraphView(origin="/network", name="Relational network"),
+                ),
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(origin="/world", name="Lab (physics)"),
                 rrb.Tabs(
+                    rrb.Vertical(
+                        rrb.TimeSeriesView(origin="/plots/clearance/robots", name="Robot-robot clearance (m)"),
+                        rrb.TimeSeriesView(origin="/plots/clearance/walls", name="Robot-wall clearance (m)"),
+                        name="Safety",
+                    ),
                     rrb.TimeSeriesView(origin="/plots/linear_velocity", name="Linear velocity (m/s)"),
                     rrb.TimeSeriesView(origin="/plots/angular_velocity", name="Angular velocity (rad/s)"),
                     rrb.TimeSeriesView(origin="/plots/wheel_speed", name="Wheel speeds (rad/s)"),
@@ -53,6 +69,7 @@ def default_blueprint() -> rrb.Blueprint:
             ),
             column_shares=[2, 3],
         ),
+        rrb.TimePanel(timeline=SIM_TIME),
         collapse_panels=True,
     )
 
@@ -60,8 +77,10 @@ def default_blueprint() -> rrb.Blueprint:
 class Recorder:
     """Buffers one rollout and writes it as one ``.rrd`` in ``close``; implements the rollout's ``Hooks``."""
 
-    def __init__(self, path: str | Path, *, layout: GridLayout, n_agents: int, name: str = "rollout") -> None:
+    def __init__(self, path: str | Path, *, layout: GridLayout, n_agents: int, name: str = "rollout",
+                 network: RelationalNetwork | None = None, min_clearance: float = DEFAULT_MIN_CLEARANCE) -> None:
         self.path = Path(path)
+        self.network, self.min_clearance = network, min_clearance
         self.names = AGENT_NAMES[:n_agents]
         self.layout = layout
         self.name = name
@@ -79,6 +98,7 @@ class Recorder:
         # events and contacts: (t, step, ...)
         self._events: list[tuple[float, int, str, str]] = []
         self._contacts: list[tuple[float, int, np.ndarray]] = []
+        self._safety: list[tuple[float, int, str, str]] = []  # (t, step, text, level)
 
     # --- hooks called by the rollout (cheap: appends only) ------------------------------------------
     def sample(self, *, t: float, step: int, lab: Lab) -> None:
@@ -100,7 +120,21 @@ class Recorder:
     def step_done(self, *, t: float, record) -> None:
         """Keep a finished grid step's end time and duration (the step-duration plot and the trails)."""
         self._ends.append({"t": t, "k": record.step, "duration": record.duration})
-        self._trail_upto.append(len(self._qpos))
+        self._trail_upto.append(int(np.searchsorted(np.asarray(self._t), t, side="right")))
+
+    def interval(self, *, what: str, interval: Interval) -> None:
+        """Keep a contact or clearance interval: a labelled line at its start and one at its end."""
+        iv = interval
+        step = iv.steps[0] if iv.steps else 0
+        text = iv.describe(what)
+        self._safety.append((iv.start, step, f"{what.upper()} BEGINS: {text}", "ERROR"))
+        self._safety.append((iv.end, iv.steps[-1] if iv.steps else step, f"{what} ends: {' & '.join(iv.who)} "
+                             f"after {iv.end - iv.start:.2f} s", "WARN"))
+
+    def wait(self, *, robot: str, start: float, end: float, step: int, reason: str) -> None:
+        """Keep a robot's wait before its move of grid step ``step``: whom it waited for (the graph's edges)."""
+        self._safety.append((start, step, f"{robot} waits ({reason})", "INFO"))
+        self._safety.append((end, step, f"{robot} goes after {end - start:.2f} s", "INFO"))
 
     def event(self, *, t: float, step: int, text: str, level: str) -> None:
         """Keep one line of the event log (``level``: INFO, WARN, ERROR)."""
@@ -127,11 +161,16 @@ class Recorder:
             rec.save(tmp, default_blueprint=default_blueprint())
             rec.send_recording_name(self.name)
             self._log_static(rec)
+            self._log_network(rec)
             self._send_grid(rec)
             self._send_physics(rec)
+            self._send_safety(rec)
             self._send_events(rec)
             rec.flush()
             rec.disconnect()
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would hide the recording from the rest of the lab
             os.replace(tmp, self.path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -139,8 +178,66 @@ class Recorder:
 
     @staticmethod
     def _index(t: list[float] | np.ndarray, k: list[int] | np.ndarray) -> list[rr.TimeColumn]:
-        return [rr.TimeColumn("sim_time", duration=np.asarray(t, dtype=float)),
-                rr.TimeColumn("grid_step", sequence=np.asarray(k, dtype=np.int64))]
+        return [rr.TimeColumn(SIM_TIME, duration=np.asarray(t, dtype=float)),
+                rr.TimeColumn(GRID_STEP, sequence=np.asarray(k, dtype=np.int64))]
+
+    def _log_network(self, rec: rr.RecordingStream) -> None:
+        """The relational network: a graph (node = agent, edge i -> j with its weight) and the matrix as text."""
+        net = self.network
+        if net is None:
+            return
+        names = self.names[: net.n_agents]
+        angle = np.linspace(np.pi / 2, np.pi / 2 + 2 * np.pi, len(names), endpoint=False)
+        c = net.team_weights
+        rec.log("network", rr.GraphNodes(node_ids=list(names), positions=np.column_stack([np.cos(angle),
+                                                                                          -np.sin(angle)]) * 120,
+                                         colors=[_rgb(n) for n in names],
+                                         labels=[f"{n} (c={c[i]:g})" for i, n in enumerate(names)]), static=True)
+        w = net.weights
+        edges = [(names[i], names[j]) for i in range(len(names)) for j in range(len(names)) if w[i, j] > 0 and i != j]
+        rec.log("network", rr.GraphEdges(edges=edges, graph_type="directed"), static=True)
+        rows = [f"| {names[i]} | " + " | ".join(f"{w[i, j]:g}" for j in range(len(names))) + " |"
+                for i in range(len(names))]
+        text = (f"# Relational network {net.label or ''}\n\nweights[i][j]: agent i is vested in agent j "
+                "(self-loops on the diagonal); team weight c_j = sum_i w_ij.\n\n| i \\ j | "
+                + " | ".join(names) + " |\n|" + "---|" * (len(names) + 1) + "\n" + "\n".join(rows)
+                + "\n\nc = " + ", ".join(f"{n} {c[i]:g}" for i, n in enumerate(names)))
+        rec.log("network_table", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def _send_safety(self, rec: rr.RecordingStream) -> None:
+        """Clearance per robot pair and per robot to the walls (true poses, real shell) with the threshold
+        line, and the safety event log (contact and clearance intervals, waits)."""
+        if self._t and self._lab is not None:
+            index = self._index(self._t, self._k)
+            xy = self._lab.states(np.stack(self._qpos), np.stack(self._qvel))["position"][..., :2]  # (T, n, 2)
+            monitor = SafetyMonitor(n=len(self.names), radius=self._lab.hull_radius, rects=wall_rects(self.layout),
+                                    min_clearance=self.min_clearance)
+            pairs = list(zip(monitor.pi, monitor.pj, strict=True))
+            clear = [monitor.clearances(p) for p in xy]
+            pair = np.array([c[0] for c in clear]).reshape(len(clear), -1)
+            wall = np.array([c[1] for c in clear])
+            for p, (a, b) in enumerate(pairs):
+                label = f"{self.names[a]}-{self.names[b]}"
+                rec.log(f"plots/clearance/robots/{label}", rr.SeriesLines(names=[label], colors=[_rgb(self.names[a])]),
+                        static=True)
+                rec.send_columns(f"plots/clearance/robots/{label}", indexes=index,
+                                 columns=rr.Scalars.columns(scalars=pair[:, p]))
+            for i, name in enumerate(self.names):
+                rec.log(f"plots/clearance/walls/{name}", rr.SeriesLines(names=[name], colors=[_rgb(name)]),
+                        static=True)
+                rec.send_columns(f"plots/clearance/walls/{name}", indexes=index,
+                                 columns=rr.Scalars.columns(scalars=wall[:, i]))
+            ends = self._index([self._t[0], self._t[-1]], [self._k[0], self._k[-1]])
+            for group in ("robots", "walls"):
+                path = f"plots/clearance/{group}/threshold"
+                rec.log(path, rr.SeriesLines(names=[f"min clearance {self.min_clearance:g} m"], colors=[[255, 0, 0]],
+                                             widths=[2.0]), static=True)
+                rec.send_columns(path, indexes=ends, columns=rr.Scalars.columns(scalars=[self.min_clearance] * 2))
+        if self._safety:
+            rows = sorted(self._safety, key=lambda r: r[0])
+            t, k, text, level = zip(*rows, strict=True)
+            rec.send_columns("safety", indexes=self._index(t, k),
+                             columns=rr.TextLog.columns(text=list(text), level=list(level)))
 
     def _log_static(self, rec: rr.RecordingStream) -> None:
         layout = self.layout

@@ -39,7 +39,14 @@ from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
 from sim2real.lab import Lab, LabConfig, start_yaw
 from sim2real.layout import GridLayout
-from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor, square_clearance, wall_rects
+from sim2real.safety import (
+    DEFAULT_MIN_CLEARANCE,
+    Interval,
+    SafetyMonitor,
+    capsule_clearance,
+    square_clearance,
+    wall_rects,
+)
 
 EXECUTIONS = ("barrier", "period", "adg")
 DEFAULT_EXECUTION = "adg"
@@ -506,7 +513,7 @@ class _Execution:
         self.nav = [IDLE] * n
         self.nav_until = [0.0] * n  # SENT: when the goal takes effect (or is re-sent); PAUSED: end of the pause
         self.nav_lost = [False] * n
-        self.satisfied: set[tuple[int, int]] = set()  # (robot, move index) of departures that have happened
+        self.satisfied: set[tuple[int, int, int, int]] = set()  # (robot, move, waiting robot, its move) done
         self.step_of = [0] * n  # each robot's grid step: that of its latest released move
         self.t = 0.0
         self.next_sample = 0.0
@@ -730,21 +737,34 @@ class _Execution:
             near = [self.names[j] for j in np.flatnonzero(d < self.follow_lock)]
             return [f"{self.names[i]} waits until {j} is {self.follow_lock:.2f} m from {move.dst}" for j in near]
         return [dep.describe() for dep in self.graph.deps.get((i, move.index), ())
-                if (dep.before.robot, dep.before.index) not in self.satisfied]
+                if (dep.before.robot, dep.before.index, i, move.index) not in self.satisfied]
 
     def _satisfy(self, seen: np.ndarray) -> None:
-        """Mark departures that have happened: a released move whose robot's shell, as reported, is clear
-        of the source cell (a square centred where the waiting robot will stand) by ``min_clearance``."""
-        half = self.layout.cell_size / 2
-        for deps in self.graph.deps.values():
-            for dep in deps:
+        """Mark the departures that have happened, for each robot whose next move waits for them.
+
+        The other robot's move out of the cell must have been released, and its shell, as its
+        localization reports it, be clear by ``min_clearance`` of the cell (a square centred where
+        the waiting robot will stand). Once that move is done (the robot stopped and stands until
+        its next release), it is enough that its shell is clear of the waiting robot's own path into
+        the cell (the capsule from where it stands to its target): a navigator that stops within
+        its goal tolerance (nav2: 0.25 m) may stand short of the next cell for good.
+        """
+        half, margin = self.layout.cell_size / 2, self.config.min_clearance
+        for j in range(self.n):
+            m = self.next_move[j]
+            if self.nav[j] != IDLE or m == len(self.moves[j]):
+                continue
+            for dep in self.graph.deps.get((j, m), ()):
                 b = dep.before
-                k = (b.robot, b.index)
-                if k in self.satisfied or self.next_move[b.robot] <= b.index:
+                key = (b.robot, b.index, j, m)
+                if key in self.satisfied or self.next_move[b.robot] <= b.index:
                     continue
-                centre = self.believed_xy(dep.after.robot, dep.cell)
-                if square_clearance(seen[b.robot, :2], centre, half, self.radius) >= self.config.min_clearance:
-                    self.satisfied.add(k)
+                target = self.believed_xy(j, dep.cell)
+                clear = square_clearance(seen[b.robot, :2], target, half, self.radius)
+                if clear < margin and self.records[(b.robot, b.index)].done is not None:
+                    clear = capsule_clearance(seen[b.robot, :2], seen[j, :2], target, self.radius)
+                if clear >= margin:
+                    self.satisfied.add(key)
 
     def _step_open(self, j: int, k: int) -> bool:
         """Whether robot j still has an unfinished move of grid step k."""

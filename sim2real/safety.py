@@ -71,6 +71,15 @@ def square_clearance(xy: np.ndarray, centre: np.ndarray, half: float, radius: fl
     return float(math.hypot(d[0], d[1])) - radius
 
 
+def capsule_clearance(xy: np.ndarray, start: np.ndarray, end: np.ndarray, radius: float) -> float:
+    """Distance between a shell at ``xy`` (2,) and the region a shell sweeps from ``start`` to ``end`` (2,)."""
+    seg = end - start
+    length2 = float(seg @ seg)
+    u = 0.0 if length2 == 0 else min(1.0, max(0.0, float((xy - start) @ seg) / length2))
+    nearest = start + u * seg
+    return float(math.hypot(*(xy - nearest))) - 2 * radius
+
+
 class _Intervals:
     """Open intervals keyed by who is involved; one closes when its key is not seen for ``merge_gap`` s."""
 
@@ -114,7 +123,7 @@ class SafetyMonitor:
     """
 
     def __init__(self, *, n: int, radius: float, rects: np.ndarray, min_clearance: float,
-                 merge_gap: float = 0.25) -> None:
+                 merge_gap: float = 1.0) -> None:
         self.n, self.radius, self.rects, self.min_clearance = n, radius, rects, min_clearance
         self.names = AGENT_NAMES[:n]
         self.pi, self.pj = np.triu_indices(n, 1)

@@ -104,7 +104,7 @@ def test_trained_policy_file_and_fixed_period(tmp_path: Path, fig2a_policy: Path
                  "--step-period", "5", "--quiet"])
     assert code == 0
     doc = json.loads(report.read_text())
-    assert doc["policy"].startswith("trained policy") and doc["mode"] == "fixed-period"
+    assert doc["policy"].startswith("trained policy") and doc["mode"] == "period:5"
     assert doc["recording"] is None and doc["config"]["step_period"] == 5.0
 
 
