@@ -211,6 +211,8 @@ class MoveRecord:
     retries: int = 0
     waited_for: list[str] = field(default_factory=list)
     in_cell: bool | None = None
+    end_xy: list[float] | None = None
+    """The true world x, y (m) where it stood when done."""
     late_by: float | None = None
     """Period: seconds after the end of its grid step's slot that the move was done (None: on time)."""
 
@@ -645,6 +647,7 @@ class _Execution:
         rec.done = self.t
         cell = int(self.cells_of(true[:, :2])[i])
         rec.in_cell = cell == move.dst[0] * COLS + move.dst[1]
+        rec.end_xy = [round(float(v), 4) for v in true[i, :2]]
         if not rec.in_cell:
             off = float(np.hypot(*(true[i, :2] - self.true_xy(i, move.dst))))
             self.divergence.append({"robot": name, "step": move.step, "reason": f"ended its move off {move.dst}",

@@ -559,8 +559,8 @@ def plot(config: SweepConfig, cells: list[dict[str, Any]], graph: str) -> bytes:
         ax.set_title(title)
         ax.set_ylabel(unit)
         ax.grid(axis="y", alpha=0.3)
-    axes[0].set_ylim(bottom=0)
-    axes[1].set_ylim(bottom=0)
+    for ax in axes[:2]:
+        ax.set_ylim(0, max(5.0, 1.1 * ax.get_ylim()[1]))
     axes[2].legend(fontsize="small")
     axes[0].legend(fontsize="small")
     fig.suptitle(f"{graph}: {config.trials} trials per cell")

@@ -121,6 +121,15 @@ def test_trained_policy_file_and_fixed_period(tmp_path: Path, fig2a_policy: Path
         (["--record-rate", "0"], "record-rate"),
         (["--record-rate", "inf"], "record-rate"),
         (["--seed", "-3"], "seed"),
+        (["--execution", "period"], "needs --step-period"),
+        (["--execution", "adg", "--step-period", "4"], "period of --execution period"),
+        (["--execution", "graph"], "invalid choice"),
+        (["--controller", "nav3"], "invalid choice"),
+        (["--disturb", "stormy"], "unknown disturbance level"),
+        (["--disturb", "/nonexistent/d.toml"], "cannot read disturbance file"),
+        (["--min-clearance", "-0.1"], "min-clearance"),
+        (["--cell-size", "0.43"], "too small"),
+        (["--out", "same.json", "--report", "same.json"], "both be written"),
         (["--layout", "/nonexistent/layout.toml"], "cannot read layout"),
         (["--layout", "BINARY"], "not a UTF-8 text file"),
         (["--out", "/nonexistent/dir/x.rrd"], "cannot write"),
@@ -141,7 +150,11 @@ def test_bad_input_is_one_line_and_non_zero(args: list[str], message: str, capsy
         args = ["--policy", str(fig2a_policy), *args]
     if "--graph" not in args:
         args = ["--graph", "fig2a", *args]
-    assert main(args) == 2
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse's own refusals (bad choices) exit from the parser, with one line too
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err and message in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["binary.bin"]  # nothing written, not even empty files
@@ -167,14 +180,47 @@ def test_strict_exits_non_zero_on_a_collision(tmp_path: Path, capsys, monkeypatc
     monkeypatch.setattr(cli, "load_policy", lambda path: PlanPolicy.optimal(RelationalNetwork.preset(str(path))))
     layout = tmp_path / "lab.toml"  # red's calibrated bridge cell is inside the wall north of it
     layout.write_text('[robots.red]\n"1,2" = [1.6, -0.45]\n')
-    args = ["--graph", "fig2a", "--layout", str(layout), "--step-timeout", "4", "--quiet",
+    args = ["--graph", "fig2a", "--layout", str(layout), "--step-timeout", "8", "--quiet",
             "--out", str(tmp_path / "bad.rrd")]
     assert main(args) == 0  # reported, but not fatal without --strict
+    out = capsys.readouterr().out
+    assert "UNSAFE contact robot-wall: red" in out and "STALLED" in out and "AGREES" not in out
     assert "robot-wall" in (tmp_path / "bad.json").read_text()
     entities = {chunk.entity_path for chunk in RrdReader(tmp_path / "bad.rrd").store().stream()}
-    assert "/world/contacts" in entities
+    assert "/world/contacts" in entities and "/safety" in entities
     assert main([*args, "--strict"]) == 1
-    assert "strict:" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith("strict: ") and "contact(s)" in err and "stall" in err
+
+
+def test_strict_fails_a_near_miss_and_names_the_robot(tmp_path: Path, capsys) -> None:
+    layout = tmp_path / "lab.toml"  # blue's corridor cells measured 0.22 m north: it passes 8 mm from the wall
+    layout.write_text("[robots.blue]\n" + "".join(f'"1,{c}" = [{0.8 * c:.1f}, -0.58]\n' for c in (2, 3, 4)))
+    args = ["--graph", "fig2i", "--layout", str(layout), "--no-record", "--quiet", "--report", str(tmp_path / "r.json")]
+    assert main([*args, "--strict"]) == 1
+    captured = capsys.readouterr()
+    line = next(x for x in captured.out.splitlines() if x.startswith("UNSAFE"))
+    assert line.startswith("UNSAFE clearance robot-wall: blue,") and "steps 4-7" in line and "clearance 0.00" in line
+    assert "AGREES" not in captured.out and "clearance violation(s)" in captured.err
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["summary"]["unsafe"] and doc["violations"][0]["who"] == ["blue"]
+
+
+def test_execution_modes_controllers_and_disturbances_from_the_command_line(tmp_path: Path, capsys) -> None:
+    custom = tmp_path / "slow.toml"
+    custom.write_text('base = "moderate"\nslowdown = 0.25\n')
+    runs = {"adg": ["--execution", "adg"], "period": ["--step-period", "6"],
+            "nav2": ["--controller", "tb4-nav2", "--disturb", str(custom), "--seed", "2"]}
+    docs = {}
+    for name, extra in runs.items():
+        report = tmp_path / f"{name}.json"
+        assert main(["--graph", "fig2i", "--no-record", "--quiet", "--report", str(report), *extra]) == 0
+        docs[name] = json.loads(report.read_text())
+        assert "verdict: SAFE" in capsys.readouterr().out
+    assert docs["adg"]["mode"] == "adg" and docs["period"]["mode"] == "period:6"
+    assert docs["nav2"]["controller"] == "tb4-nav2" and docs["nav2"]["disturbance"]["ranges"]["slowdown"] == 0.25
+    assert docs["nav2"]["config"]["disturbances"]["latency"] == 0.5  # the rest from the moderate level
+    assert docs["adg"]["summary"]["makespan"] < docs["period"]["summary"]["makespan"]
 
 
 def test_a_failed_rollout_leaves_no_files(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch,

@@ -1,4 +1,4 @@
-"""Real rollouts: grid env -> waypoints -> MuJoCo, with the per-step checks and a real .rrd read back."""
+"""Real rollouts: grid plan -> execution (barrier, period, adg) -> MuJoCo, judged, and a real .rrd read back."""
 
 from __future__ import annotations
 
@@ -12,11 +12,14 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from gvdn import RelationalNetwork, optimal_plan
+from gvdn import RelationalNetwork, load_policy, optimal_plan
 from gvdn.analysis import crossing_order
+from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy
 from gvdn.relational import PRESETS
-from gvdn.switch import AGENT_NAMES, GOALS, NOOP, STARTS, Switch
+from gvdn.switch import AGENT_NAMES, NOOP, Switch
+from sim2real.disturbances import LEVELS, Disturbances
+from sim2real.lab import Lab, LabConfig
 from sim2real.layout import GridLayout, parse_layout
 from sim2real.plan import PlanPolicy
 from sim2real.recording import Recorder
@@ -63,7 +66,7 @@ def test_plan_policy_replays_the_optimal_plan_on_the_grid(graph: str) -> None:
 def fig2i_run(tmp_path_factory: pytest.TempPathFactory):
     path = tmp_path_factory.mktemp("rrd") / "fig2i.rrd"
     policy = _plan("fig2i")
-    recorder = Recorder(path, layout=GridLayout(), n_agents=4, name="fig2i")
+    recorder = Recorder(path, layout=GridLayout(), n_agents=4, name="fig2i", network=policy.network)
     try:
         report = run_rollout(policy=policy, hooks=recorder, graph="fig2i")
     finally:
@@ -71,28 +74,39 @@ def fig2i_run(tmp_path_factory: pytest.TempPathFactory):
     return policy, report, path
 
 
-def test_fig2i_physics_reproduces_the_grid(fig2i_run) -> None:
+def _same(a, b) -> bool:
+    """Two reports equal in everything but the wall-clock figures."""
+    da, db = a.to_dict(), b.to_dict()
+    for d in (da, db):
+        d.pop("wall_time")
+        d["summary"].pop("real_time_factor")
+    return da == db
+
+
+def test_fig2i_executes_the_dependency_graph_and_reproduces_the_grid(fig2i_run) -> None:
     policy, report, _ = fig2i_run
-    assert report.collisions == 0 and report.divergences == 0, report.to_dict()["summary"]
+    assert report.mode == "adg" and report.controller == "create3"  # the defaults
+    assert not report.contacts and not report.violations and report.stall is None and not report.divergence
     assert report.physics_arrival_step == report.grid_arrival_step == _grid_arrivals(policy)
-    assert report.grid_crossing_order == report.physics_crossing_order == list(optimal_plan(policy.network).order)
-    assert report.grid_crossing_order == ["yellow", "blue", "green", "red"]
-    assert report.agrees
-    assert not report.warnings
-    followers = [pair for s in report.steps for pair in s.followers]
-    assert ["green", "blue"] in followers  # the grid let green follow blue; the physics waited, no contact
+    assert report.grid_crossing_order == report.physics_crossing_order == ["yellow", "blue", "green", "red"]
+    assert report.agrees and report.completed and not report.warnings
+    assert all(m.in_cell and m.done is not None and m.released <= m.started <= m.reached <= m.done
+               for m in report.moves)
+    # the grid lets green follow blue into the cell blue leaves; green waited for that edge of the graph
     follow_step = next(s for s in report.steps if ["green", "blue"] in s.followers)
-    assert 1.0 < follow_step.waits["green"] < follow_step.duration
-    assert not any(s.blocked for s in report.steps)  # the optimal plan never bumps into anyone
-    for s in report.steps:
-        assert s.min_clearance > 0.05
-        assert all(a is not None and 0 < a <= s.duration for a in s.arrival.values())
+    green = next(m for m in report.moves if m.robot == "green" and m.step == follow_step.step)
+    assert any(w.startswith("green waits until blue has left") for w in green.waited_for) and green.wait > 0.5
+    assert report.min_robot_clearance > 0.3 and report.min_wall > 0.15
+    assert report.makespan == pytest.approx(max(m.done for m in report.moves))
+    assert {"robot": "green", "step": follow_step.step, "move": green.index, "waits_for": "blue",
+            "leaving": green.dst} in [{k: e[k] for k in ("robot", "step", "move", "waits_for", "leaving")}
+                                     for e in report.dependencies]
     doc = json.loads(json.dumps(report.to_dict()))
-    assert doc["summary"]["agrees_with_grid"] is True
+    assert doc["summary"]["agrees_with_grid"] is True and doc["summary"]["unsafe"] is False
     assert len(doc["steps"]) == len(report.steps) == max(report.grid_arrival_step.values())
 
 
-def test_recording_has_layers_timelines_and_columns(fig2i_run) -> None:
+def test_recording_has_layers_timelines_safety_and_the_network(fig2i_run) -> None:
     _, report, path = fig2i_run
     reader = RrdReader(path)
     assert reader.recordings() and reader.blueprints()  # data and the default blueprint
@@ -107,16 +121,20 @@ def test_recording_has_layers_timelines_and_columns(fig2i_run) -> None:
             quats = chunk.to_record_batch().column("Transform3D:quaternion")
     expected = ["/grid/walls", "/grid/cells", "/grid/goals", "/grid/agents", "/grid/moves", "/grid/blocked",
                 "/world/floor", "/world/walls", "/world/goals", "/world/targets", "/world/trails", "/events",
-                "/plots/min_distance", "/plots/step_duration"]
+                "/plots/min_distance", "/plots/step_duration", "/network", "/network_table", "/safety",
+                "/plots/clearance/robots/threshold", "/plots/clearance/walls/threshold",
+                "/plots/clearance/robots/green-yellow"]
     for name in AGENT_NAMES:
-        expected += [f"/world/robots/{name}", f"/world/robots/{name}/body",
+        expected += [f"/world/robots/{name}", f"/world/robots/{name}/body", f"/plots/clearance/walls/{name}",
                      f"/plots/linear_velocity/{name}", f"/plots/angular_velocity/{name}",
                      f"/plots/wheel_speed/{name}/left", f"/plots/wheel_speed/{name}/right"]
     missing = [e for e in expected if e not in rows]
     assert not missing, missing
     # ~30 samples per simulated second, sent as columns
     assert rows["/world/robots/red"] == pytest.approx(report.sim_time * 30, rel=0.05)
+    assert abs(rows["/plots/clearance/walls/red"] - rows["/world/robots/red"]) <= 1
     assert rows["/plots/step_duration"] == len(report.steps)
+    assert rows["/safety"] >= 2 * sum(1 for m in report.moves if m.waited_for)  # each wait begins and ends
     # blue starts facing west: yaw pi, so Rerun's x, y, z, w quaternion is about (0, 0, +-1, 0)
     _, _, z, w = quats[0].as_py()[0]
     assert abs(z) > 0.99 and abs(w) < 0.1
@@ -125,51 +143,107 @@ def test_recording_has_layers_timelines_and_columns(fig2i_run) -> None:
 
 
 @pytest.mark.parametrize("graph", sorted(PRESETS))
-def test_every_preset_agrees_without_collisions(graph: str) -> None:
+def test_every_preset_agrees_without_collisions_and_adg_is_not_slower(graph: str) -> None:
     policy = _plan(graph)
-    report = run_rollout(policy=policy, graph=graph)
-    assert report.collisions == 0, [c for s in report.steps for c in s.contacts]
-    assert report.divergences == 0
-    assert report.agrees, (report.grid_crossing_order, report.physics_crossing_order)
-    assert all(v is not None for v in report.physics_arrival_step.values())
     plan = optimal_plan(policy.network)
-    assert report.grid_crossing_order == list(plan.order)
-    assert list(report.grid_arrival_step.values()) == list(plan.arrival_steps)
+    makespans = {}
+    for execution in ("barrier", "adg"):
+        report = run_rollout(policy=policy, graph=graph, config=RolloutConfig(execution=execution))
+        assert not report.unsafe, [c.describe("contact") for c in report.contacts + report.violations]
+        assert report.divergences == 0 and report.completed
+        assert report.agrees, (report.grid_crossing_order, report.physics_crossing_order)
+        assert report.grid_crossing_order == list(plan.order)
+        assert list(report.grid_arrival_step.values()) == list(plan.arrival_steps)
+        makespans[execution] = report.makespan
+    # adg never waits for a barrier; the two may differ by a control tick of solver noise (MuJoCo solves every
+    # robot's floor contacts together, so another robot's state changes the last bits of a wheel's speed)
+    assert makespans["adg"] <= makespans["barrier"] + RolloutConfig().control_dt + 1e-9, makespans
 
 
-def test_fixed_period_reports_late_robots_and_slack() -> None:
+def test_period_runs_until_everyone_arrives_and_counts_late_moves_apart_from_danger() -> None:
     policy = _plan("fig2b")
     slow = run_rollout(policy=policy, config=RolloutConfig(step_period=6.0))
-    assert slow.mode == "fixed-period" and slow.late_robots == 0
-    for k, s in enumerate(slow.steps):
-        assert s.start_time == pytest.approx(6.0 * k)
-        assert s.duration == pytest.approx(6.0, abs=0.06)
-        assert s.slack is None if not s.moved else 0 < s.slack < 6.0
-    assert slow.agrees and slow.collisions == 0
-    medium = run_rollout(policy=_plan("fig2h"),
-                         config=RolloutConfig(step_period=5.0))
-    assert medium.late_robots > 0 and medium.collisions == 0  # late robots finish their moves cell by cell
-    fast = run_rollout(policy=policy, config=RolloutConfig(step_period=2.0))
-    assert fast.late_robots > 0
-    late_steps = [s for s in fast.steps if s.late]
-    assert all(s.slack is None for s in late_steps)
-    assert fast.divergences > 0  # a robot still on its way is not in its grid cell at the tick
+    assert slow.mode == "period:6" and slow.late_moves == 0 and slow.agrees
+    for s in slow.steps:
+        assert s.start == pytest.approx(6.0 * (s.step - 1))
+    for m in slow.moves:  # each move starts on its slot, on time
+        assert m.released == pytest.approx(6.0 * (m.step - 1), abs=0.051) and m.done <= 6.0 * m.step
+    late = run_rollout(policy=policy, config=RolloutConfig(execution="period", step_period=3.0))
+    assert late.late_moves > 0 and late.completed and not late.unsafe  # late, and it goes on until all arrive
+    assert late.makespan > 3.0 * len(late.steps)  # the real finish time, not N x period
+    assert not late.divergence  # a late robot is late, not off its cell
+    for m in late.moves:
+        assert (m.late_by is None) == (m.done <= 3.0 * m.step + 1e-9)
+        assert m.late_by is None or m.late_by == pytest.approx(m.done - 3.0 * m.step)
+    assert late.physics_arrival_step != late.grid_arrival_step and not late.agrees
 
 
-def _layout_pushing_red_into_a_wall(cell: float = 0.8) -> GridLayout:
-    # red's calibrated (1,2) lies 0.35 m north of the cell centre, inside the wall block at (0,2)
-    return parse_layout({"cell_size": cell, "robots": {"red": {"1,2": [2 * cell, -cell + 0.35]}}})
+def test_time_triggered_dispatch_too_fast_collides_head_on_and_stalls() -> None:
+    report = run_rollout(policy=_plan("fig2b"), config=RolloutConfig(step_period=2.0))
+    (contact,) = [c for c in report.contacts if c.kind == "robot-robot"]
+    assert contact.who == ["red", "blue"] and contact.end - contact.start > 5.0  # one interval, however long
+    assert report.stall is not None and {r["robot"] for r in report.stall.robots} == {"red", "blue"}
+    assert all(r["state"].startswith("has not reached (1, 1)") for r in report.stall.robots)
+    assert report.unsafe and not report.completed and report.makespan is None
 
 
-def test_wall_contact_and_divergence_are_detected() -> None:
-    policy = _plan("fig2a")
-    report = run_rollout(policy=policy, layout=_layout_pushing_red_into_a_wall(),
-                         config=RolloutConfig(step_timeout=6.0))
-    kinds = {c["kind"] for s in report.steps for c in s.contacts}
-    assert "robot-wall" in kinds
-    assert report.divergences > 0
-    assert min(s.min_wall_clearance for s in report.steps) < 0.0
-    assert not report.agrees or report.divergences  # the report never claims a clean run
+def _blue_corridor_north(shift: float) -> GridLayout:
+    """Blue's calibrated corridor cells (1, 2)-(1, 4) moved ``shift`` m north, towards the wall."""
+    return parse_layout({"robots": {"blue": {f"1,{c}": [0.8 * c, -0.8 + shift] for c in (2, 3, 4)}}})
+
+
+def test_a_near_miss_with_a_wall_is_unsafe_and_names_the_robot() -> None:
+    report = run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.22))
+    assert not report.contacts  # no contact ...
+    (iv,) = report.violations  # ... but one clearance violation: blue, in the corridor steps, by the wall
+    assert iv.kind == "robot-wall" and iv.who == ["blue"] and iv.value < 0.02
+    assert len(iv.steps) >= 2 and iv.end - iv.start > 2.0
+    assert report.unsafe and not report.agrees
+
+
+def test_one_wall_scrape_is_one_contact_interval() -> None:
+    report = run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.25))
+    walls = [c for c in report.contacts if c.kind == "robot-wall"]
+    assert len(walls) == 1 and walls[0].who == ["blue"] and walls[0].end - walls[0].start > 5.0
+    assert "blue/hull" in walls[0].geoms and any(g.startswith("wall_") for g in walls[0].geoms)
+    assert report.stall is not None  # pressed against the wall, blue never reaches its cell ...
+    stuck = {r["robot"]: r["state"] for r in report.stall.robots}
+    assert stuck["blue"].startswith("has not reached")  # ... and the others wait for it
+    assert any("waits until blue" in state or "blue" in state for name, state in stuck.items() if name != "blue")
+    assert report.makespan is None and not report.completed
+
+
+def test_contacts_are_classified_by_geom_pair() -> None:
+    lab = Lab(LabConfig(n_robots=2))
+    lab.reset(np.array([[1.6, -0.8, 0.0], [1.9, -0.8, 0.0]]))  # 0.3 m apart: the 0.342 m shells overlap
+    lab.step(1)
+    kinds = {(k, a, b, g1.split("/")[-1], g2.split("/")[-1]) for k, a, b, _, _, g1, g2 in lab.contacts()}
+    assert kinds == {("robot-robot", 0, 1, "hull", "hull")}
+    lab.reset(np.array([[1.6, -0.8 + 0.25, 0.0], [4.0, -0.8, 0.0]]))  # red's shell inside the wall north of (1, 2)
+    lab.step(1)
+    found = lab.contacts()
+    assert found and {f[0] for f in found} == {"robot-wall"} and all(f[3] > 0.01 for f in found)
+    lab.reset(np.array([[0.0, 0.0, 0.0], [4.0, -0.8, 0.0]]))  # apart and clear: only wheels on the floor
+    lab.step(20)
+    assert lab.data.ncon > 0 and lab.contacts() == []
+
+
+def test_a_robot_that_cannot_reach_its_cell_is_a_stall_naming_who_waits_for_whom() -> None:
+    # red's calibrated bridge cell is inside the wall north of it
+    layout = parse_layout({"robots": {"red": {"1,2": [1.6, -0.45]}}})
+    report = run_rollout(policy=_plan("fig2a"), layout=layout, config=RolloutConfig(step_timeout=10.0))
+    assert report.stall is not None and report.stall.time - report.stall.since == pytest.approx(10.0, abs=0.06)
+    states = {r["robot"]: r["state"] for r in report.stall.robots}
+    assert states["red"].startswith("has not reached (1, 2)")
+    assert states["blue"] == "waits: blue waits until red has left (1, 5)"
+    assert {c.kind for c in report.contacts} == {"robot-wall"} and report.unsafe
+
+
+def test_cells_too_small_to_pass_are_refused_and_half_metre_cells_run() -> None:
+    with pytest.raises(GvdnError, match="too small"):
+        run_rollout(policy=_plan("fig2a"), layout=GridLayout(cell_size=0.43))
+    report = run_rollout(policy=load_policy("fig2i"), layout=GridLayout(cell_size=0.5))
+    assert report.completed and report.agrees and not report.unsafe
 
 
 def test_divergence_is_judged_against_the_calibrated_targets() -> None:
@@ -178,11 +252,10 @@ def test_divergence_is_judged_against_the_calibrated_targets() -> None:
     report = run_rollout(policy=_plan("fig2a"), layout=layout)
     assert report.divergences == 0 and report.collisions == 0 and report.agrees
     assert report.config["layout"]["calibration"] == {"red": {"1,5": [6.6, -1.2]}}
-    step = next(s for s in report.steps if s.cells["red"] == [1, 5])
-    red = step.positions["red"]
-    assert math.dist(red, (6.6, -1.2)) < 0.03
-    assert layout.locate(*red, robot="red") == (1, 5)
-    assert layout.world_to_cell(*red) == (1, 6)  # the nominal squares alone would have called it a divergence
+    move = next(m for m in report.moves if m.robot == "red" and m.dst == [1, 5])
+    assert math.dist(move.end_xy, (6.6, -1.2)) < 0.03
+    assert layout.locate(*move.end_xy, robot="red") == (1, 5)
+    assert layout.world_to_cell(*move.end_xy) == (1, 6)  # the nominal squares alone would have called it a divergence
 
 
 def test_a_real_gvdn_policy_object_drives_the_robots() -> None:
@@ -194,10 +267,10 @@ def test_a_real_gvdn_policy_object_drives_the_robots() -> None:
     env_kwargs = {"clock": True, "full_observable": False, "step_cost": -0.1, "max_steps": 12}
     policy = GridPolicy(params=params, network=RelationalNetwork.preset("fig2a"), env_kwargs=env_kwargs)
     report = run_rollout(policy=policy)
-    assert len(report.steps) == 12 or all(v is not None for v in report.grid_arrival_step.values())
-    assert report.collisions == 0 and report.divergences == 0
-    for s in report.steps:  # each robot ends every step in the cell the grid put it in
-        assert set(s.cells) == {"red", "blue"}
+    assert report.moves, "these weights move the robots"
+    assert not report.unsafe and report.divergences == 0 and report.completed
+    for m in report.moves:  # each robot ends every move in the cell the grid put it in
+        assert m.in_cell and report.steps[m.step - 1].cells[m.robot] == m.dst
     assert report.physics_arrival_step == report.grid_arrival_step
 
 
@@ -206,10 +279,42 @@ def test_start_jitter_is_seeded() -> None:
     a = run_rollout(policy=policy, config=RolloutConfig(seed=3))
     b = run_rollout(policy=policy, config=RolloutConfig(seed=3))
     c = run_rollout(policy=policy, config=RolloutConfig(seed=4))
-    assert a.to_dict()["steps"] == b.to_dict()["steps"]
-    assert a.to_dict()["steps"] != c.to_dict()["steps"]
+    assert _same(a, b) and not _same(a, c)
     assert a.agrees and c.agrees and math.isfinite(a.sim_time)
-    assert STARTS[0] != GOALS[0]
+
+
+def test_disturbances_at_zero_change_nothing() -> None:
+    policy = _plan("fig2i")
+    zero = Disturbances(retry_timeout=3.0, loc_bias_tau=2.0)  # every value at zero (the time constants idle)
+    for execution in ("barrier", "adg"):
+        a = run_rollout(policy=policy, config=RolloutConfig(execution=execution))
+        b = run_rollout(policy=policy, config=RolloutConfig(execution=execution, disturbances=zero))
+        da, db = a.to_dict(), b.to_dict()
+        for d in (da, db):
+            d.pop("wall_time"), d["summary"].pop("real_time_factor"), d.pop("config"), d.pop("disturbance")
+        assert da == db
+
+
+def test_disturbances_are_drawn_from_the_seed_and_slow_the_robots() -> None:
+    policy = load_policy("fig2i")
+    config = RolloutConfig(disturbances=LEVELS["moderate"], seed=11)
+    a, b = run_rollout(policy=policy, config=config), run_rollout(policy=policy, config=config)
+    c = run_rollout(policy=policy, config=RolloutConfig(disturbances=LEVELS["moderate"], seed=12))
+    assert _same(a, b) and not _same(a, c)
+    nominal = run_rollout(policy=policy)
+    assert a.makespan > nominal.makespan and max(a.disturbance["start_delay"]) > 0
+    assert min(a.disturbance["speed_factor"]) < 1 and a.agrees  # slower, later, and still safe and faithful
+
+
+def test_the_nav2_profile_is_slower_and_judged_on_cells_not_on_its_tolerance() -> None:
+    policy = load_policy("fig2i")
+    create3 = run_rollout(policy=policy)
+    nav2 = run_rollout(policy=policy, config=RolloutConfig(controller="tb4-nav2"))
+    assert nav2.completed and nav2.agrees and not nav2.unsafe
+    assert nav2.makespan > 1.1 * create3.makespan
+    # nav2 stops anywhere within 0.25 m of its goal; the check is the grid cell, not that tolerance
+    off = [math.dist(m.end_xy, GridLayout().nominal(*m.dst)) for m in nav2.moves]
+    assert max(off) > 0.1 and all(m.in_cell for m in nav2.moves)
 
 
 class _RandomActions:
@@ -227,8 +332,9 @@ class _RandomActions:
 @pytest.mark.parametrize("seed", range(6))
 def test_random_actions_never_collide_or_diverge(seed: int) -> None:
     n_agents = 2 + seed % 3
-    report = run_rollout(policy=_RandomActions(n_agents, seed), config=RolloutConfig(seed=seed))
-    assert sum(len(s.moved) for s in report.steps) > 10
+    execution = ("adg", "barrier")[seed % 2]
+    report = run_rollout(policy=_RandomActions(n_agents, seed), config=RolloutConfig(seed=seed, execution=execution))
+    assert len(report.moves) > 10
     assert any(s.blocked for s in report.steps)  # blocked robots hold their cell (no divergence below)
-    assert report.collisions == 0 and report.divergences == 0
+    assert not report.unsafe and report.divergences == 0 and report.completed
     assert report.physics_arrival_step == report.grid_arrival_step
