@@ -116,7 +116,7 @@ def load_disturbances(spec: str) -> Disturbances:
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise GvdnError(f"disturbance file {path} is not valid TOML: {exc}") from None
     base = doc.pop("base", "nominal")
-    if base not in LEVELS:
+    if not isinstance(base, str) or base not in LEVELS:
         raise GvdnError(f"{path}: base must be one of {sorted(LEVELS)}, got {base!r}")
     known = {f.name for f in fields(Disturbances)}
     unknown = sorted(set(doc) - known)

@@ -155,9 +155,10 @@ def test_every_preset_agrees_without_collisions_and_adg_is_not_slower(graph: str
         assert report.grid_crossing_order == list(plan.order)
         assert list(report.grid_arrival_step.values()) == list(plan.arrival_steps)
         makespans[execution] = report.makespan
-    # adg never waits for a barrier; the two may differ by a control tick of solver noise (MuJoCo solves every
-    # robot's floor contacts together, so another robot's state changes the last bits of a wheel's speed)
-    assert makespans["adg"] <= makespans["barrier"] + RolloutConfig().control_dt + 1e-9, makespans
+    # adg never waits for a barrier. A plan with nothing to overlap (fig2a, c: blue waits until red is through)
+    # can end a tick or two later: adg starts each move in the tick the last one ended, the barrier a tick
+    # later, on a robot that has settled one tick longer, so its next move may end a tick sooner.
+    assert makespans["adg"] <= makespans["barrier"] + 2 * RolloutConfig().control_dt + 1e-9, makespans
 
 
 def test_period_runs_until_everyone_arrives_and_counts_late_moves_apart_from_danger() -> None:
