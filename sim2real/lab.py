@@ -198,12 +198,14 @@ class Lab:
         self._wheel_geoms = np.array([[model.geom(f"{n}/{side}_wheel").id for side in ("left", "right")]
                                       for n in self.names])
         self._floor = model.geom("floor").id
+        self._friction = model.geom_friction.copy()  # as compiled; reset restores it
         self.hull_radius = float(model.geom(f"{self.names[0]}/hull").size[0])
         self.max_wheel_speed = float(model.actuator(f"{self.names[0]}/left_wheel").ctrlrange[1])
         mujoco.mj_forward(model, self.data)
 
     def reset(self, poses: np.ndarray) -> None:
-        """Put every robot at ``poses`` (n, 3), at rest, wheels stopped."""
+        """Put every robot at ``poses`` (n, 3), at rest, wheels stopped, on the floor as compiled."""
+        self.model.geom_friction[:] = self._friction
         mujoco.mj_resetData(self.model, self.data)
         qpos = self.data.qpos
         for i, (x, y, yaw) in enumerate(np.asarray(poses, dtype=float)):
@@ -295,7 +297,7 @@ class Lab:
         MuJoCo takes the larger friction of the two geoms in contact, so the floor's own is lowered
         to the smallest factor and each robot's wheels carry their factor.
         """
-        base = float(self.model.geom_friction[self._wheel_geoms[0, 0], 0])
+        base = float(self._friction[self._wheel_geoms[0, 0], 0])
         self.model.geom_friction[self._floor, 0] = base * float(np.min(factors))
         for i, f in enumerate(factors):
             self.model.geom_friction[self._wheel_geoms[i], 0] = base * float(f)

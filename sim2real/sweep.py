@@ -217,7 +217,7 @@ class _Context:
     graph: str
     policy_label: str
     config: SweepConfig
-    labs: dict[tuple, tuple[Lab, np.ndarray]] = field(default_factory=dict)
+    labs: dict[tuple, Lab] = field(default_factory=dict)
 
 
 _CTX: _Context | None = None
@@ -242,15 +242,12 @@ def _init(config: SweepConfig, in_worker: bool) -> None:
 
 
 def _lab(ctx: _Context, n: int, timestep: float) -> Lab:
-    """The process's compiled lab for this team, with the model's friction as it was compiled: the
-    rollout scales it (``Lab.set_floor_friction``) and nothing else resets it."""
+    """The process's compiled lab for this team (``Lab.reset`` puts everything back as compiled)."""
     key = (n, ctx.layout.cell_size, tuple(ctx.layout.origin), timestep)
     if key not in ctx.labs:
-        lab = Lab(LabConfig(n_robots=n, cell_size=ctx.layout.cell_size, origin=ctx.layout.origin, timestep=timestep))
-        ctx.labs[key] = (lab, lab.model.geom_friction.copy())
-    lab, friction = ctx.labs[key]
-    lab.model.geom_friction[:] = friction
-    return lab
+        ctx.labs[key] = Lab(LabConfig(n_robots=n, cell_size=ctx.layout.cell_size, origin=ctx.layout.origin,
+                                      timestep=timestep))
+    return ctx.labs[key]
 
 
 def _clean(x: Any) -> Any:
@@ -407,7 +404,7 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     p, z2 = k / n, z * z
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
 
 
 def _rate(k: int, n: int) -> dict[str, Any]:
@@ -546,7 +543,7 @@ def plot(config: SweepConfig, cells: list[dict[str, Any]], graph: str) -> bytes:
         colour = f"C{j}"
         col = [by[(m, lv)]["collision"] for m in modes]
         rate = np.array([r["rate"] for r in col])
-        err = np.array([[r["rate"] - r["ci95"][0] for r in col], [r["ci95"][1] - r["rate"] for r in col]])
+        err = np.array([[r["rate"] - r["ci95"][0] for r in col], [r["ci95"][1] - r["rate"] for r in col]]).clip(0)
         axes[0].bar(off, 100 * rate, width, yerr=100 * err, capsize=3, color=colour, label=lv)
         axes[1].bar(off, [100 * by[(m, lv)]["stall"]["rate"] for m in modes], width, color=colour, label=lv)
         p50 = [np.nan if by[(m, lv)]["makespan_p50"] is None else by[(m, lv)]["makespan_p50"] for m in modes]
@@ -598,7 +595,7 @@ def _prepare_folder(config: SweepConfig, out: Path, argv: Sequence[str] | None) 
         raise GvdnError(f"{out} already has a sweep ({', '.join(found)}): pass --resume to finish it, "
                         f"or choose another --out")
     doc = {"sweep": config.identity(), "options": config.to_dict(), "provenance": provenance(argv)}
-    atomic_write_json(cfg_path, doc)
+    atomic_write_json(cfg_path, doc)  # makes the folder
     return doc
 
 
@@ -647,18 +644,17 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
     probe = Lab(LabConfig(n_robots=n_agents, cell_size=layout.cell_size, origin=layout.origin))
     check_passable(layout, radius=probe.hull_radius, min_clearance=config.min_clearance)
     del policy, probe
-    out.mkdir(parents=True, exist_ok=True)
     stored = _prepare_folder(config, out, argv)
     log_path = out / TRIALS_FILE
     done = read_trials(log_path, config) if config.resume else {}
     todo = [task for task in config.tasks()
             if (config.modes[task[1]].label, config.levels[task[2]].label, task[0]) not in done]
     total = len(config.tasks())
-    print(f"sweep-physics: {graph}, {len(config.modes)} mode(s) x {len(config.levels)} level(s) x "
-          f"{config.trials} trials = {total}; {len(done)} done, {len(todo)} to run, "
-          f"{min(config.workers, max(len(todo), 1))} worker(s) -> {out}", flush=True)
-    started = time.perf_counter()
     workers = min(config.workers, max(len(todo), 1))
+    print(f"sweep-physics: {graph}, {len(config.modes)} mode(s) x {len(config.levels)} level(s) x "
+          f"{config.trials} trials = {total}; {len(done)} done, {len(todo)} to run, {workers} worker(s) -> {out}",
+          flush=True)
+    started = time.perf_counter()
     log = TrialLog(log_path)
     bar = tqdm(total=total, initial=len(done), unit="trial", desc="sweep", dynamic_ncols=True, file=sys.stderr)
     try:

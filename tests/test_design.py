@@ -37,6 +37,7 @@ PAPER_ORDERS = [("fig2b", "B,R"), ("fig2c", "R,B"), ("fig2e", "R,G,B"), ("fig2f"
                 ("fig2i", "Y,B,G,R")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("preset", "spec"), PAPER_ORDERS)
 def test_design_makes_the_papers_orders_optimal(preset, spec):
     order = parse_order(spec)

@@ -20,6 +20,7 @@ def reproduction(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_table_is_written_and_parses(reproduction):
     table = json.loads((reproduction / "table1.json").read_text())
     assert [c["column"] for c in table["columns"]] == [c.name for c in COLUMNS]
@@ -50,6 +51,7 @@ def test_report_only_rebuilds_and_a_second_run_needs_resume(reproduction, capsys
     assert "--resume" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_corrupted_group_checkpoint_is_one_error_line(tmp_path, capsys):
     args = ["--out", str(tmp_path), "--seeds", "1", "--episodes", "20", "--test-every", "10", "--quiet"]
     assert run_cli(main, args) == 0

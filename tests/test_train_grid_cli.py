@@ -149,6 +149,7 @@ def _train_grid(*args: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path, workers):
     common = ["--graph", "fig2c", "--seeds", "2", "--episodes", "400", "--test-every", "50",
@@ -183,6 +184,7 @@ def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path, work
         np.testing.assert_array_equal(pa.params[k], pb.params[k])
 
 
+@pytest.mark.slow
 def test_workers_split_the_runs_and_give_the_one_process_result(tmp_path, capsys):
     args = ["--graph", "fig2b", "--seeds", "3", *QUICK]
     assert cli([*args, "--out", str(tmp_path / "one")], capsys)[0] == 0
@@ -206,6 +208,7 @@ def test_workers_split_the_runs_and_give_the_one_process_result(tmp_path, capsys
     assert (one / "summary.json").read_text() == (two / "summary.json").read_text()
 
 
+@pytest.mark.slow
 def test_sharded_folder_refusals(tmp_path, capsys):
     sharded, single = tmp_path / "sharded", tmp_path / "single"
     assert cli(["--graph", "fig2a", "--seeds", "2", "--out", str(sharded), "--workers", "2", *QUICK], capsys)[0] == 0
@@ -231,6 +234,7 @@ def test_sharded_folder_refusals(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "corrupted" in err
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_workers_start_is_not_lost(tmp_path):
     out = tmp_path / "early"
     args = ["--graph", "fig2b", "--seeds", "2", "--episodes", "300", "--test-every", "50", "--buffer-size", "2000",

@@ -28,6 +28,7 @@ def assert_runs_equal(a: BatchTrainer, i: int, b: BatchTrainer, j: int) -> None:
         np.testing.assert_array_equal(v, b.agent_params(j)[k], err_msg=k)
 
 
+@pytest.mark.slow
 def test_short_training_run_improves_the_greedy_reward():
     config = dataclasses.replace(FAST, episodes=800, test_every=50)
     trainer = trained(config, [Run(RelationalNetwork.preset("fig2a"), s) for s in range(4)])
