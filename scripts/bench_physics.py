@@ -1,18 +1,21 @@
-"""Physics benchmark: raw mj_step rate of the 4-robot lab vs the fig2i rollout without and with recording.
+"""Physics benchmark: raw mj_step rate of the 4-robot lab vs the fig2i rollout without and with recording,
+and the sweep's throughput (trials/s, adg under moderate disturbances) on 1 and 2 worker processes.
 
-    python scripts/bench_physics.py [--repeats 5] [--graph fig2i] [--policy PATH]
+    python scripts/bench_physics.py [--repeats 5] [--graph fig2i] [--policy PATH] [--sweep-trials 40]
 
 The policy: ``--policy``, else the preset's shipped policy, else (while none is shipped) the
 exact planner's optimal open-loop plan (``sim2real.plan.PlanPolicy``), labelled as such.
 
 All ratios come from this one run (runs are interleaved, medians reported), as multiples of real
 time (simulated seconds per wall-clock second). Goals: rollout with recording >= 100x real time,
-recording overhead <= 30 %.
+recording overhead <= 30 %, and 200 fig2i sweep trials of one mode without recording in under
+3 minutes (the projection from the measured 2-worker rate).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 import time
@@ -29,6 +32,7 @@ from sim2real.layout import GridLayout
 from sim2real.plan import PlanPolicy
 from sim2real.recording import Recorder
 from sim2real.rollout import RolloutConfig, run_rollout
+from sim2real.sweep import Mode, SweepConfig, parse_level, run_sweep
 
 
 def raw_step_rate(*, seconds: float = 20.0) -> tuple[float, float]:
@@ -54,12 +58,25 @@ def timed_rollout(policy, *, record: bool, out: Path) -> tuple[float, float]:
     return report.sim_time, time.perf_counter() - start
 
 
+def sweep_rate(graph: str, policy: str | None, *, trials: int, workers: int, out: Path) -> tuple[float, float]:
+    """(trials per wall second, simulated seconds per trial) of ``sweep-physics`` itself (adg, moderate,
+    no recording), start-up of the worker pool included."""
+    config = SweepConfig(out=str(out), graph=graph, policy=policy, trials=trials, modes=(Mode("adg"),),
+                         levels=(parse_level("moderate"),), workers=workers, record=False)
+    start = time.perf_counter()
+    run_sweep(config, argv=["bench"])
+    wall = time.perf_counter() - start
+    makespans = [json.loads(line)["summary"]["makespan"] or 0.0 for line in (out / "trials.jsonl").open()]
+    return trials / wall, statistics.mean(makespans)
+
+
 def main() -> None:
     """Run the benchmark and print the rates, the recording overhead and whether the goals are met."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--graph", default="fig2i")
     parser.add_argument("--policy", help="trained policy file (default: the shipped policy, else the optimal plan)")
+    parser.add_argument("--sweep-trials", type=int, default=40, help="trials per sweep measurement (default 40)")
     args = parser.parse_args()
     try:
         resolved = resolve_policy(args.graph, args.policy)
@@ -103,10 +120,23 @@ def main() -> None:
         print(f"  {name:28s} {a:>20s} {b:>8s} real time")
     print(f"  recording overhead {overhead * 100:+.0f} %   (.rrd {size / 1e6:.2f} MB)")
     print(f"  rollout / raw physics limit: {sim_time / wall_rec / statistics.median(raw_rtf) * 100:.0f} %")
+    raw = statistics.median(raw_rtf)
+    sweep = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for workers in (1, 2):
+            sweep[workers] = sweep_rate(args.graph, args.policy, trials=args.sweep_trials, workers=workers,
+                                        out=Path(tmp) / f"w{workers}")
+    print(f"sweep-physics, adg, moderate disturbances, no recording, {args.sweep_trials} trials "
+          f"(mean {sweep[1][1]:.1f} s simulated per trial):")
+    for workers, (rate, sim) in sweep.items():
+        print(f"  {workers} worker(s): {rate:5.2f} trials/s = {rate * sim:.0f}x real time "
+              f"({rate * sim / raw * 100:.0f} % of raw mj_step on one core); 200 trials in {200 / rate:.0f} s")
     ok_speed = sim_time / wall_rec >= 100
     ok_overhead = overhead <= 0.30
+    ok_sweep = 200 / sweep[2][0] < 180
     print(f"goals: >= 100x with recording: {'met' if ok_speed else 'NOT met'}; "
-          f"recording <= 30 %: {'met' if ok_overhead else 'NOT met'}")
+          f"recording <= 30 %: {'met' if ok_overhead else 'NOT met'}; "
+          f"200 sweep trials < 3 min on 2 workers: {'met' if ok_sweep else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -88,7 +88,7 @@ class DependencyGraph:
         for robot, ms in enumerate(self.moves):
             for m in ms[1:]:
                 children[(robot, m.index - 1)].append((robot, m.index))
-        ready = sorted(key for key, deg in indegree.items() if deg == 0)
+        ready = sorted((key for key, deg in indegree.items() if deg == 0), key=lambda k: (pending[k].step, k))
         order: list[Move] = []
         while ready:
             key = ready.pop(0)

@@ -27,9 +27,18 @@ from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from sim2real.controller import PROFILES
 from sim2real.disturbances import LEVELS, load_disturbances
+from sim2real.lab import robot_outline
 from sim2real.layout import DEFAULT_CELL_SIZE, GridLayout, load_layout
 from sim2real.recording import Recorder
-from sim2real.rollout import EXECUTIONS, PolicyLike, RolloutConfig, RolloutReport, StepRecord, run_rollout
+from sim2real.rollout import (
+    EXECUTIONS,
+    PolicyLike,
+    RolloutConfig,
+    RolloutReport,
+    StepRecord,
+    check_passable,
+    run_rollout,
+)
 from sim2real.safety import DEFAULT_MIN_CLEARANCE
 
 
@@ -181,8 +190,8 @@ def verdict_lines(report: RolloutReport) -> list[str]:
     out = [f"UNSAFE {iv.describe('contact')}" for iv in report.contacts]
     out += [f"UNSAFE {iv.describe('clearance')} (< {report.min_clearance:g} m)" for iv in report.violations]
     if report.stall is not None:
-        out.append(f"STALLED at {report.stall.time:.1f} s (nothing progressed since {report.stall.since:.1f} s): "
-                   f"{report.stall.describe()}")
+        out.append(f"STALLED at {report.stall.time:.1f} s ({report.stall.reason}; last progress at "
+                   f"{report.stall.since:.1f} s): {report.stall.describe()}")
     out += [f"DIVERGED {d['robot']} at step {d['step']} ({d['time']:.1f} s): {d['reason']}, {d['distance']:.3f} m "
             "from the cell's centre" for d in report.divergence]
     late = [m for m in report.moves if m.late_by is not None]
@@ -223,6 +232,7 @@ def run(argv: list[str] | None = None) -> int:
     config = RolloutConfig(execution=args.execution, step_period=args.step_period, step_timeout=args.step_timeout,
                            controller=args.controller, min_clearance=args.min_clearance,
                            disturbances=load_disturbances(args.disturb), record_rate=args.record_rate, seed=args.seed)
+    check_passable(layout, radius=robot_outline()[0], min_clearance=config.min_clearance)
     resolved = resolve_policy(args.graph, args.policy)
     graph = args.graph if args.graph is not None else (resolved.network.label or "rollout")
     stem = resolved.network.label or "rollout"

@@ -108,7 +108,6 @@ class WaypointController:
         self.targets = np.zeros((n_robots, 2))
         self.mode = np.full(n_robots, HOLD)
         self.active = np.zeros(n_robots, dtype=bool)  # has a target to pursue
-        self.sent = np.zeros(n_robots, dtype=bool)  # the target came from set_target (not hold)
         self.v = np.zeros(n_robots)
         self.w = np.zeros(n_robots)
         self.goal_yaw = np.full(n_robots, np.nan)  # final heading of the current goal (nan: none)
@@ -122,13 +121,10 @@ class WaypointController:
         self.goal_yaw[robot] = np.nan if yaw is None or not self.config.final_heading else yaw
         self.targets[robot] = xy
         self.active[robot] = True
-        self.sent[robot] = True
         self.mode[robot] = ROTATE
 
     def hold(self, robot: int, xy: np.ndarray) -> None:
-        """Keep one robot at (x, y) (NOOP or a blocked move): it only moves back if pushed away."""
-        if not np.array_equal(self.targets[robot], xy):
-            self.sent[robot] = False
+        """Keep one robot at (x, y) (at the start, and after its last move): it only moves back if pushed away."""
         self.goal_yaw[robot] = np.nan
         if self.mode[robot] != HOLD:
             self.anchor[robot] = np.nan  # set from the next update's odometry

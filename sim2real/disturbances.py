@@ -25,6 +25,11 @@ import numpy as np
 
 from gvdn.errors import GvdnError
 
+# Plausible bounds (beyond them a run says nothing about a lab): fractions below 1, times in s, metres, rad.
+_CAPS = {"slowdown": 1, "drop_rate": 1, "friction_loss": 1, "start_delay": 600.0, "latency": 60.0,
+         "retry_timeout": 60.0, "loc_bias": 0.5, "loc_bias_tau": 3600.0, "loc_noise": 0.5, "yaw_noise": 1.0,
+         "calibration_error": 0.2}
+
 
 @dataclass(frozen=True)
 class Disturbances:
@@ -58,9 +63,10 @@ class Disturbances:
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
                 raise GvdnError(f"disturbance {f.name} must be a finite number >= 0, got {value!r}")
-        for name in ("slowdown", "drop_rate", "friction_loss"):
-            if getattr(self, name) >= 1:
-                raise GvdnError(f"disturbance {name} must be below 1, got {getattr(self, name)}")
+        for name, cap in _CAPS.items():
+            if getattr(self, name) > cap or (cap == 1 and getattr(self, name) >= 1):
+                raise GvdnError(f"disturbance {name} must be {'below' if cap == 1 else 'at most'} {cap:g}, "
+                                f"got {getattr(self, name)}")
         if self.retry_timeout <= 0 or self.loc_bias_tau <= 0:
             raise GvdnError("disturbance retry_timeout and loc_bias_tau must be > 0")
 
@@ -122,7 +128,10 @@ def load_disturbances(spec: str) -> Disturbances:
     unknown = sorted(set(doc) - known)
     if unknown:
         raise GvdnError(f"{path}: unknown disturbance field(s) {unknown}; expected some of {sorted(known)}")
-    return replace(LEVELS[base], **doc)
+    try:
+        return replace(LEVELS[base], **doc)
+    except GvdnError as exc:
+        raise GvdnError(f"{path}: {exc}") from None
 
 
 @dataclass

@@ -99,6 +99,7 @@ def build_lab_spec(config: LabConfig) -> mujoco.MjSpec:
     spec.compiler.degree = False
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.timestep = config.timestep
+    spec.option.noslip_iterations = 2  # wheels that stand still do not creep (models/turtlebot4/README.md)
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
     lo, hi = layout.extent()
@@ -156,6 +157,7 @@ def build_lab_spec(config: LabConfig) -> mujoco.MjSpec:
         frame = world.add_frame(name=f"{name}_start", pos=[x, y, 0.0], quat=_yaw_quat(start_yaw(agent)))
         robot = build_robot_spec(colour=name)
         robot.option.timestep = config.timestep  # the parent's options win; match them to attach silently
+        robot.option.noslip_iterations = spec.option.noslip_iterations
         spec.attach(robot, prefix=f"{name}/", frame=frame)
     return spec
 

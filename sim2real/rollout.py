@@ -77,7 +77,8 @@ class RolloutConfig:
     ``control_rate`` (Hz): controller rate (nav2's default is 20 Hz). ``record_rate`` (Hz):
     physics samples written to the recording. ``seed``: start-pose jitter (``start_jitter`` m,
     ``yaw_jitter`` rad) and the disturbances' draw. ``contact_watch``: below this clearance
-    contacts are checked after every physics step. ``max_time``: None for 30 s per grid step.
+    contacts are checked after every physics step. ``max_time``: the run's time limit (None: 30 s, or the
+    period if longer, per grid step, plus the start delays and a minute).
     """
 
     execution: str | None = None
@@ -105,8 +106,8 @@ class RolloutConfig:
             raise GvdnError("--execution period needs --step-period S (the seconds per grid step)")
         if self.execution != "period" and self.step_period is not None:
             raise GvdnError(f"--step-period is the period of --execution period, not of {self.execution}")
-        if self.step_period is not None and not (math.isfinite(self.step_period) and self.step_period > 0):
-            raise GvdnError(f"--step-period must be a positive number of seconds, got {self.step_period}")
+        if self.step_period is not None and not (math.isfinite(self.step_period) and self.step_period >= 0.1):
+            raise GvdnError(f"--step-period must be at least 0.1 s, got {self.step_period}")
         if not (math.isfinite(self.step_timeout) and self.step_timeout > 0):
             raise GvdnError(f"--step-timeout must be a positive number of seconds, got {self.step_timeout}")
         if self.controller not in PROFILES:
@@ -192,7 +193,8 @@ def play_grid(policy: PolicyLike, *, seed: int = 0) -> GridPlan:
 class MoveRecord:
     """One robot's move from ``src`` to ``dst`` (grid step ``step``); times in s of simulated time.
 
-    ``ready``: it could have started (its earlier moves done); ``released``: the executor sent the
+    ``ready``: it was due (its earlier moves done, its executor started, and its period slot or the
+    barrier's step begun); ``released``: the executor sent the
     goal; ``started``: the robot acted on it (after latency and lost goals); ``reached``: the
     navigator reported success; ``done``: after the waypoint pause. ``waited_for``: what held it
     between ready and released. ``in_cell``: the true pose was in ``dst`` when it was reached.
@@ -252,14 +254,16 @@ class StepRecord:
 
 @dataclass
 class Stall:
-    """Nothing progressed for ``step_timeout``: each unfinished robot, what it waits for, since when."""
+    """The run could not finish (``reason``: nothing progressed for ``step_timeout``, or the time limit):
+    each unfinished robot, what it waits for or cannot reach, since when."""
 
     time: float
     since: float
+    reason: str
     robots: list[dict[str, Any]]
 
     def describe(self) -> str:
-        """One line per robot: ``green waits until blue has left (1, 3) since 41.20 s``."""
+        """One clause per robot: ``green waits: green waits until blue has left (1, 3) since 41.20 s``."""
         return "; ".join(f"{r['robot']} {r['state']} since {r['since']:.2f} s" for r in self.robots)
 
 
@@ -320,11 +324,6 @@ class RolloutReport:
         return sum(m.late_by is not None for m in self.moves)
 
     @property
-    def late_robots(self) -> int:
-        """Alias of ``late_moves`` (robot-steps that were late)."""
-        return self.late_moves
-
-    @property
     def min_robot_clearance(self) -> float:
         """The smallest shell-to-shell clearance (m)."""
         return min(self.min_pair_clearance.values(), default=math.inf)
@@ -374,7 +373,7 @@ class RolloutReport:
             "order_agrees": self.grid_crossing_order == self.physics_crossing_order,
             "agrees_with_grid": self.agrees,
             "real_time_factor": self.real_time_factor,
-            "min_clearance": self.min_robot_clearance,
+            "min_robot_clearance": self.min_robot_clearance,
             "min_wall_clearance": self.min_wall,
         }
 
@@ -461,12 +460,10 @@ def run_rollout(
     wall_start = time.perf_counter()
     plan = play_grid(policy, seed=config.seed)
     dag = build_graph(plan.trace)
-    n = plan.trace.shape[1]
     run = _Execution(plan=plan, graph=dag, config=config, layout=layout, hooks=hooks, lab=lab)
     run.run()
     report = run.report(graph=graph, policy_label=policy_label, wall_start=wall_start)
     report.config = _config_dict(config, layout, policy)
-    assert report.n_agents == n
     if progress is not None:
         for s in report.steps:
             progress(s.step, s)
@@ -530,23 +527,25 @@ class _Execution:
         self.barrier_step = 1
         self.step_start: dict[int, float] = {1: 0.0}
         self.start_delay = self.dist.start_delay if self.dist is not None else np.zeros(n)
-        if self.dist is not None:
-            self.ctrl.speed_scale = self.dist.speed_factor.copy()
-            if d.friction_loss:
-                lab.set_floor_friction(self.dist.friction_factor)
         rng = np.random.default_rng(config.seed)
         starts = [tuple(map(int, c)) for c in plan.trace[0]]
         poses = np.array([[*self.believed_xy(i, starts[i]), start_yaw(i)] for i in range(n)])
         poses[:, :2] += rng.uniform(-config.start_jitter, config.start_jitter, (n, 2))
         poses[:, 2] += rng.uniform(-config.yaw_jitter, config.yaw_jitter, n)
-        lab.reset(poses)
+        lab.reset(poses)  # the floor as compiled; then this run's disturbances
+        if self.dist is not None:
+            self.ctrl.speed_scale = self.dist.speed_factor.copy()
+            if d.friction_loss:
+                lab.set_floor_friction(self.dist.friction_factor)
         for i in range(n):
             self.ctrl.hold(i, self.believed_xy(i, starts[i]))
         lab.set_wheel_speeds(np.zeros(n), np.zeros(n))
         lab.step(max(1, round(config.settle_time / config.timestep)))
         self.physics_trace.append(self.cells_of(lab.poses()[:, :2]))
         steps = max(plan.n_steps, 1)
-        self.max_time = config.max_time if config.max_time is not None else 30.0 * steps + 60.0
+        per_step = max(30.0, config.step_period or 0.0)
+        self.max_time = (config.max_time if config.max_time is not None
+                         else per_step * steps + float(self.start_delay.max(initial=0.0)) + config.step_timeout + 60.0)
         self.follow_lock = 2 * self.radius + config.min_clearance
 
     # --- geometry -----------------------------------------------------------------------------------
@@ -579,7 +578,8 @@ class _Execution:
             arrived = ctrl.arrived(seen, vel)
             progressed = self._navigate(seen, true, arrived)
             progressed |= self._release(seen, arrived)
-            if progressed:
+            self._dispatch(arrived)
+            if progressed or self._waiting_for_a_clock():
                 self.last_progress = self.t
             self._track(true[:, :2])
             closest, new = self.safety.check(t=self.t, xy=true[:, :2], steps=self.step_of)
@@ -589,10 +589,10 @@ class _Execution:
             if self._finished(arrived):
                 break
             if self.t - self.last_progress >= cfg.step_timeout - 1e-9:
-                self._stalled()
+                self._stalled(f"nothing progressed for {cfg.step_timeout:g} s")
                 break
-            if self.t >= self.max_time:
-                self._stalled()
+            if self.t >= self.max_time - 1e-9:
+                self._stalled(f"the time limit of {self.max_time:g} s was reached")
                 break
             v, w = ctrl.update(seen, dt, odometry=true)
             lab.set_wheel_speeds(*ctrl.wheel_speeds(v, w))
@@ -605,27 +605,16 @@ class _Execution:
         return all_done and bool(arrived.all()) and self.t > 0
 
     def _navigate(self, seen: np.ndarray, true: np.ndarray, arrived: np.ndarray) -> bool:
-        """Each robot's navigator: goals take effect after their latency, lost ones are sent again,
-        a reached goal is followed by the waypoint pause, then the move is done."""
+        """Each robot's navigator after a control tick: a reached goal is followed by the waypoint
+        pause, then the move is done; returns whether a move was done."""
         progressed = False
         for i in range(self.n):
             state = self.nav[i]
-            if state == IDLE:
+            if state not in (DRIVING, PAUSED):
                 continue
             move = self.moves[i][self.next_move[i] - 1]
             rec = self.records[(i, move.index)]
-            if state == SENT and self.t >= self.nav_until[i] - 1e-9:
-                if self.nav_lost[i]:
-                    rec.retries += 1
-                    self._event("WARN", f"{self.names[i]}'s goal {move.dst} was lost; sent again", move.step)
-                    self._send(i, rec)
-                else:
-                    yaw = math.atan2(-(move.dst[0] - move.src[0]), move.dst[1] - move.src[1])
-                    self.ctrl.set_target(i, self.believed_xy(i, move.dst), yaw=yaw)
-                    self.nav[i] = DRIVING
-                    rec.started = self.t
-                    arrived[i] = False
-            elif state == DRIVING and arrived[i]:
+            if state == DRIVING and arrived[i]:
                 rec.reached = self.t
                 self.nav[i] = PAUSED
                 self.nav_until[i] = self.t + self.profile.waypoint_pause
@@ -633,6 +622,40 @@ class _Execution:
                 self._complete(i, move, rec, true)
                 progressed = True
         return progressed
+
+    def _dispatch(self, arrived: np.ndarray) -> None:
+        """Goals sent to the navigators take effect after their latency (in the tick they are sent when
+        there is none); a lost goal is sent again after the retry timeout."""
+        for i in range(self.n):
+            if self.nav[i] != SENT or self.t < self.nav_until[i] - 1e-9:
+                continue
+            move = self.moves[i][self.next_move[i] - 1]
+            rec = self.records[(i, move.index)]
+            if self.nav_lost[i]:
+                rec.retries += 1
+                self._event("WARN", f"{self.names[i]}'s goal {move.dst} was lost; sent again", move.step)
+                self._send(i, rec)
+                continue
+            yaw = math.atan2(-(move.dst[0] - move.src[0]), move.dst[1] - move.src[1])
+            self.ctrl.set_target(i, self.believed_xy(i, move.dst), yaw=yaw)
+            self.nav[i] = DRIVING
+            rec.started = self.t
+            arrived[i] = False
+
+    def _waiting_for_a_clock(self) -> bool:
+        """Whether an unfinished robot waits for a time (its executor's start, its period slot): waiting
+        for the clock is the plan, not a stall."""
+        cfg = self.config
+        for i in range(self.n):
+            m = self.next_move[i]
+            if self.nav[i] != IDLE or m == len(self.moves[i]):
+                continue
+            due = self.start_delay[i]
+            if cfg.execution == "period":
+                due += (self.moves[i][m].step - 1) * cfg.step_period
+            if self.t < due - 1e-9:
+                return True
+        return False
 
     def _send(self, i: int, rec: MoveRecord) -> None:
         latency, lost = self.dist.command() if self.dist is not None else (0.0, False)
@@ -720,7 +743,7 @@ class _Execution:
         or None once it is: from then on it is ready, and anything else that holds it is a wait."""
         cfg = self.config
         if self.t < self.start_delay[i] - 1e-9:
-            return f"its executor starts at {self.start_delay[i]:.2f} s"
+            return f"its executor, which starts at {self.start_delay[i]:.2f} s"
         if cfg.execution == "period":
             slot = self.start_delay[i] + (move.step - 1) * cfg.step_period
             if self.t < slot - 1e-9:
@@ -738,7 +761,8 @@ class _Execution:
             d = np.hypot(*(seen[:, :2] - target).T)
             d[i] = np.inf
             near = [self.names[j] for j in np.flatnonzero(d < self.follow_lock)]
-            return [f"{self.names[i]} waits until {j} is {self.follow_lock:.2f} m from {move.dst}" for j in near]
+            return [f"{self.names[i]} waits until {j} is at least {self.follow_lock:.2f} m from {move.dst}"
+                    for j in near]
         return [dep.describe() for dep in self.graph.deps.get((i, move.index), ())
                 if (dep.before.robot, dep.before.index, i, move.index) not in self.satisfied]
 
@@ -780,15 +804,15 @@ class _Execution:
             k = self.barrier_step
             if any(self._step_open(j, k) for j in range(self.n)) or not arrived.all():
                 break
-            if self.t <= self.step_start[k] and k <= self.plan.n_steps:
+            if self.t <= self.step_start[k]:
                 break
-            self.step_end_barrier(k)
+            self._check_barrier_cells(k)
             self.barrier_step = k + 1
             self.step_start[k + 1] = self.t
             progressed = True
         return progressed
 
-    def step_end_barrier(self, k: int) -> None:
+    def _check_barrier_cells(self, k: int) -> None:
         """Barrier mode: check every robot at the end of step k, as the grid has them (holders pushed away)."""
         poses = self.lab.poses()
         cells = self.cells_of(poses[:, :2])
@@ -835,15 +859,18 @@ class _Execution:
             if self.hooks is not None:
                 self.hooks.contact(t=t, step=max(self.step_of), position=np.array(iv.position))
 
-    def _stalled(self) -> None:
+    def _stalled(self, reason: str) -> None:
+        """The run cannot finish: name each unfinished robot, what it waits for or cannot reach, since when."""
+        poses = self.lab.poses()
+        vel = self.lab.velocities(poses[:, 2])
         robots = []
         for i in range(self.n):
             m = self.next_move[i]
             if self.nav[i] != IDLE:
                 move = self.moves[i][m - 1]
-                xy = self.lab.poses()[i, :2]
-                state = (f"has not reached {move.dst} ({np.hypot(*(xy - self.true_xy(i, move.dst))):.2f} m away)"
-                         if self.nav[i] == DRIVING else f"has not started its move to {move.dst}")
+                away = float(np.hypot(*(poses[i, :2] - self.true_xy(i, move.dst))))
+                state = (f"has not reached {move.dst} ({away:.2f} m away)" if self.nav[i] in (DRIVING, PAUSED)
+                         else f"has not started its move to {move.dst}")
                 since = self.records[(i, move.index)].released
             elif m < len(self.moves[i]):
                 gate = self._gate(i, self.moves[i][m])
@@ -851,13 +878,16 @@ class _Execution:
                     state, since = f"waits for {gate}", self.last_progress
                 else:
                     state, since = f"waits: {'; '.join(self.blocking[i][1]) or 'nothing'}", self.blocking[i][0]
+            elif abs(vel[i, 0]) >= self.ctrl.config.settle_speed or abs(vel[i, 1]) >= self.ctrl.config.settle_turn:
+                state = f"is not settled (moving at {vel[i, 0]:.2f} m/s, {vel[i, 1]:.2f} rad/s)"
+                since = self.last_progress
             else:
                 continue
             robots.append({"robot": self.names[i], "state": state, "since": since or 0.0,
-                           "next_move": m, "step": self.moves[i][min(m, len(self.moves[i]) - 1)].step})
-        self.stall = Stall(time=self.t, since=self.last_progress, robots=robots)
-        self._event("ERROR", f"STALL: nothing progressed for {self.t - self.last_progress:.1f} s: "
-                             f"{self.stall.describe()}")
+                           "next_move": m, "step": self.moves[i][min(m, len(self.moves[i]) - 1)].step
+                           if self.moves[i] else 0})
+        self.stall = Stall(time=self.t, since=self.last_progress, reason=reason, robots=robots)
+        self._event("ERROR", f"STALL: {reason}: {self.stall.describe()}")
 
     def _final_checks(self) -> None:
         """Every robot that finished its moves must stand still in its final cell."""

@@ -3,7 +3,7 @@
 Contacts come from MuJoCo's contact list, classified by the geoms involved (a robot's hull with
 another robot's hull or with a wall), never by counting contacts above the resting floor ones.
 Each touching pair is one interval (who, geoms, start, end, deepest penetration) however long it
-lasts; gaps shorter than ``merge_gap`` do not split it. Clearances are measured from the robot's
+lasts; gaps shorter than ``merge_gap`` (1 s) do not split it. Clearances are measured from the robot's
 real shell (``Lab.hull_radius``) to the other shells and to the walls, every control tick, on the
 true pose; every stretch below the threshold is one violation interval.
 """
@@ -131,8 +131,6 @@ class SafetyMonitor:
         self.violations = _Intervals(merge_gap, min)
         self.min_pair = {f"{self.names[a]}-{self.names[b]}": math.inf for a, b in zip(self.pi, self.pj, strict=True)}
         self.min_wall = dict.fromkeys(self.names, math.inf)
-        self.min_pair_time: dict[str, float] = {}
-        self.min_wall_time: dict[str, float] = {}
 
     def clearances(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(pairs,) shell-to-shell and (n,) shell-to-wall clearances for true positions xy (n, 2)."""
@@ -147,7 +145,7 @@ class SafetyMonitor:
         for p, (a, b) in enumerate(zip(self.pi, self.pj, strict=True)):
             key, value = f"{self.names[a]}-{self.names[b]}", float(pair[p])
             if value < self.min_pair[key]:
-                self.min_pair[key], self.min_pair_time[key] = value, t
+                self.min_pair[key] = value
             if value < self.min_clearance:
                 mid = ((xy[a] + xy[b]) / 2).round(3).tolist()
                 iv = self.violations.see(("robot-robot", a, b), t=t, value=value, step_of=[steps[a], steps[b]],
@@ -158,7 +156,7 @@ class SafetyMonitor:
         for i, name in enumerate(self.names):
             value = float(wall[i])
             if value < self.min_wall[name]:
-                self.min_wall[name], self.min_wall_time[name] = value, t
+                self.min_wall[name] = value
             if value < self.min_clearance:
                 where = xy[i].round(3).tolist()
                 iv = self.violations.see(("robot-wall", i), t=t, value=value, step_of=[steps[i]],

@@ -52,7 +52,7 @@ _LABEL = re.compile(r"^[A-Za-z0-9_.]+$")
 _BOOL_KEYS = ("completed", "stalled", "unsafe", "near_miss", "order_agrees", "agrees_with_grid")
 _INT_KEYS = ("grid_steps", "collisions", "robot_robot_collisions", "clearance_violations", "divergences",
              "late_moves", "retries")
-_NUM_KEYS = ("makespan", "min_clearance", "min_wall_clearance", "real_time_factor")  # number or null (inf)
+_NUM_KEYS = ("makespan", "min_robot_clearance", "min_wall_clearance", "real_time_factor")  # number or null (inf)
 
 
 # --- configuration ------------------------------------------------------------------------------------------
@@ -269,7 +269,8 @@ def run_trial(task: tuple[int, int, int], record: str | None = None) -> dict[str
         from sim2real.recording import Recorder
 
         hooks = Recorder(record, layout=ctx.layout, n_agents=int(ctx.policy.n_agents),
-                         name=f"{ctx.graph} {mode.label} {level.label} trial {t}")
+                         name=f"{ctx.graph} {mode.label} {level.label} trial {t}",
+                         network=getattr(ctx.policy, "network", None), min_clearance=config.min_clearance)
     start = time.perf_counter()
     report = run_rollout(policy=ctx.policy, config=rc, layout=ctx.layout, hooks=hooks, graph=ctx.graph,
                          policy_label=ctx.policy_label, lab=_lab(ctx, int(ctx.policy.n_agents), rc.timestep))
@@ -450,13 +451,15 @@ def cell_stats(mode: Mode, level: Level, recs: list[dict[str, Any]]) -> dict[str
 
 
 def smallest_safe_period(config: SweepConfig, cells: list[dict[str, Any]]) -> dict[str, float | None]:
-    """Per level, the smallest period P among the ``period:P`` modes tried with no contact and no
-    clearance violation in any trial (None: none of them)."""
+    """Per level, the smallest period P among the ``period:P`` modes tried with no contact, no
+    clearance violation and no stall in any trial (None: none of them); a period that is only
+    collision-free because the robots deadlock is not one a lab can use."""
     out: dict[str, float | None] = {}
     for level in config.levels:
         safe = [m.step_period for m in config.modes for c in cells
                 if m.execution == "period" and c["mode"] == m.label and c["level"] == level.label
-                and c["collision"]["count"] == 0 and c["clearance_violation"]["count"] == 0]
+                and c["collision"]["count"] == 0 and c["clearance_violation"]["count"] == 0
+                and c["stall"]["count"] == 0]
         out[level.label] = min(safe) if safe else None  # type: ignore[type-var]
     return out
 
@@ -480,7 +483,7 @@ def safe_period_line(config: SweepConfig, safe: dict[str, float | None]) -> str:
         return "smallest safe period: no period:P mode was tried"
     parts = [f"{lv} {p:g} s" if p is not None else f"{lv} none of those tried ({', '.join(f'{t:g}' for t in tried)})"
              for lv, p in safe.items()]
-    return "smallest safe period (no contact, no clearance violation in any trial): " + "; ".join(parts)
+    return "smallest safe period (no contact, no clearance violation, no stall in any trial): " + "; ".join(parts)
 
 
 def markdown(config: SweepConfig, cells: list[dict[str, Any]], safe: dict[str, float | None], command: str,

@@ -339,3 +339,29 @@ def test_random_actions_never_collide_or_diverge(seed: int) -> None:
     assert any(s.blocked for s in report.steps)  # blocked robots hold their cell (no divergence below)
     assert not report.unsafe and report.divergences == 0 and report.completed
     assert report.physics_arrival_step == report.grid_arrival_step
+
+
+def test_floor_friction_is_lowered_for_the_run_and_restored_for_the_next() -> None:
+    lab = Lab(LabConfig(n_robots=2))
+    compiled = lab.model.geom_friction.copy()
+    wheels = [lab.model.geom(f"{name}/{side}_wheel").id for name in ("red", "blue") for side in ("left", "right")]
+    report = run_rollout(policy=_plan("fig2a"), lab=lab,
+                         config=RolloutConfig(disturbances=Disturbances(friction_loss=0.9), seed=1))
+    factors = report.disturbance["friction_factor"]
+    np.testing.assert_allclose(lab.model.geom_friction[wheels, 0], np.repeat(factors, 2) * compiled[wheels, 0],
+                               rtol=1e-3)
+    floor = lab.model.geom("floor").id
+    assert lab.model.geom_friction[floor, 0] == pytest.approx(min(factors) * compiled[wheels[0], 0], rel=1e-3)
+    run_rollout(policy=_plan("fig2a"), lab=lab)  # a nominal run on the same lab: the floor as compiled
+    np.testing.assert_array_equal(lab.model.geom_friction, compiled)
+
+
+def test_waiting_for_the_clock_is_not_a_stall_and_the_time_limit_is_its_own_reason() -> None:
+    policy = _plan("fig2a")
+    slow = run_rollout(policy=policy, config=RolloutConfig(step_period=11.0, step_timeout=5.0))
+    assert slow.stall is None and slow.completed  # robots idle ~7 s for their slots, longer than the timeout
+    capped = run_rollout(policy=policy, config=RolloutConfig(max_time=10.0))
+    assert capped.stall is not None and capped.stall.reason == "the time limit of 10 s was reached"
+    assert not capped.completed and capped.makespan is None
+    with pytest.raises(GvdnError, match=r"at least 0\.1 s"):
+        RolloutConfig(step_period=1e-310)

@@ -83,14 +83,16 @@ def test_smallest_safe_period() -> None:
     config = sweep.SweepConfig(out="x", trials=1, modes=tuple(map(sweep.parse_mode, ("period:5", "period:3", "adg"))),
                                levels=(sweep.parse_level("moderate"), sweep.parse_level("harsh")))
 
-    def cell(mode: str, level: str, collisions: int, violations: int = 0) -> dict:
+    def cell(mode: str, level: str, collisions: int, violations: int = 0, stalls: int = 0) -> dict:
         return {"mode": mode, "level": level, "collision": {"count": collisions},
-                "clearance_violation": {"count": violations}}
+                "clearance_violation": {"count": violations}, "stall": {"count": stalls}}
 
     cells = [cell("period:5", "moderate", 0), cell("period:3", "moderate", 0), cell("adg", "moderate", 0),
              cell("period:5", "harsh", 0, violations=1), cell("period:3", "harsh", 2), cell("adg", "harsh", 0)]
     safe = sweep.smallest_safe_period(config, cells)
     assert safe == {"moderate": 3.0, "harsh": None}
+    cells[1] = cell("period:3", "moderate", 0, stalls=1)  # collision-free only because it deadlocks: not safe
+    assert sweep.smallest_safe_period(config, cells) == {"moderate": 5.0, "harsh": None}
     assert "harsh none of those tried (5, 3)" in sweep.safe_period_line(config, safe)
 
 

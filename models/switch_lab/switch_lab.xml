@@ -1,7 +1,7 @@
 <mujoco model="switch_lab">
   <compiler angle="radian"/>
 
-  <option timestep="0.01" integrator="implicitfast"/>
+  <option timestep="0.01" integrator="implicitfast" noslip_iterations="2"/>
 
   <statistic extent="6.09262" center="2.4 -0.8 0.2"/>
 

@@ -5,7 +5,7 @@
 -->
 <mujoco model="turtlebot4">
   <compiler angle="radian" autolimits="true"/>
-  <option integrator="implicitfast" timestep="0.002"/>
+  <option integrator="implicitfast" timestep="0.002" noslip_iterations="2"/>
 
   <default>
     <default class="turtlebot4">
