@@ -7,13 +7,14 @@ writes a Rerun recording. Entry point: the ``rollout-physics`` command (``sim2re
 
 from sim2real.controller import DriveLimits, WaypointConfig, WaypointController
 from sim2real.lab import Lab, LabConfig, build_lab_spec, build_robot_spec
-from sim2real.layout import GridLayout, load_layout
+from sim2real.layout import GridLayout, MapFrame, load_layout
 
 __all__ = [
     "DriveLimits",
     "GridLayout",
     "Lab",
     "LabConfig",
+    "MapFrame",
     "WaypointConfig",
     "WaypointController",
     "build_lab_spec",

@@ -1,16 +1,26 @@
-"""Grid cell <-> world pose: a nominal square grid, optionally overridden per robot from a TOML table.
+"""Grid cell <-> world pose: a nominal square grid, optionally measured per robot in its own map frame.
 
-World frame: x east (grid columns), y north (row 0 is the northern row), z up; metres.
-``origin`` is the world (x, y) of cell (0, 0)'s centre. The paper's lab measured each robot's
-coordinates of each cell separately on its SLAM map; ``calibration`` holds such tables
-(``{robot: {(row, col): (x, y)}}``), and cells missing from a table use the nominal grid.
+World (grid) frame: x east (grid columns), y north (row 0 is the northern row), z up; metres. The
+MuJoCo lab is built in it. ``origin`` is the world (x, y) of cell (0, 0)'s centre. The paper's lab
+localized each robot by SLAM on a map and measured each cell's coordinates in that map, and each
+robot may have its own map: a ``MapFrame`` (``map = s * R(theta) * world + t``), shared or per robot,
+says where a map lies, and ``calibration`` holds the measured tables (``{robot: {(row, col): (x, y)}}``,
+in that robot's map frame; cells missing from a table use the nominal grid). Without frames the
+map is the world frame, as in older layout files.
 
 TOML layout file::
 
     cell_size = 0.8          # metres, optional (default 0.8)
     origin = [0.0, 0.0]      # world x, y of cell (0, 0), optional
-    [robots.red]             # optional per-robot measured cell centres
-    "1,1" = [0.81, -0.79]    # "row,col" = [x, y]
+    [frame]                  # optional shared map frame: map = scale * R(rotation) * world + translation
+    rotation_deg = 10.0
+    translation = [1.0, 0.5]
+    scale = 1.0              # optional; 1 for a rigid transform
+    [frames.blue]            # optional: blue's own map (overrides [frame] for blue)
+    rotation_deg = -3.0
+    translation = [0.2, 0.0]
+    [robots.red]             # optional per-robot measured cell centres, in red's map frame
+    "1,1" = [1.81, -0.29]    # "row,col" = [x, y]
 """
 
 from __future__ import annotations
@@ -22,6 +32,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -29,11 +40,60 @@ from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
 
 DEFAULT_CELL_SIZE = 0.8
+SHARED = "*"
+"""The ``frames`` key of the map frame shared by every robot without its own."""
 _CELL_KEY = re.compile(r"^\s*(\d+)\s*,\s*(\d+)\s*$")
-_TOP_KEYS = {"cell_size", "origin", "robots"}
+_TOP_KEYS = {"cell_size", "origin", "frame", "frames", "robots"}
+_FRAME_KEYS = {"rotation_deg", "translation", "scale"}
 
 Cell = tuple[int, int]
 Calibration = Mapping[str, Mapping[Cell, tuple[float, float]]]
+
+
+@dataclass(frozen=True)
+class MapFrame:
+    """A similarity transform from the world (grid) frame to a map frame: ``map = s * R(theta) * world + t``."""
+
+    rotation_deg: float = 0.0
+    translation: tuple[float, float] = (0.0, 0.0)
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rotation_deg) and -360 <= self.rotation_deg <= 360):
+            raise GvdnError(f"rotation_deg must be a number of degrees in [-360, 360], got {self.rotation_deg}")
+        if len(self.translation) != 2 or not all(math.isfinite(v) for v in self.translation):
+            raise GvdnError(f"translation must be a finite [x, y] in metres, got {list(self.translation)}")
+        if not (math.isfinite(self.scale) and 0.5 < self.scale < 2):
+            raise GvdnError(f"scale must be in (0.5, 2) (1 for a rigid transform), got {self.scale}")
+        for name, value in (("rotation_deg", float(self.rotation_deg)), ("scale", float(self.scale)),
+                            ("translation", (float(self.translation[0]), float(self.translation[1])))):
+            object.__setattr__(self, name, value)  # plain floats: JSON- and TOML-ready
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """(2, 2) ``s * R(theta)``."""
+        a = math.radians(self.rotation_deg)
+        c, s = math.cos(a), math.sin(a)
+        return self.scale * np.array([[c, -s], [s, c]])
+
+    def apply(self, xy: Any) -> np.ndarray:
+        """World (..., 2) -> map (..., 2)."""
+        return np.asarray(xy, dtype=float) @ self.matrix.T + self.translation
+
+    def invert(self, xy: Any) -> np.ndarray:
+        """Map (..., 2) -> world (..., 2)."""
+        return (np.asarray(xy, dtype=float) - self.translation) @ np.linalg.inv(self.matrix).T
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"rotation_deg": self.rotation_deg, "translation": list(self.translation), "scale": self.scale}
+
+
+IDENTITY = MapFrame()
+
+
+def _check_robot(robot: object, where: str, *, shared: bool = False) -> None:
+    if robot not in AGENT_NAMES and not (shared and robot == SHARED):
+        raise GvdnError(f"{where}: unknown robot {robot!r}; expected one of {list(AGENT_NAMES)}")
 
 
 @dataclass(frozen=True)
@@ -41,28 +101,69 @@ class GridLayout:
     """Where each grid cell is in the lab, for each robot.
 
     ``cell_size`` > 0 (m) and ``origin`` (x, y of cell (0, 0)) give the nominal grid; a
-    robot's calibration table, when present, overrides the centres it lists.
+    robot's calibration table, when present, overrides the centres it lists. The table is in
+    that robot's map frame (``frames[robot]``, else ``frames["*"]``, else the world frame).
+    Every ``*_world`` / ``cell_centres`` / ``locate`` answer is in the world frame.
     """
 
     cell_size: float = DEFAULT_CELL_SIZE
     origin: tuple[float, float] = (0.0, 0.0)
     calibration: Calibration = field(default_factory=lambda: MappingProxyType({}))
+    frames: Mapping[str, MapFrame] = field(default_factory=lambda: MappingProxyType({}))
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.cell_size) and self.cell_size > 0):
             raise GvdnError(f"cell size must be a positive number of metres, got {self.cell_size}")
         if self.cell_size < 0.4:
             raise GvdnError(f"cell size {self.cell_size} m is too small for a 0.342 m robot plus clearance; use >= 0.4")
+        for robot in self.calibration:
+            _check_robot(robot, "layout calibration")
+        for robot, frame in self.frames.items():
+            _check_robot(robot, "layout frames", shared=True)
+            if not isinstance(frame, MapFrame):
+                raise GvdnError(f"layout frames[{robot!r}] must be a MapFrame, got {type(frame).__name__}")
+        # plain floats, read-only copies (plain dicts are accepted too, so a pickled layout can be rebuilt)
+        object.__setattr__(self, "cell_size", float(self.cell_size))
+        object.__setattr__(self, "origin", (float(self.origin[0]), float(self.origin[1])))
+        object.__setattr__(self, "calibration", MappingProxyType(
+            {robot: MappingProxyType({(int(r), int(c)): (float(x), float(y)) for (r, c), (x, y) in table.items()})
+             for robot, table in self.calibration.items()}))
+        object.__setattr__(self, "frames", MappingProxyType(dict(self.frames)))
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as plain dicts (``MappingProxyType`` is not picklable), e.g. for a sweep's worker processes."""
+        calibration = {robot: dict(table) for robot, table in self.calibration.items()}
+        return GridLayout, (self.cell_size, self.origin, calibration, dict(self.frames))
+
+    def frame(self, robot: str | None = None) -> MapFrame:
+        """The map frame ``robot``'s measurements are in: its own, else the shared one, else the world frame."""
+        shared = self.frames.get(SHARED, IDENTITY)
+        return shared if robot is None else self.frames.get(robot, shared)
+
+    def to_map(self, xy: Any, robot: str | None = None) -> np.ndarray:
+        """World (..., 2) -> ``robot``'s map frame (..., 2)."""
+        return self.frame(robot).apply(xy)
+
+    def from_map(self, xy: Any, robot: str | None = None) -> np.ndarray:
+        """``robot``'s map frame (..., 2) -> world (..., 2)."""
+        return self.frame(robot).invert(xy)
 
     def nominal(self, row: int, col: int) -> np.ndarray:
         """(2,) world x, y of a cell's centre on the nominal grid."""
         return np.array([self.origin[0] + col * self.cell_size, self.origin[1] - row * self.cell_size])
 
-    def cell_to_world(self, row: int, col: int, *, robot: str | None = None) -> np.ndarray:
-        """(2,) world x, y where ``robot`` should stand in cell (row, col)."""
+    def cell_to_map(self, row: int, col: int, robot: str | None = None) -> np.ndarray:
+        """(2,) ``robot``'s map x, y of cell (row, col): as measured, else the nominal centre's image."""
         table = self.calibration.get(robot, {}) if robot is not None else {}
         if (row, col) in table:
             return np.array(table[(row, col)], dtype=float)
+        return self.to_map(self.nominal(row, col), robot)
+
+    def cell_to_world(self, row: int, col: int, *, robot: str | None = None) -> np.ndarray:
+        """(2,) world x, y where ``robot`` should stand in cell (row, col): its measurement, mapped back, or nominal."""
+        table = self.calibration.get(robot, {}) if robot is not None else {}
+        if (row, col) in table:
+            return self.from_map(table[(row, col)], robot)
         return self.nominal(row, col)
 
     def cell_centres(self, robot: str | None = None) -> tuple[list[Cell], np.ndarray]:
@@ -71,7 +172,7 @@ class GridLayout:
         return cells, np.array([self.cell_to_world(r, c, robot=robot) for r, c in cells])
 
     def locate(self, x: float, y: float, *, robot: str | None = None) -> Cell:
-        """The open cell whose centre for ``robot`` (calibrated, else nominal) is nearest to (x, y).
+        """The open cell whose centre for ``robot`` (calibrated, else nominal) is nearest to world (x, y).
 
         This is the cell a robot counts as being in; with calibration tables it can differ
         from ``world_to_cell``'s nominal square near a cell's border.
@@ -92,6 +193,29 @@ class GridLayout:
         hi = self.nominal(0, COLS - 1) + half
         return lo, hi
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: cell size, origin, frames (``"*"`` = shared) and calibration tables (map frame)."""
+        return {"cell_size": self.cell_size, "origin": list(self.origin),
+                "frames": {robot: frame.to_dict() for robot, frame in self.frames.items()},
+                "calibration": {robot: {f"{r},{c}": list(xy) for (r, c), xy in table.items()}
+                                for robot, table in self.calibration.items()}}
+
+    def to_toml(self, comment: str = "") -> str:
+        """This layout as a TOML file ``load_layout`` reads back to an equal layout; ``comment`` heads it."""
+        lines = [f"# {line}" for line in comment.splitlines()]
+        lines += [f"cell_size = {self.cell_size!r}", f"origin = {_toml_pair(self.origin)}"]
+        for robot, frame in self.frames.items():
+            lines += ["", "[frame]" if robot == SHARED else f"[frames.{robot}]",
+                      f"rotation_deg = {frame.rotation_deg!r}", f"translation = {_toml_pair(frame.translation)}",
+                      f"scale = {frame.scale!r}"]
+        for robot, table in self.calibration.items():
+            lines += ["", f"[robots.{robot}]", *(f'"{r},{c}" = {_toml_pair(xy)}' for (r, c), xy in table.items())]
+        return "\n".join(lines) + "\n"
+
+
+def _toml_pair(xy: tuple[float, float]) -> str:
+    return f"[{float(xy[0])!r}, {float(xy[1])!r}]"
+
 
 def _number(value: object, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
@@ -105,6 +229,26 @@ def _pair(value: object, where: str) -> tuple[float, float]:
     return _number(value[0], where), _number(value[1], where)
 
 
+def _table(value: object, where: str, what: str) -> Mapping[str, object]:
+    if not isinstance(value, Mapping):
+        raise GvdnError(f"{where} must be a table of {what}")
+    return value
+
+
+def _parse_frame(doc: object, where: str) -> MapFrame:
+    table = _table(doc, where, "rotation_deg, translation, scale")
+    unknown = set(table) - _FRAME_KEYS
+    if unknown:
+        raise GvdnError(f"{where}: unknown key(s) {sorted(unknown)}; expected {sorted(_FRAME_KEYS)}")
+    rotation = _number(table.get("rotation_deg", 0.0), f"{where}.rotation_deg")
+    translation = _pair(table.get("translation", [0.0, 0.0]), f"{where}.translation")
+    scale = _number(table.get("scale", 1.0), f"{where}.scale")
+    try:
+        return MapFrame(rotation_deg=rotation, translation=translation, scale=scale)
+    except GvdnError as exc:
+        raise GvdnError(f"{where}: {exc}") from None
+
+
 def parse_layout(doc: Mapping[str, object], *, source: str = "layout") -> GridLayout:
     """Validate a parsed layout document (the TOML's tables) into a ``GridLayout``."""
     unknown = set(doc) - _TOP_KEYS
@@ -112,18 +256,18 @@ def parse_layout(doc: Mapping[str, object], *, source: str = "layout") -> GridLa
         raise GvdnError(f"{source}: unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}")
     cell_size = _number(doc.get("cell_size", DEFAULT_CELL_SIZE), f"{source}: cell_size")
     origin = _pair(doc.get("origin", [0.0, 0.0]), f"{source}: origin")
-    nominal = GridLayout(cell_size=cell_size, origin=origin)
-    robots = doc.get("robots", {})
-    if not isinstance(robots, Mapping):
-        raise GvdnError(f"{source}: [robots] must be a table of per-robot tables")
-    calibration: dict[str, Mapping[Cell, tuple[float, float]]] = {}
-    for robot, table in robots.items():
-        if robot not in AGENT_NAMES:
-            raise GvdnError(f"{source}: unknown robot {robot!r}; expected one of {list(AGENT_NAMES)}")
-        if not isinstance(table, Mapping):
-            raise GvdnError(f"{source}: [robots.{robot}] must be a table of \"row,col\" = [x, y]")
+    frames: dict[str, MapFrame] = {}
+    if "frame" in doc:
+        frames[SHARED] = _parse_frame(doc["frame"], f"{source}: [frame]")
+    for robot, table in _table(doc.get("frames", {}), f"{source}: [frames]", "per-robot frame tables").items():
+        _check_robot(robot, f"{source}: frames")
+        frames[robot] = _parse_frame(table, f"{source}: [frames.{robot}]")
+    nominal = GridLayout(cell_size=cell_size, origin=origin, frames=frames)
+    calibration: dict[str, dict[Cell, tuple[float, float]]] = {}
+    for robot, table in _table(doc.get("robots", {}), f"{source}: [robots]", "per-robot tables").items():
+        _check_robot(robot, f"{source}: robots")
         cells: dict[Cell, tuple[float, float]] = {}
-        for key, value in table.items():
+        for key, value in _table(table, f"{source}: [robots.{robot}]", '"row,col" = [x, y]').items():
             match = _CELL_KEY.match(key)
             if match is None:
                 raise GvdnError(f"{source}: robots.{robot}: bad cell key {key!r}; expected \"row,col\" such as \"1,3\"")
@@ -131,15 +275,17 @@ def parse_layout(doc: Mapping[str, object], *, source: str = "layout") -> GridLa
             if not is_open(*cell):
                 raise GvdnError(f"{source}: robots.{robot}: cell {cell} is a wall or off the 3x7 grid")
             xy = _pair(value, f"{source}: robots.{robot}.\"{key}\"")
-            off = float(np.hypot(*(np.array(xy) - nominal.nominal(*cell))))
+            world, centre = nominal.from_map(xy, robot), nominal.nominal(*cell)
+            off = float(np.hypot(*(world - centre)))
             if off > cell_size / 2:
+                in_world = "" if nominal.frame(robot) == IDENTITY else f" (world {world.round(3).tolist()})"
                 raise GvdnError(
-                    f"{source}: robots.{robot}: cell {cell} at {list(xy)} is {off:.2f} m from its nominal centre "
-                    f"{nominal.nominal(*cell).round(3).tolist()}, more than half a cell (swapped x/y or wrong origin?)"
+                    f"{source}: robots.{robot}: cell {cell} at {list(xy)}{in_world} is {off:.2f} m from its nominal "
+                    f"centre {centre.round(3).tolist()}, more than half a cell (swapped x/y, wrong origin or frame?)"
                 )
             cells[cell] = xy
-        calibration[robot] = MappingProxyType(cells)
-    return GridLayout(cell_size=cell_size, origin=origin, calibration=MappingProxyType(calibration))
+        calibration[robot] = cells
+    return GridLayout(cell_size=cell_size, origin=origin, calibration=calibration, frames=frames)
 
 
 def load_layout(path: str | Path, *, cell_size: float | None = None) -> GridLayout:

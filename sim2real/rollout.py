@@ -397,10 +397,7 @@ class RolloutReport:
 
 
 def _config_dict(config: RolloutConfig, layout: GridLayout, policy: PolicyLike) -> dict[str, Any]:
-    calibration = {robot: {f"{r},{c}": list(xy) for (r, c), xy in table.items()}
-                   for robot, table in layout.calibration.items()}
-    return {**asdict(config), "execution": config.execution,
-            "layout": {"cell_size": layout.cell_size, "origin": list(layout.origin), "calibration": calibration},
+    return {**asdict(config), "execution": config.execution, "layout": layout.to_dict(),
             "env": dict(policy.env_kwargs)}
 
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import math
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +12,7 @@ import pytest
 
 from gvdn.errors import GvdnError
 from gvdn.switch import COLS, ROWS, is_open
-from sim2real.layout import GridLayout, load_layout, parse_layout
+from sim2real.layout import GridLayout, MapFrame, load_layout, parse_layout
 
 
 def test_nominal_grid_round_trip() -> None:
@@ -99,3 +102,107 @@ def test_a_binary_layout_file_is_one_clear_error(tmp_path: Path) -> None:
     path.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe")
     with pytest.raises(GvdnError, match="not a UTF-8 text file"):
         load_layout(path)
+
+
+# --- map frames: each robot's measurements in its own SLAM map -----------------------------------
+
+FRAMED = """cell_size = 0.8
+origin = [0.0, 0.0]
+[frame]
+rotation_deg = 10.0
+translation = [1.0, 0.5]
+[frames.blue]
+rotation_deg = -3.0
+translation = [0.2, 0.0]
+scale = 1.01
+[robots.red]
+"1,1" = [%s, %s]
+"""
+
+
+def _framed(tmp_path: Path, red_offset: tuple[float, float] = (0.01, -0.02)) -> GridLayout:
+    """A 10-degree shared frame; red measured (1, 1) a little off its nominal centre's image."""
+    x, y = MapFrame(10.0, (1.0, 0.5)).apply(GridLayout().nominal(1, 1)) + red_offset
+    return load_layout(_write(tmp_path, FRAMED % (repr(float(x)), repr(float(y)))))
+
+
+def test_a_rotated_map_frame_is_accepted_and_cells_come_back_in_the_world_frame(tmp_path: Path) -> None:
+    layout = _framed(tmp_path)
+    measured = layout.calibration["red"][(1, 1)]
+    assert np.hypot(*(np.array(measured) - layout.nominal(1, 1))) > 0.4  # far off in map coordinates ...
+    assert layout.cell_to_world(1, 1, robot="red") == pytest.approx(layout.from_map(measured, "red"))
+    world_offset = layout.cell_to_world(1, 1, robot="red") - layout.nominal(1, 1)
+    assert world_offset == pytest.approx(MapFrame(-10.0).apply((0.01, -0.02)))  # ... near nominal in the world
+    assert layout.cell_to_map(1, 1, robot="red") == pytest.approx(measured)  # ... as measured in red's map
+    assert layout.cell_to_world(1, 2, robot="red") == pytest.approx(layout.nominal(1, 2))  # unmeasured: nominal
+    assert layout.cell_to_map(1, 2, robot="red") == pytest.approx(layout.to_map(layout.nominal(1, 2), "red"))
+    assert layout.frame("red") == layout.frame() == MapFrame(10.0, (1.0, 0.5))  # red uses the shared frame
+    assert layout.frame("blue") == MapFrame(-3.0, (0.2, 0.0), 1.01)
+    cells, centres = layout.cell_centres("red")
+    assert centres[cells.index((1, 1))] == pytest.approx(layout.cell_to_world(1, 1, robot="red"))
+    assert layout.locate(*layout.nominal(1, 1), robot="red") == (1, 1)
+
+
+def test_to_map_and_from_map_are_inverse_and_vectorised() -> None:
+    layout = parse_layout({"frame": {"rotation_deg": 33.0, "translation": [2.0, -1.0], "scale": 0.9},
+                           "frames": {"green": {"rotation_deg": -120.0}}})
+    xy = np.random.default_rng(0).normal(size=(3, 4, 2))
+    for robot in (None, "red", "green"):
+        mapped = layout.to_map(xy, robot)
+        assert mapped.shape == (3, 4, 2)
+        assert layout.from_map(mapped, robot) == pytest.approx(xy)
+    a = math.radians(33.0)
+    assert layout.to_map([1.0, 0.0]) == pytest.approx([2.0 + 0.9 * math.cos(a), -1.0 + 0.9 * math.sin(a)])
+    assert layout.to_map([1.0, 0.0], "green") == pytest.approx([math.cos(math.radians(-120)),
+                                                                 math.sin(math.radians(-120))])
+
+
+def test_a_measurement_inconsistent_with_its_frame_is_refused_in_the_world_frame(tmp_path: Path) -> None:
+    with pytest.raises(GvdnError, match=r"robots.red: cell \(1, 1\) .* \(world .* more than half a cell"):
+        _framed(tmp_path, red_offset=(0.45, 0.0))
+    measured = MapFrame(10.0, (1.0, 0.5)).apply(GridLayout().nominal(1, 1))
+    with pytest.raises(GvdnError, match="more than half a cell"):  # the same numbers without the frame
+        parse_layout({"robots": {"red": {"1,1": measured.tolist()}}})
+
+
+def test_layout_to_dict_toml_and_pickle_round_trip(tmp_path: Path) -> None:
+    layout = _framed(tmp_path)
+    doc = layout.to_dict()
+    assert json.loads(json.dumps(doc)) == doc
+    assert doc["frames"]["*"] == {"rotation_deg": 10.0, "translation": [1.0, 0.5], "scale": 1.0}
+    assert doc["frames"]["blue"]["scale"] == 1.01
+    assert list(doc["calibration"]["red"]) == ["1,1"]
+    assert load_layout(_write(tmp_path, layout.to_toml("a comment\nover two lines"))) == layout
+    assert pickle.loads(pickle.dumps(layout)) == layout
+    assert pickle.loads(pickle.dumps(GridLayout())) == GridLayout()
+    plain = GridLayout(calibration={"red": {(1, 1): (0.8, -0.8)}}, frames={"*": MapFrame(5.0)})
+    with pytest.raises(TypeError):
+        plain.calibration["red"][(1, 2)] = (1.6, -0.8)  # kept read-only
+    assert GridLayout().to_dict() == {"cell_size": 0.8, "origin": [0.0, 0.0], "frames": {}, "calibration": {}}
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[frame]\nrotation_deg = 400.0", r"\[frame\]: rotation_deg must be .* \[-360, 360\]"),
+        ("[frame]\nrotation_deg = nan", r"\[frame\].rotation_deg: expected a finite number"),
+        ("[frame]\nrotation_deg = 'ten'", r"\[frame\].rotation_deg: expected a finite number"),
+        ("[frame]\nscale = 2.0", r"\[frame\]: scale must be in \(0.5, 2\)"),
+        ("[frame]\nscale = 0.5", r"scale must be in \(0.5, 2\)"),
+        ("[frame]\nscale = true", r"\[frame\].scale: expected a finite number"),
+        ("[frame]\ntranslation = [1.0]", r"\[frame\].translation: expected \[x, y\]"),
+        ("[frame]\ntranslation = [1.0, inf]", r"\[frame\].translation: expected a finite number"),
+        ("[frame]\nrotation = 10.0", r"\[frame\]: unknown key\(s\) \['rotation'\]"),
+        ("frame = 3", r"\[frame\] must be a table"),
+        ("[frames.purple]\nrotation_deg = 1.0", r"frames: unknown robot 'purple'"),
+        ('[frames."*"]\nrotation_deg = 1.0', r"frames: unknown robot '\*'"),
+        ("frames = 3", r"\[frames\] must be a table"),
+        ("[frames]\nblue = 3", r"\[frames.blue\] must be a table"),
+        ("[frames.blue]\nscale = 9.0", r"\[frames.blue\]: scale must be in"),
+    ],
+)
+def test_bad_frames_are_refused_naming_file_and_key(tmp_path: Path, text: str, message: str) -> None:
+    path = _write(tmp_path, text)
+    with pytest.raises(GvdnError, match=message) as info:
+        load_layout(path)
+    assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)

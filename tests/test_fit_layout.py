@@ -1,0 +1,227 @@
+"""fit-layout: grid -> map frames fitted to synthetic SLAM-map measurements, the layout it writes, and its refusals."""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from gvdn import load_policy
+from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
+from sim2real.fit_layout import Measurement, fit_frame, fit_layout, main, read_measurements
+from sim2real.layout import SHARED, GridLayout, MapFrame, load_layout
+from sim2real.rollout import run_rollout
+
+CELLS = [(r, c) for r in range(ROWS) for c in range(COLS) if is_open(r, c)]
+GRID = GridLayout()
+NOMINAL = np.array([GRID.nominal(*cell) for cell in CELLS])  # (15, 2)
+LAB_FRAME = MapFrame(rotation_deg=10.0, translation=(1.0, 0.5))
+ROBOT_FRAMES = {"red": MapFrame(10.0, (1.0, 0.5)), "blue": MapFrame(-3.0, (0.2, 0.0)),
+                "green": MapFrame(92.0, (-4.0, 7.5)), "yellow": MapFrame(-175.0, (12.0, -3.0))}
+SEEDS = range(10)
+
+
+def _measure(frames: dict[str, MapFrame], seed: int, noise: float = 0.02) -> list[Measurement]:
+    """Every open cell of each robot in ``frames``, in its map frame, with Gaussian noise (m, per axis)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for robot, frame in frames.items():
+        mapped = frame.apply(NOMINAL) + rng.normal(0.0, noise, NOMINAL.shape)
+        out += [Measurement(robot, r, c, float(x), float(y)) for (r, c), (x, y) in zip(CELLS, mapped, strict=True)]
+    return out
+
+
+def _write_csv(path: Path, measurements: list[Measurement]) -> Path:
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(["robot", "row", "col", "x", "y"])
+        writer.writerows([m.robot, m.row, m.col, repr(m.x), repr(m.y)] for m in measurements)
+    return path
+
+
+def _main(argv: list[str]) -> int:
+    try:
+        return main(argv)
+    except SystemExit as exc:  # argparse's own refusals exit from the parser, with one line too
+        return int(exc.code or 0)
+
+
+def _angle_error(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def _cell_error(fitted: MapFrame, true: MapFrame) -> float:
+    """The largest distance (m) between where the two frames put an open cell's centre."""
+    return float(np.hypot(*(fitted.apply(NOMINAL) - true.apply(NOMINAL)).T).max())
+
+
+# A per-robot frame rests on 15 cells, the shared one on 60: with 2 cm noise per axis, 5000 seeds
+# gave the shared fit at most 0.26 deg and 1.8 cm, and a 15-cell fit at most 0.58 deg and 3.7 cm
+# (above 2.5 cm in 1-3.5 % of fits), so the per-robot bounds are wider so that any seed passes.
+SHARED_BOUNDS = (0.5, 0.025)
+PER_ROBOT_BOUNDS = (0.75, 0.04)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("similarity", [False, True])
+def test_shared_frame_is_recovered_from_four_robots_measurements(seed: int, similarity: bool) -> None:
+    true = MapFrame(10.0, (1.0, 0.5), scale=1.02 if similarity else 1.0)
+    fit = fit_layout(_measure(dict.fromkeys(AGENT_NAMES, true), seed), similarity=similarity)
+    assert list(fit.frames) == [SHARED]
+    frame = fit.frames[SHARED]
+    assert _angle_error(frame.rotation_deg, true.rotation_deg) < SHARED_BOUNDS[0]
+    assert _cell_error(frame, true) < SHARED_BOUNDS[1]
+    assert frame.scale == pytest.approx(true.scale, abs=0.006) if similarity else frame.scale == 1.0
+    assert fit.rms == pytest.approx(0.02 * math.sqrt(2), rel=0.3)  # the noise, not a misfit
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("similarity", [False, True])
+def test_per_robot_frames_are_recovered(seed: int, similarity: bool) -> None:
+    truth = {robot: MapFrame(f.rotation_deg, f.translation, scale=1.02 if similarity else 1.0)
+             for robot, f in ROBOT_FRAMES.items()}
+    fit = fit_layout(_measure(truth, seed), per_robot=True, similarity=similarity)
+    assert set(fit.frames) == set(AGENT_NAMES)
+    for robot, true in truth.items():
+        assert _angle_error(fit.frames[robot].rotation_deg, true.rotation_deg) < PER_ROBOT_BOUNDS[0]
+        assert _cell_error(fit.frames[robot], true) < PER_ROBOT_BOUNDS[1]
+
+
+@pytest.mark.parametrize("similarity", [False, True])
+def test_closed_form_fit_is_the_least_squares_optimum(similarity: bool) -> None:
+    rng = np.random.default_rng(3)
+    world = NOMINAL[rng.permutation(len(NOMINAL))[:7]]
+    mapped = MapFrame(37.0, (-2.0, 3.0), 0.97).apply(world) + rng.normal(0.0, 0.05, world.shape)
+
+    def residual(p: np.ndarray) -> np.ndarray:  # written out, not through MapFrame
+        (c, s), scale = (math.cos(p[0]), math.sin(p[0])), p[3] if similarity else 1.0
+        x, y = world.T
+        return np.concatenate([scale * (c * x - s * y) + p[1] - mapped[:, 0],
+                               scale * (s * x + c * y) + p[2] - mapped[:, 1]])
+
+    ref = least_squares(residual, x0=[0.0, 0.0, 0.0, 1.0], xtol=1e-14, ftol=1e-14, gtol=1e-14).x
+    frame = fit_frame(world, mapped, similarity=similarity)
+    assert frame.rotation_deg == pytest.approx(math.degrees(ref[0]), abs=1e-6)
+    assert frame.translation == pytest.approx(ref[1:3], abs=1e-7)
+    assert frame.scale == pytest.approx(ref[3] if similarity else 1.0, abs=1e-8)
+
+
+def test_a_reflected_map_is_fitted_as_a_rotation_with_large_residuals() -> None:
+    mirrored = NOMINAL * [1.0, -1.0]  # y flipped: no rigid transform fits
+    frame = fit_frame(NOMINAL, mirrored)
+    assert np.hypot(*(frame.apply(NOMINAL) - mirrored).T).max() > 0.5
+
+
+def test_written_layout_loads_round_trips_and_maps_cells_home(tmp_path: Path) -> None:
+    csv_path = _write_csv(tmp_path / "cells.csv", _measure(ROBOT_FRAMES, seed=1, noise=0.005))
+    out = tmp_path / "lab.toml"
+    assert main(["--measured", str(csv_path), "--per-robot", "--out", str(out)]) == 0
+    layout = load_layout(out)
+    fit = fit_layout(read_measurements(csv_path), per_robot=True)
+    assert layout == fit.layout()
+    for robot, frame in fit.frames.items():
+        assert layout.frame(robot) == frame  # bit-exact through TOML
+        for (r, c), centre in zip(CELLS, NOMINAL, strict=True):
+            assert np.hypot(*(layout.cell_to_world(r, c, robot=robot) - centre)) < 0.025
+            assert layout.locate(*centre, robot=robot) == (r, c)
+    text = out.read_text(encoding="utf-8")
+    assert text.startswith("# written by: fit-layout --measured ") and "RMS residual" in text.splitlines()[1]
+
+
+def test_noisy_measurements_land_where_the_true_frame_puts_them() -> None:
+    measurements = _measure(ROBOT_FRAMES, seed=4)  # 2 cm noise: the measured cells are off nominal by the noise
+    layout = fit_layout(measurements, per_robot=True).layout()
+    for m in measurements:
+        true_world = ROBOT_FRAMES[m.robot].invert((m.x, m.y))
+        assert np.hypot(*(layout.cell_to_world(m.row, m.col, robot=m.robot) - true_world)) < PER_ROBOT_BOUNDS[1]
+        assert layout.cell_to_map(m.row, m.col, robot=m.robot) == pytest.approx([m.x, m.y])
+
+
+def test_rollout_on_a_fitted_per_robot_layout_agrees_with_the_grid() -> None:
+    layout = fit_layout(_measure(ROBOT_FRAMES, seed=0), per_robot=True).layout()
+    report = run_rollout(policy=load_policy("fig2i"), layout=layout)
+    assert report.contacts == []
+    assert report.grid_crossing_order == report.physics_crossing_order
+
+
+def test_cli_prints_frame_residuals_and_flags_outliers(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    measurements = _measure(dict.fromkeys(AGENT_NAMES, LAB_FRAME), seed=2, noise=0.005)
+    bad = measurements[20]
+    measurements[20] = Measurement(bad.robot, bad.row, bad.col, bad.x + 0.08, bad.y)  # a mis-measured cell
+    out = tmp_path / "sub" / "lab.toml"
+    argv = ["--measured", str(_write_csv(tmp_path / "cells.csv", measurements)), "--out", str(out)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    rotation = re.search(r"shared +rotation +([-+.\d]+) deg .* scale 1\.00000", printed)
+    assert rotation is not None and float(rotation[1]) == pytest.approx(10.0, abs=0.2)
+    flagged = [line for line in printed.splitlines() if "<-- ABOVE 50 mm" in line]
+    assert len(flagged) == 1 and f"{bad.robot}" in flagged[0] and f"({bad.row},{bad.col})" in flagged[0]
+    assert "RMS residual" in printed and "1 above the 50 mm threshold" in printed
+    assert load_layout(out).frame("green").rotation_deg == pytest.approx(10.0, abs=0.2)
+    assert main([*argv, "--threshold", "0.1"]) == 0
+    assert "0 above the 100 mm threshold" in capsys.readouterr().out
+
+
+HEADER = "robot,row,col,x,y\n"
+GOOD = "".join(f"red,{r},{c},{0.8 * c:g},{-0.8 * r:g}\n" for r, c in CELLS)
+
+
+@pytest.mark.parametrize(
+    ("content", "extra", "message"),
+    [
+        (None, [], "cannot read measurements file"),
+        ("", [], "is empty"),
+        (HEADER, [], "is empty"),
+        (b"\xff\xfe\x00robot", [], "not a UTF-8 text file"),
+        ("robot,row,col,x\nred,1,1,0.8,-0.8\n", [], "bad header"),
+        ("robot,row,column,x,y\n" + GOOD, [], "bad header"),
+        ("red,1,1,0.8,-0.8\n" + GOOD, [], "bad header"),
+        (HEADER + "red,1,1,0.8\n" + GOOD, [], "expected 5 values"),
+        (HEADER + "red,1,1,abc,-0.8\n", [], "x: expected a number"),
+        (HEADER + "red,1,1,nan,-0.8\n", [], "finite"),
+        (HEADER + "red,1,1,0.8,inf\n", [], "finite"),
+        (HEADER + "red,1.5,1,0.8,-0.8\n", [], "row: expected an integer"),
+        (HEADER + "purple,1,1,0.8,-0.8\n", [], "unknown robot 'purple'"),
+        (HEADER + "red,0,3,2.4,0\n", [], "wall or off the 3x7 grid"),
+        (HEADER + "red,1,9,7.2,-0.8\n", [], "wall or off the 3x7 grid"),
+        (HEADER + "red,-1,0,0,0.8\n", [], "wall or off the 3x7 grid"),
+        (HEADER + GOOD + "red,1,1,0.81,-0.8\n", [], "measured twice"),
+        (HEADER + "red,1,1,0.8,-0.8\nred,1,2,1.6,-0.8\n", [], "at least 3 measured cells, got 2"),
+        (HEADER + "".join(f"red,1,{c},{0.8 * c:g},-0.8\n" for c in range(7)), [], "collinear"),
+        (HEADER + GOOD + "blue,1,1,0.8,-0.8\nblue,1,2,1.6,-0.8\n", ["--per-robot"], "blue's frame needs at least 3"),
+        (HEADER + GOOD.replace("red,1,3,2.4,-0.8", "red,1,3,3.9,-0.8"), [], "more than half a cell"),
+        (HEADER + GOOD.replace("-", ""), [], "more than half a cell"),  # y sign lost: a mirror image
+        (HEADER + "".join(f"red,{r},{c},{3 * c},{-3 * r}\n" for r, c in CELLS), ["--similarity"], "implausible"),
+        (HEADER + GOOD, ["--threshold", "0"], "--threshold must be a positive"),
+        (HEADER + GOOD, ["--origin", "1"], "--origin"),
+        (HEADER + GOOD, ["--origin", "1,nan"], "--origin"),
+        (HEADER + GOOD, ["--cell-size", "0.1"], "too small"),
+        (HEADER + GOOD, ["--out", "cells.csv"], "is the measurements file"),
+    ],
+)
+def test_bad_input_is_one_error_line_and_nothing_is_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: str | bytes | None, extra: list[str], message: str
+) -> None:
+    path = tmp_path / "cells.csv"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif content is not None:
+        path.write_text(content, encoding="utf-8")
+    out = tmp_path / "lab.toml"
+    extra = [str(path) if arg == "cells.csv" else arg for arg in extra]
+    assert _main(["--measured", str(path), "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and message in err
+    assert list(tmp_path.iterdir()) == ([path] if content is not None else [])
+
+
+def test_a_folder_is_not_a_measurements_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--measured", str(tmp_path), "--out", str(tmp_path / "lab.toml")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: cannot read measurements file") and err.count("\n") == 1
+    assert not (tmp_path / "lab.toml").exists()
