@@ -1,0 +1,385 @@
+"""A grid plan as a schedule for a real lab: per-robot waypoints in each robot's map frame, who waits for whom.
+
+The grid is the source of truth (``sim2real.rollout.play_grid``); its Action Dependency Graph
+(``sim2real.adg``) says what each move waits for. ``build_schedule`` turns both into one JSON
+document (``gvdn.schedule/1``, its JSON Schema shipped as ``sim2real/schemas/schedule.schema.json``):
+
+- per robot, its ROS 2 ``namespace`` and its ordered waypoints: the move's grid step and cells, the
+  target cell's centre in the robot's map frame (``GridLayout.cell_to_map``: its measured centre,
+  else the nominal centre through its ``MapFrame``), the heading of the move in that frame (the
+  grid direction rotated by the frame's rotation; radians, and degrees counter-clockwise from the
+  map's x axis as ``TurtleBot4Navigator.getPoseStamped`` takes it), and ``wait_for``: the other
+  robots' waypoints that take them out of the target cell. A robot may go to waypoint k once it
+  has reached waypoint k - 1 and every robot in ``wait_for`` has left the named cell (to be safe:
+  has reached that waypoint);
+- ``dispatch``: per grid step, the order in which to send that step's goals, a leader (leaving
+  the cell another robot enters in the same step) before its follower.
+
+``write_schedule`` writes it into a folder: ``schedule.json``, ``schedule.schema.json``, a CSV per
+robot and a ROS 2 bag (``rosbags``, no ROS install): a ``nav_msgs/msg/Path`` per robot on
+``/<namespace>/plan`` and the schedule as a ``std_msgs/msg/String`` on ``/schedule``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import re
+import shutil
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import metadata, resources
+from pathlib import Path
+from typing import Any
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import Reader, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from gvdn.analysis import crossing_order
+from gvdn.checkpoint import atomic_write_bytes, atomic_write_text
+from gvdn.errors import GvdnError
+from gvdn.relational import RelationalNetwork
+from gvdn.switch import AGENT_NAMES
+from sim2real.adg import DependencyGraph, Move, build_graph
+from sim2real.lab import start_yaw
+from sim2real.layout import GridLayout
+from sim2real.rollout import GridPlan
+
+SCHEMA = "gvdn.schedule/1"
+SCHEMA_FILE = "schedule.schema.json"
+SCHEDULE_FILE = "schedule.json"
+BAG_DIR = "bag"
+FRAME_ID = "map"
+SCHEDULE_TOPIC = "/schedule"
+PATH_TYPE = "nav_msgs/msg/Path"
+STRING_TYPE = "std_msgs/msg/String"
+BAG_VERSION = 8
+"""rosbag2 metadata version 8 (QoS profiles as a YAML string), which Humble's rosbag2 reads; 9 is Jazzy's."""
+CSV_COLUMNS = ("index", "step", "from_row", "from_col", "to_row", "to_col", "x", "y", "yaw_rad", "yaw_deg",
+               "wait_for")
+_NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+# Latched (transient local, depth 1), so a navigator that subscribes after `ros2 bag play` still gets its plan.
+_LATCHED = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, QosTime(0, 0),
+               QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
+TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
+"""ROS 2 Humble's message types (TurtleBot4's distribution)."""
+
+
+def schema_text() -> str:
+    """The shipped JSON Schema (draft 2020-12) of ``gvdn.schedule/1``."""
+    return resources.files("sim2real.schemas").joinpath(SCHEMA_FILE).read_text(encoding="utf-8")
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    path = Path(path)
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError as exc:
+        raise GvdnError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
+def _clean(value: float, digits: int) -> float:
+    """Rounded, and never ``-0.0``."""
+    return round(float(value), digits) + 0.0
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` (rad) in (-pi, pi]: west is pi (180 degrees), never -pi."""
+    wrapped = math.atan2(math.sin(a), math.cos(a))
+    return math.pi if wrapped <= -math.pi + 1e-12 else wrapped
+
+
+def move_yaw(layout: GridLayout, robot: str, src: Sequence[int], dst: Sequence[int]) -> float:
+    """Heading (rad, counter-clockwise from the map's x axis) of a move from ``src`` to ``dst`` in ``robot``'s map.
+
+    The grid direction (world frame: x east = columns, y north = decreasing rows) rotated by the
+    robot's map frame rotation.
+    """
+    dx, dy = dst[1] - src[1], src[0] - dst[0]
+    return wrap_angle(math.atan2(dy, dx) + math.radians(layout.frame(robot).rotation_deg))
+
+
+def resolve_namespaces(robots: Sequence[str], namespaces: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Each robot's ROS 2 namespace: ``namespaces[robot]``, else its colour; checked and unique.
+
+    A namespace is one ROS name token (a letter, then letters, digits or underscores; a leading
+    ``/`` is dropped): it names the topic ``/<namespace>/plan`` and the file ``<namespace>.csv``.
+    Entries for colours that are not in this plan are ignored.
+    """
+    namespaces = dict(namespaces or {})
+    unknown = sorted(set(namespaces) - set(AGENT_NAMES))
+    if unknown:
+        raise GvdnError(f"namespace for unknown robot(s) {unknown}; expected colours of {list(AGENT_NAMES)}")
+    out = {}
+    for robot in robots:
+        ns = str(namespaces.get(robot, robot)).strip().lstrip("/")
+        if not _NAMESPACE.match(ns):
+            raise GvdnError(f"namespace {ns!r} of {robot} is not a single ROS name (a letter, then letters, digits "
+                            "or _)")
+        out[robot] = ns
+    clash = sorted({ns for ns in out.values() if list(out.values()).count(ns) > 1})
+    if clash:
+        raise GvdnError(f"robots share the namespace(s) {clash}: each robot needs its own")
+    return out
+
+
+def _cell(cell: Sequence[int]) -> list[int]:
+    return [int(cell[0]), int(cell[1])]
+
+
+def _pose(layout: GridLayout, robot: str, cell: Sequence[int], yaw: float) -> dict[str, Any]:
+    x, y = layout.cell_to_map(int(cell[0]), int(cell[1]), robot=robot)
+    return {"x": _clean(x, 6), "y": _clean(y, 6), "yaw": _clean(yaw, 9), "yaw_deg": _clean(math.degrees(yaw), 6)}
+
+
+def _wait(dep_before: Move, cell: Sequence[int]) -> dict[str, Any]:
+    leader = AGENT_NAMES[dep_before.robot]
+    return {"robot": leader, "waypoint": dep_before.name, "cell": _cell(cell),
+            "text": f"wait until {leader} has left cell ({cell[0]}, {cell[1]})"}
+
+
+def dispatch_order(graph: DependencyGraph, n_steps: int) -> list[dict[str, Any]]:
+    """Per grid step 1..n_steps: its moves in the graph's topological order, and its leader/follower pairs."""
+    order = graph.topological_order()
+    out = []
+    for step in range(1, n_steps + 1):
+        follows = [{"leader": d.before.name, "follower": d.after.name, "cell": _cell(d.cell)}
+                   for d in graph.edges if d.after.step == step and d.before.step == step]
+        out.append({"step": step, "order": [m.name for m in order if m.step == step], "follows": follows})
+    return out
+
+
+def build_schedule(
+    plan: GridPlan,
+    layout: GridLayout,
+    *,
+    network: RelationalNetwork,
+    graph_name: str,
+    policy_label: str,
+    policy_file: str | Path | None,
+    layout_file: str | Path | None = None,
+    namespaces: Mapping[str, str] | None = None,
+    provenance: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The ``gvdn.schedule/1`` document of a grid plan in a lab layout (see the module docstring).
+
+    ``policy_file``: the policy's file (the shipped one's too), hashed; ``layout_file``: the
+    layout's TOML file (None for the default layout), hashed; ``namespaces``: colour -> ROS 2
+    namespace (default: the colour); ``provenance``: ``gvdn.provenance.provenance(argv)``.
+    """
+    graph = build_graph(plan.trace)
+    n = graph.n_robots
+    robots = list(AGENT_NAMES[:n])
+    ns = resolve_namespaces(robots, namespaces)
+    doc: dict[str, Any] = {
+        "schema": SCHEMA,
+        "graph": graph_name,
+        "network": network.to_dict(),
+        "policy": {"label": policy_label, "file": None if policy_file is None else str(policy_file),
+                   "sha256": None if policy_file is None else sha256_file(policy_file)},
+        "layout": layout.to_dict(),
+        "layout_file": {"path": None if layout_file is None else str(layout_file),
+                        "sha256": None if layout_file is None else sha256_file(layout_file)},
+        "provenance": dict(provenance or {}),
+        "plan": {"grid_steps": plan.n_steps, "crossing_order": list(crossing_order(plan.trace)),
+                 "arrival_step": dict(plan.arrival_step),
+                 "moves": sum(len(ms) for ms in graph.moves), "dependencies": len(graph.edges)},
+        "frame": FRAME_ID,
+        "robots": {},
+        "dispatch": dispatch_order(graph, plan.n_steps),
+    }
+    for i, robot in enumerate(robots):
+        start = _cell(plan.trace[0, i])
+        start_heading = wrap_angle(start_yaw(i) + math.radians(layout.frame(robot).rotation_deg))
+        waypoints = []
+        for m in graph.moves[i]:
+            waits = [_wait(d.before, d.cell) for d in graph.deps.get((i, m.index), ())]
+            waypoints.append({"id": m.name, "index": m.index, "step": m.step, "from": _cell(m.src),
+                              "to": _cell(m.dst), **_pose(layout, robot, m.dst, move_yaw(layout, robot, m.src, m.dst)),
+                              "frame": FRAME_ID, "wait_for": waits})
+        doc["robots"][robot] = {
+            "namespace": ns[robot],
+            "plan_topic": f"/{ns[robot]}/plan",
+            "map_frame": layout.frame(robot).to_dict(),
+            "start": {"cell": start, **_pose(layout, robot, start, start_heading), "frame": FRAME_ID},
+            "arrival_step": plan.arrival_step.get(robot),
+            "waypoints": waypoints,
+        }
+    return doc
+
+
+def csv_text(robot: Mapping[str, Any]) -> str:
+    """One robot's waypoints as CSV (``CSV_COLUMNS``); ``wait_for`` like ``red#4@1,5;green#2@1,4``."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for w in robot["waypoints"]:
+        waits = ";".join(f"{d['waypoint']}@{d['cell'][0]},{d['cell'][1]}" for d in w["wait_for"])
+        writer.writerow([w["index"], w["step"], *w["from"], *w["to"], repr(w["x"]), repr(w["y"]), repr(w["yaw"]),
+                         repr(w["yaw_deg"]), waits])
+    return buf.getvalue()
+
+
+def _stamp(ns: int) -> Any:
+    return TYPESTORE.types["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def path_message(robot: Mapping[str, Any]) -> Any:
+    """A ``nav_msgs/msg/Path`` of one robot's waypoints: frame ``map``, stamp 0 (latest transform), yaw about z."""
+    t = TYPESTORE.types
+    header = t["std_msgs/msg/Header"](stamp=_stamp(0), frame_id=FRAME_ID)
+    poses = [t["geometry_msgs/msg/PoseStamped"](
+        header=t["std_msgs/msg/Header"](stamp=_stamp(0), frame_id=FRAME_ID),
+        pose=t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=float(w["x"]), y=float(w["y"]), z=0.0),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(w["yaw"] / 2),
+                                                          w=math.cos(w["yaw"] / 2))))
+        for w in robot["waypoints"]]
+    return t[PATH_TYPE](header=header, poses=poses)
+
+
+def write_bag(path: str | Path, schedule: Mapping[str, Any], schedule_json: str, *,
+              stamp_ns: int | None = None) -> None:
+    """Write the ROS 2 bag (sqlite3, rosbag2 version 8) at ``path``, a folder that must not exist yet."""
+    stamp_ns = time.time_ns() if stamp_ns is None else stamp_ns
+    with Writer(Path(path), version=BAG_VERSION) as writer:
+        for robot in schedule["robots"].values():
+            conn = writer.add_connection(robot["plan_topic"], PATH_TYPE, typestore=TYPESTORE,
+                                         offered_qos_profiles=[_LATCHED])
+            writer.write(conn, stamp_ns, TYPESTORE.serialize_cdr(path_message(robot), PATH_TYPE))
+        conn = writer.add_connection(SCHEDULE_TOPIC, STRING_TYPE, typestore=TYPESTORE, offered_qos_profiles=[_LATCHED])
+        writer.write(conn, stamp_ns, TYPESTORE.serialize_cdr(TYPESTORE.types[STRING_TYPE](data=schedule_json),
+                                                             STRING_TYPE))
+
+
+@dataclass(frozen=True)
+class BagContents:
+    """What a schedule bag holds: topic -> message type, topic -> message count, each ``/<ns>/plan``'s poses
+    as ``(x, y, yaw)`` with the frames they name, and the ``/schedule`` document."""
+
+    types: dict[str, str]
+    counts: dict[str, int]
+    plans: dict[str, list[tuple[float, float, float]]]
+    frames: dict[str, set[str]]
+    schedule: dict[str, Any] | None
+
+
+def read_bag(path: str | Path) -> BagContents:
+    """Read a schedule bag back with ``rosbags`` (e.g. to check it before a lab run)."""
+    types: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    plans: dict[str, list[tuple[float, float, float]]] = {}
+    frames: dict[str, set[str]] = {}
+    schedule = None
+    try:
+        with Reader(Path(path)) as reader:
+            for conn, _, raw in reader.messages():
+                types[conn.topic] = conn.msgtype
+                counts[conn.topic] = counts.get(conn.topic, 0) + 1
+                msg: Any = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+                if conn.msgtype == PATH_TYPE:
+                    frames[conn.topic] = {msg.header.frame_id, *(p.header.frame_id for p in msg.poses)}
+                    plans[conn.topic] = [(p.pose.position.x, p.pose.position.y,
+                                          2 * math.atan2(p.pose.orientation.z, p.pose.orientation.w))
+                                         for p in msg.poses]
+                elif conn.topic == SCHEDULE_TOPIC:
+                    schedule = json.loads(msg.data)
+    except Exception as exc:  # rosbags raises its own ReaderError and others for a broken bag
+        raise GvdnError(f"cannot read the bag {path}: {exc}") from None
+    return BagContents(types, counts, plans, frames, schedule)
+
+
+def check_out(out: str | Path, *, force: bool = False) -> None:
+    """Refuse an ``--out`` that is a file, or a non-empty folder without ``force``."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise GvdnError(f"--out {out} is a file, not a folder")
+    if out.is_dir() and not force:
+        try:
+            entries = sorted(p.name for p in out.iterdir())
+        except OSError as exc:
+            raise GvdnError(f"cannot read --out {out}: {exc.strerror or exc}") from None
+        if entries:
+            shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+            raise GvdnError(f"--out {out} is not empty ({shown}); pass --force to overwrite the schedule's files in it")
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    """The ancestors of ``path`` that do not exist yet, outermost first."""
+    missing = []
+    for parent in path.absolute().parents:
+        if parent.exists():
+            break
+        missing.append(parent)
+    return missing[::-1]
+
+
+def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool = False,
+                   stamp_ns: int | None = None) -> list[Path]:
+    """Write ``schedule.json``, ``schedule.schema.json``, ``<namespace>.csv`` per robot and ``bag/`` into ``out``.
+
+    Everything is written into a hidden folder beside ``out`` first and moved in when complete,
+    so a failure leaves nothing behind (folders this made included). An existing ``out`` must be
+    empty unless ``force``: then the schedule's files in it are replaced, and other files stay.
+    Returns the paths written.
+    """
+    out = Path(out)
+    check_out(out, force=force)
+    text = json.dumps(schedule, indent=2) + "\n"
+    created = _missing_parents(out)
+    stage: Path | None = None
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(stage, 0o777 & ~umask)  # mkdtemp's folder is private; the schedule is for sharing
+        names = [SCHEDULE_FILE, SCHEMA_FILE]
+        atomic_write_text(stage / SCHEDULE_FILE, text)
+        atomic_write_bytes(stage / SCHEMA_FILE, schema_text().encode())
+        for robot in schedule["robots"].values():
+            name = f"{robot['namespace']}.csv"
+            atomic_write_text(stage / name, csv_text(robot))
+            names.append(name)
+        write_bag(stage / BAG_DIR, schedule, text, stamp_ns=stamp_ns)
+        names.append(BAG_DIR)
+        if not out.exists():
+            os.rename(stage, out)
+            stage = None
+        else:
+            for name in names:
+                target, trash = out / name, stage / f".old-{name}"
+                if target.is_dir() and not target.is_symlink():
+                    os.rename(target, trash)  # a folder (an old bag) cannot be replaced in one step
+                os.replace(stage / name, target)
+    except OSError as exc:
+        raise GvdnError(f"cannot write {out}: {exc.strerror or exc}") from None
+    except Exception as exc:
+        if type(exc).__module__.startswith("rosbags"):
+            raise GvdnError(f"cannot write the bag in {out}: {exc}") from None
+        raise
+    finally:
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
+        if not out.exists():
+            for folder in reversed(created):
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+    return [out / name for name in names]
+
+
+def rosbags_version() -> str | None:
+    """The installed rosbags version, for the provenance."""
+    try:
+        return metadata.version("rosbags")
+    except metadata.PackageNotFoundError:
+        return None

@@ -1,0 +1,1 @@
+"""JSON Schemas of the files sim2real writes (package data): ``schedule.schema.json`` for export-schedule."""
