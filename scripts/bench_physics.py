@@ -15,6 +15,8 @@ recording overhead <= 30 %, and 200 fig2i sweep trials of one mode without recor
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import statistics
 import tempfile
@@ -64,7 +66,8 @@ def sweep_rate(graph: str, policy: str | None, *, trials: int, workers: int, out
     config = SweepConfig(out=str(out), graph=graph, policy=policy, trials=trials, modes=(Mode("adg"),),
                          levels=(parse_level("moderate"),), workers=workers, record=False)
     start = time.perf_counter()
-    run_sweep(config, argv=["bench"])
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):  # its table and bar
+        run_sweep(config, argv=["bench"])
     wall = time.perf_counter() - start
     makespans = [json.loads(line)["summary"]["makespan"] or 0.0 for line in (out / "trials.jsonl").open()]
     return trials / wall, statistics.mean(makespans)
