@@ -233,3 +233,10 @@ def test_a_failed_rollout_leaves_no_files(tmp_path: Path, capsys, monkeypatch: p
     assert main(["--policy", str(fig2a_policy), "--out", str(tmp_path / "x.rrd"), "--quiet"]) == 2
     assert capsys.readouterr().err == "error: the policy returned nonsense\n"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_piping_into_head_ends_quietly(tmp_path: Path) -> None:
+    result = subprocess.run(f"'{CLI}' --graph fig2i --no-record --report r.json | head -1", shell=True,
+                            capture_output=True, text=True, check=False, cwd=tmp_path)
+    assert result.stdout.startswith("rollout-physics: network fig2i") and result.stdout.count("\n") == 1
+    assert "error" not in result.stderr and "Traceback" not in result.stderr

@@ -7,6 +7,7 @@ import ast
 import dataclasses
 import inspect
 import itertools
+import os
 import sys
 import types
 import typing
@@ -87,6 +88,10 @@ def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = No
     except KeyboardInterrupt:
         print("error: aborted by Ctrl-C", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (``... | head``): stop quietly, as a Unix tool does
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except GvdnError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
