@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy
 from gvdn.relational import PRESETS
 from gvdn.switch import AGENT_NAMES, NOOP, Switch
+from sim2real.controller import PROFILES, WaypointConfig
 from sim2real.disturbances import LEVELS, Disturbances
 from sim2real.lab import Lab, LabConfig
 from sim2real.layout import GridLayout, parse_layout
@@ -365,3 +367,15 @@ def test_waiting_for_the_clock_is_not_a_stall_and_the_time_limit_is_its_own_reas
     assert not capped.completed and capped.makespan is None
     with pytest.raises(GvdnError, match=r"at least 0\.1 s"):
         RolloutConfig(step_period=1e-310)
+
+
+def test_a_move_reported_done_off_its_cell_is_a_divergence(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a navigator whose goal tolerance (0.45 m) exceeds half a cell reports success a cell short
+    sloppy = replace(PROFILES["create3"], name="sloppy", waypoint=WaypointConfig(position_tolerance=0.45,
+                                                                                 reengage_distance=0.5))
+    monkeypatch.setitem(PROFILES, "sloppy", sloppy)
+    report = run_rollout(policy=_plan("fig2a"), config=RolloutConfig(controller="sloppy", step_timeout=10.0))
+    assert report.divergence and not report.agrees
+    first = report.divergence[0]
+    assert first["robot"] in ("red", "blue") and first["reason"].startswith("ended its move off")
+    assert first["distance"] > 0.4  # where it stopped, from the centre of the cell it was sent to
