@@ -113,8 +113,10 @@ def load_policy(path: str | Path) -> GridPolicy:
         raise GvdnError(f"no shipped policy for {name!r} in this installation")
     arrays, meta = load_npz(path, kind=KIND)
     try:
-        network = RelationalNetwork(meta["network"]["weights"], meta["network"]["names"],
-                                    label=meta["network"].get("label"), warn=False)
+        label = meta["network"].get("label")
+        if label is not None and not (isinstance(label, str) and len(label) <= 200 and label.isprintable()):
+            raise GvdnError(f"policy file {path}: the network label must be a short line of text, got {label!r:.60}")
+        network = RelationalNetwork(meta["network"]["weights"], meta["network"]["names"], label=label, warn=False)
         env_kwargs = _env_kwargs(meta["env"], path)
         n = network.n_agents
         d = obs_dim(clock=env_kwargs["clock"], full_observable=env_kwargs["full_observable"], n_agents=n)

@@ -13,6 +13,7 @@ diverging or late run.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -116,6 +117,12 @@ def resolve_policy(graph: str | None, policy_path: str | None) -> ResolvedPolicy
     if shipped is None:
         raise _no_policy(graph)
     return ResolvedPolicy(load_policy(shipped), network, f"shipped policy {network.label}")
+
+
+def output_stem(label: str | None) -> str:
+    """The default output name for a network label: the label when it is a plain name (``fig2i``), else
+    ``rollout``. A label read from a policy file never chooses a folder (``/some/dir/settings``)."""
+    return label if label and re.fullmatch(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}", label) else "rollout"
 
 
 def _check_writable(path: Path) -> None:
@@ -235,7 +242,7 @@ def run(argv: list[str] | None = None) -> int:
     check_passable(layout, radius=robot_outline()[0], min_clearance=config.min_clearance)
     resolved = resolve_policy(args.graph, args.policy)
     graph = args.graph if args.graph is not None else (resolved.network.label or "rollout")
-    stem = resolved.network.label or "rollout"
+    stem = output_stem(resolved.network.label)
     out = None if args.no_record else Path(args.out or f"{stem}.rrd")
     if out is not None:
         _check_writable(out)

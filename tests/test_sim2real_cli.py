@@ -240,3 +240,17 @@ def test_piping_into_head_ends_quietly(tmp_path: Path) -> None:
                             capture_output=True, text=True, check=False, cwd=tmp_path)
     assert result.stdout.startswith("rollout-physics: network fig2i") and result.stdout.count("\n") == 1
     assert "error" not in result.stderr and "Traceback" not in result.stderr
+
+
+def test_a_policy_files_label_never_chooses_where_outputs_go(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    policy = load_policy(_random_policy(tmp_path / "p.npz", graph="fig2a"))
+    evil = GridPolicy(params=policy.params, env_kwargs=policy.env_kwargs,
+                      network=RelationalNetwork(policy.network.weights, label=str(target / "settings")))
+    save_policy(tmp_path / "evil.npz", evil)
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["--policy", str(tmp_path / "evil.npz"), "--quiet"]) == 0
+    assert list(target.iterdir()) == [] and sorted(p.name for p in work.iterdir()) == ["rollout.json", "rollout.rrd"]
