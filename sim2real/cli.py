@@ -262,19 +262,28 @@ def run(argv: list[str] | None = None) -> int:
                          min_clearance=config.min_clearance) if out else None)
     report = run_rollout(policy=resolved.policy, config=config, layout=layout, hooks=recorder, graph=stem,
                          policy_label=resolved.label, progress=None if args.quiet else _progress)
+    failed_recording = None
     if recorder is not None:
-        recorder.close()  # written only after a complete rollout, atomically
-    report.recording = str(out) if out else None
+        try:
+            recorder.close()  # written only after a complete rollout, atomically
+        except (OSError, RuntimeError, GvdnError) as exc:  # a full disk: Rerun's writer thread dies
+            failed_recording = f"cannot write the recording {out}: {exc}"
+    report.recording = str(out) if out and failed_recording is None else None
     doc = report.to_dict()
     # provenance of this run; the rollout options, layout and grid env options are in doc["config"]
     doc["run"] = {**prov, "graph": graph, "policy_file": args.policy, "layout_file": args.layout,
                   "network": resolved.network.to_dict()}
     atomic_write_json(report_path, doc)
+    if failed_recording is not None:
+        raise GvdnError(f"{failed_recording}; the report is in {report_path}")
     print()
     print(summary_table(report))
     print(f"report: {report_path}")
     if out is not None:
         print(f"recording: {out}   open it with: rerun {out}")
+    if report.warnings:  # the simulation itself went wrong: nothing it says can be trusted
+        print(f"FAILED: MuJoCo warnings {report.warnings}: the physics is not trustworthy", file=sys.stderr)
+        return 1
     failures = strict_failures(report)
     if args.strict and failures:
         print(f"strict: {', '.join(failures)}", file=sys.stderr)

@@ -40,6 +40,8 @@ from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
 
 DEFAULT_CELL_SIZE = 0.8
+MAX_CELL_SIZE = 5.0  # m: a lab, not a stadium
+MAX_COORDINATE = 1000.0  # m: any map a lab's SLAM makes
 SHARED = "*"
 """The ``frames`` key of the map frame shared by every robot without its own."""
 _CELL_KEY = re.compile(r"^\s*(\d+)\s*,\s*(\d+)\s*$")
@@ -116,6 +118,10 @@ class GridLayout:
             raise GvdnError(f"cell size must be a positive number of metres, got {self.cell_size}")
         if self.cell_size < 0.4:
             raise GvdnError(f"cell size {self.cell_size} m is too small for a 0.342 m robot plus clearance; use >= 0.4")
+        if self.cell_size > MAX_CELL_SIZE:
+            raise GvdnError(f"cell size {self.cell_size:g} m is larger than a lab ({MAX_CELL_SIZE:g} m at most)")
+        if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in self.origin):
+            raise GvdnError(f"origin {list(self.origin)} must be finite and within {MAX_COORDINATE:g} m of zero")
         for robot in self.calibration:
             _check_robot(robot, "layout calibration")
         for robot, frame in self.frames.items():
@@ -283,6 +289,11 @@ def parse_layout(doc: Mapping[str, object], *, source: str = "layout") -> GridLa
                     f"{source}: robots.{robot}: cell {cell} at {list(xy)}{in_world} is {off:.2f} m from its nominal "
                     f"centre {centre.round(3).tolist()}, more than half a cell (swapped x/y, wrong origin or frame?)"
                 )
+            for other, other_xy in cells.items():
+                gap = float(np.hypot(*(np.subtract(xy, other_xy))))
+                if gap < cell_size / 2:
+                    raise GvdnError(f"{source}: robots.{robot}: cells {other} and {cell} are measured {gap:.2f} m "
+                                    f"apart, less than half a cell (a copy-paste slip?)")
             cells[cell] = xy
         calibration[robot] = cells
     return GridLayout(cell_size=cell_size, origin=origin, calibration=calibration, frames=frames)

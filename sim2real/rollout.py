@@ -106,8 +106,8 @@ class RolloutConfig:
             raise GvdnError("--execution period needs --step-period S (the seconds per grid step)")
         if self.execution != "period" and self.step_period is not None:
             raise GvdnError(f"--step-period is the period of --execution period, not of {self.execution}")
-        if self.step_period is not None and not (math.isfinite(self.step_period) and self.step_period >= 0.1):
-            raise GvdnError(f"--step-period must be at least 0.1 s, got {self.step_period}")
+        if self.step_period is not None and not (math.isfinite(self.step_period) and 0.1 <= self.step_period <= 600):
+            raise GvdnError(f"--step-period must be 0.1-600 s, got {self.step_period}")
         if not (math.isfinite(self.step_timeout) and self.step_timeout > 0):
             raise GvdnError(f"--step-timeout must be a positive number of seconds, got {self.step_timeout}")
         if self.controller not in PROFILES:

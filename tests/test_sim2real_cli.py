@@ -18,6 +18,7 @@ from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy, save_policy
 from sim2real import cli
 from sim2real.cli import main
+from sim2real.lab import Lab
 from sim2real.plan import PlanPolicy
 
 CLI = Path(sys.executable).with_name("rollout-physics")
@@ -254,3 +255,34 @@ def test_a_policy_files_label_never_chooses_where_outputs_go(tmp_path: Path, mon
     monkeypatch.chdir(work)
     assert main(["--policy", str(tmp_path / "evil.npz"), "--quiet"]) == 0
     assert list(target.iterdir()) == [] and sorted(p.name for p in work.iterdir()) == ["rollout.json", "rollout.rrd"]
+
+
+@pytest.mark.parametrize(("args", "message"), [(["--cell-size", "1e300"], "larger than a lab"),
+                                               (["--step-period", "1e6"], "0.1-600 s")])
+def test_physical_quantities_are_bounded(args: list[str], message: str, capsys, tmp_path: Path,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["--graph", "fig2i", "--no-record", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and message in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_recording_that_cannot_be_written_keeps_the_report(tmp_path: Path, capsys,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    def full_disk(self) -> None:
+        raise RuntimeError("File-writer thread shut down prematurely")
+
+    monkeypatch.setattr(cli.Recorder, "close", full_disk)
+    out = tmp_path / "f.rrd"
+    assert main(["--graph", "fig2i", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: cannot write the recording {out}") and err.count("\n") == 1
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert doc["recording"] is None and doc["summary"]["agrees_with_grid"] and not out.exists()
+
+
+def test_mujoco_warnings_fail_the_run(tmp_path: Path, capsys, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(Lab, "warnings", lambda self: {"mjWARN_BADQACC": 2})
+    assert main(["--graph", "fig2a", "--no-record", "--quiet", "--report", str(tmp_path / "r.json")]) == 1
+    assert "FAILED: MuJoCo warnings {'mjWARN_BADQACC': 2}" in capsys.readouterr().err

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import pickle
+import re
 from pathlib import Path
 
 import numpy as np
@@ -206,3 +207,14 @@ def test_bad_frames_are_refused_naming_file_and_key(tmp_path: Path, text: str, m
     with pytest.raises(GvdnError, match=message) as info:
         load_layout(path)
     assert str(info.value).startswith(f"{path}: ") and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize(("doc", "message"), [
+    ({"cell_size": 1e300}, "larger than a lab"),
+    ({"origin": [1e308, 1e308]}, "within 1000 m"),
+    ({"robots": {"red": {"1,2": [1.6, -0.2]}}}, "more than half a cell"),  # inside the wall north of it
+    ({"robots": {"red": {"1,2": [1.99, -0.8], "1,3": [2.01, -0.8]}}}, "measured 0.02 m apart"),
+])
+def test_layouts_no_lab_could_have_are_refused(doc: dict, message: str) -> None:
+    with pytest.raises(GvdnError, match=re.escape(message)):
+        parse_layout(doc)
