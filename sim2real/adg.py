@@ -19,6 +19,7 @@ import numpy as np
 
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
+from sim2real.safety import capsule_clearance, square_clearance
 
 Cell = tuple[int, int]
 
@@ -142,3 +143,19 @@ def build_graph(trace: Sequence | np.ndarray) -> DependencyGraph:
     graph = DependencyGraph(moves=tuple(tuple(ms) for ms in moves), deps=deps)
     graph.topological_order()  # refuse a cycle now
     return graph
+
+
+def has_left(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray, *, leaver_done: bool,
+             cell_size: float, radius: float, margin: float) -> bool:
+    """Whether a robot that was sent out of a cell has left it, for a robot waiting to enter it (world x, y (2,)).
+
+    Its shell, as its localization reports it (``leaver_xy``), must be clear by ``margin`` of the cell: a
+    square of ``cell_size`` centred where the waiting robot will stand (``target_xy``). Once its move is
+    done (``leaver_done``: it stopped and stands until its next goal), it is enough that its shell is
+    clear of the waiting robot's own path into the cell (the capsule from ``waiter_xy`` to ``target_xy``):
+    a navigator that stops within its goal tolerance (nav2: 0.25 m) may stand short of the next cell.
+    """
+    clear = square_clearance(leaver_xy, target_xy, cell_size / 2, radius)
+    if clear < margin and leaver_done:
+        clear = capsule_clearance(leaver_xy, waiter_xy, target_xy, radius)
+    return clear >= margin

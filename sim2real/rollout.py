@@ -33,37 +33,26 @@ import numpy as np
 
 from gvdn.analysis import crossing_order
 from gvdn.errors import GvdnError
-from gvdn.switch import ACTION_NAMES, AGENT_NAMES, COLS, GOALS, NOOP, Switch
-from sim2real.adg import DependencyGraph, Move, build_graph
+from gvdn.relational import RelationalNetwork
+from gvdn.switch import ACTION_NAMES, AGENT_NAMES, COLS, GOALS
+from sim2real.adg import DependencyGraph, Move, build_graph, has_left
 from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
+from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor
+from sim2real.executor import IDLE as NAV_IDLE
 from sim2real.lab import Lab, LabConfig, start_yaw
 from sim2real.layout import GridLayout
+from sim2real.plan import GridPlan, PolicyLike, play_grid
 from sim2real.safety import (
     DEFAULT_MIN_CLEARANCE,
     Interval,
     SafetyMonitor,
-    capsule_clearance,
-    square_clearance,
     wall_rects,
 )
+from sim2real.schedule import build_schedule
 
 EXECUTIONS = ("barrier", "period", "adg")
 DEFAULT_EXECUTION = "adg"
-
-
-class PolicyLike(Protocol):
-    """What the rollout needs from a policy: ``gvdn.GridPolicy`` (``gvdn.load_policy``), ``sim2real.plan.PlanPolicy``.
-
-    ``env_kwargs`` are the ``Switch`` options the policy was trained with (the grid env is built from them).
-    """
-
-    n_agents: int
-    env_kwargs: dict
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Observations (n, obs_dim) from ``Switch`` -> each agent's action (n,) ints in 0..4."""
-        ...
 
 
 @dataclass(frozen=True)
@@ -149,44 +138,6 @@ def check_passable(layout: GridLayout, *, radius: float, min_clearance: float) -
     if layout.cell_size < need - 1e-9:
         raise GvdnError(f"cell size {layout.cell_size:g} m is too small: a {2 * radius:.3f} m robot needs "
                         f"{need:.3f} m cells to pass the corridor with {min_clearance:g} m clearance")
-
-
-@dataclass(frozen=True)
-class GridPlan:
-    """The grid's episode: cells after each step (T + 1, n, 2), actions (T, n), blocked agents per step
-    and each agent's arrival step, as ``Switch`` played it."""
-
-    trace: np.ndarray
-    actions: np.ndarray
-    blocked: list[list[int]]
-    arrival_step: dict[str, int | None]
-
-    @property
-    def n_steps(self) -> int:
-        """Grid steps until every agent was done."""
-        return len(self.actions)
-
-
-def play_grid(policy: PolicyLike, *, seed: int = 0) -> GridPlan:
-    """Play ``policy`` in the ``Switch`` it was trained in until every agent is done."""
-    n = int(policy.n_agents)
-    env = Switch(n_agents=n, **policy.env_kwargs)
-    obs, info = env.reset(seed=seed)
-    trace, actions, blocked = [list(info["positions"])], [], []
-    arrival: dict[str, int | None] = dict.fromkeys(AGENT_NAMES[:n])
-    while not env.agent_done.all():
-        a = _check_actions(policy.act(obs), n)
-        before, was_done = list(env.positions), env.agent_done.copy()
-        obs, _, terminated, _, info = env.step(a)
-        after = list(info["positions"])
-        trace.append(after)
-        actions.append(a)
-        blocked.append([i for i in range(n) if not was_done[i] and a[i] != NOOP and after[i] == before[i]])
-        for i in np.flatnonzero(terminated):
-            if arrival[AGENT_NAMES[i]] is None:
-                arrival[AGENT_NAMES[i]] = env.step_count
-    return GridPlan(trace=np.array(trace, dtype=np.int64).reshape(len(trace), n, 2),
-                    actions=np.array(actions, dtype=np.int64).reshape(-1, n), blocked=blocked, arrival_step=arrival)
 
 
 @dataclass
@@ -401,16 +352,6 @@ def _config_dict(config: RolloutConfig, layout: GridLayout, policy: PolicyLike) 
             "env": dict(policy.env_kwargs)}
 
 
-def _check_actions(actions: Any, n: int) -> np.ndarray:
-    try:
-        a = np.asarray(actions).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise GvdnError(f"policy returned something that is not an action array: {exc}") from exc
-    if a.shape != (n,) or not np.issubdtype(a.dtype, np.integer) or ((a < 0) | (a > NOOP)).any():
-        raise GvdnError(f"policy must return {n} integer actions in 0..4, got {actions!r}")
-    return a.astype(np.int64)
-
-
 class Hooks(Protocol):
     """Recording callbacks (``sim2real.recording.Recorder`` implements them)."""
 
@@ -468,6 +409,35 @@ def run_rollout(
 
 
 IDLE, SENT, DRIVING, PAUSED = range(4)
+
+
+class _SimNavigator:
+    """A MuJoCo robot behind the executor's ``Navigator`` protocol: a goal releases the robot's next move
+    of the plan (sent to where that robot believes the cell is), its status follows the move, and its
+    pose is what its localization reports, in its map frame."""
+
+    def __init__(self, run: _Execution, robot: int) -> None:
+        self.run, self.i = run, robot
+
+    def go_to(self, x: float, y: float, yaw: float) -> None:
+        self.run._start_move(self.i)
+
+    def status(self) -> str:
+        run, i = self.run, self.i
+        if run.nav[i] != IDLE:
+            return ACTIVE
+        m = run.next_move[i]
+        return SUCCEEDED if m > 0 and run.records[(i, m - 1)].done is not None else NAV_IDLE
+
+    def cancel(self) -> None:
+        run, i = self.run, self.i
+        run.nav[i] = IDLE
+        run.ctrl.hold(i, run.seen[i, :2].copy())
+
+    def pose(self) -> tuple[float, float, float]:
+        run, i = self.run, self.i
+        x, y = run.layout.to_map(run.seen[i, :2], run.names[i])
+        return float(x), float(y), float(run.seen[i, 2])
 
 
 class _Execution:
@@ -539,6 +509,17 @@ class _Execution:
         lab.set_wheel_speeds(np.zeros(n), np.zeros(n))
         lab.step(max(1, round(config.settle_time / config.timestep)))
         self.physics_trace.append(self.cells_of(lab.poses()[:, :2]))
+        self.seen = lab.poses()
+        self.executor: ScheduleExecutor | None = None
+        if config.execution == "adg":  # the same executor that runs an exported schedule in the lab
+            schedule = build_schedule(plan, layout, network=RelationalNetwork(np.eye(n)), graph_name="rollout",
+                                      policy_label="", policy_file=None)
+            self.executor = ScheduleExecutor(
+                schedule, {name: _SimNavigator(self, i) for i, name in enumerate(self.names)},
+                config=ExecutorConfig(min_clearance=config.min_clearance, radius=self.radius, goal_timeout=math.inf),
+                start_at={name: float(self.start_delay[i]) for i, name in enumerate(self.names)},
+                log=lambda level, text: self._event(level, text),
+                target=lambda robot, cell: self.believed_xy(self.names.index(robot), (int(cell[0]), int(cell[1]))))
         steps = max(plan.n_steps, 1)
         per_step = max(30.0, config.step_period or 0.0)
         self.max_time = (config.max_time if config.max_time is not None
@@ -697,8 +678,16 @@ class _Execution:
         return move.step
 
     def _release(self, seen: np.ndarray, arrived: np.ndarray) -> bool:
-        """Start each robot's next move when the mode's rule allows it."""
+        """Start each robot's next move when the mode's rule allows it (adg: the schedule executor)."""
         cfg, progressed = self.config, False
+        if self.executor is not None:
+            self.seen = seen
+            progressed = self.executor.poll(self.t)
+            for i, name in enumerate(self.names):
+                blockers = self.executor.blocked(name)
+                if blockers:
+                    self.blocking[i] = (self.blocking[i][0] if self.blocking[i][1] else self.t, blockers)
+            return progressed
         self._satisfy(seen)
         if cfg.execution == "barrier":
             progressed |= self._advance_barrier(arrived)
@@ -724,16 +713,25 @@ class _Execution:
                         if b not in rec.waited_for:
                             rec.waited_for.append(b)
                 continue
-            if self.blocking[i][1] and self.hooks is not None:
-                self.hooks.wait(robot=self.names[i], start=self.blocking[i][0], end=self.t, step=move.step,
-                                reason="; ".join(rec.waited_for))
-            self.blocking[i] = (self.t, [])
-            rec.released = self.t
-            self.next_move[i] = m + 1
-            self.step_of[i] = move.step
-            self._send(i, rec)
+            self._start_move(i)
             progressed = True
         return progressed
+
+    def _start_move(self, i: int) -> None:
+        """Release robot i's next move: its navigator gets the goal (after latency, or lost and sent again)."""
+        m = self.next_move[i]
+        move, rec = self.moves[i][m], self.records[(i, m)]
+        if self.executor is not None:
+            log = self.executor.logs[self.names[i]][m]
+            rec.ready, rec.waited_for = log.ready, list(log.waited_for)
+        if self.blocking[i][1] and self.hooks is not None:
+            self.hooks.wait(robot=self.names[i], start=self.blocking[i][0], end=self.t, step=move.step,
+                            reason="; ".join(rec.waited_for))
+        self.blocking[i] = (self.t, [])
+        rec.released = self.t
+        self.next_move[i] = m + 1
+        self.step_of[i] = move.step
+        self._send(i, rec)
 
     def _gate(self, i: int, move: Move) -> str | None:
         """Why robot i's next move is not due yet (its executor has not started, its clock, the barrier),
@@ -764,16 +762,8 @@ class _Execution:
                 if (dep.before.robot, dep.before.index, i, move.index) not in self.satisfied]
 
     def _satisfy(self, seen: np.ndarray) -> None:
-        """Mark the departures that have happened, for each robot whose next move waits for them.
-
-        The other robot's move out of the cell must have been released, and its shell, as its
-        localization reports it, be clear by ``min_clearance`` of the cell (a square centred where
-        the waiting robot will stand). Once that move is done (the robot stopped and stands until
-        its next release), it is enough that its shell is clear of the waiting robot's own path into
-        the cell (the capsule from where it stands to its target): a navigator that stops within
-        its goal tolerance (nav2: 0.25 m) may stand short of the next cell for good.
-        """
-        half, margin = self.layout.cell_size / 2, self.config.min_clearance
+        """Barrier: mark the departures that have happened (``sim2real.adg.has_left``), for each robot
+        whose next move waits for one (a follower in the step its leader leaves the cell)."""
         for j in range(self.n):
             m = self.next_move[j]
             if self.nav[j] != IDLE or m == len(self.moves[j]):
@@ -783,11 +773,9 @@ class _Execution:
                 key = (b.robot, b.index, j, m)
                 if key in self.satisfied or self.next_move[b.robot] <= b.index:
                     continue
-                target = self.believed_xy(j, dep.cell)
-                clear = square_clearance(seen[b.robot, :2], target, half, self.radius)
-                if clear < margin and self.records[(b.robot, b.index)].done is not None:
-                    clear = capsule_clearance(seen[b.robot, :2], seen[j, :2], target, self.radius)
-                if clear >= margin:
+                if has_left(seen[b.robot, :2], seen[j, :2], self.believed_xy(j, dep.cell),
+                            leaver_done=self.records[(b.robot, b.index)].done is not None,
+                            cell_size=self.layout.cell_size, radius=self.radius, margin=self.config.min_clearance):
                     self.satisfied.add(key)
 
     def _step_open(self, j: int, k: int) -> bool:
@@ -940,6 +928,11 @@ class _Execution:
 
     def report(self, *, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
         cfg, n = self.config, self.n
+        if self.executor is not None:  # what the moves never released waited for
+            for (i, m), rec in self.records.items():
+                if rec.released is None:
+                    log = self.executor.logs[self.names[i]][m]
+                    rec.ready, rec.waited_for = log.ready, list(log.waited_for)
         steps = self._steps()
         if self.hooks is not None:
             for s in steps:

@@ -51,7 +51,7 @@ from gvdn.switch import AGENT_NAMES
 from sim2real.adg import DependencyGraph, Move, build_graph
 from sim2real.lab import start_yaw
 from sim2real.layout import GridLayout
-from sim2real.rollout import GridPlan
+from sim2real.plan import GridPlan
 
 SCHEMA = "gvdn.schedule/1"
 SCHEMA_FILE = "schedule.schema.json"

@@ -365,7 +365,7 @@ def test_waiting_for_the_clock_is_not_a_stall_and_the_time_limit_is_its_own_reas
     capped = run_rollout(policy=policy, config=RolloutConfig(max_time=10.0))
     assert capped.stall is not None and capped.stall.reason == "the time limit of 10 s was reached"
     assert not capped.completed and capped.makespan is None
-    with pytest.raises(GvdnError, match=r"at least 0\.1 s"):
+    with pytest.raises(GvdnError, match=r"0\.1-600 s"):
         RolloutConfig(step_period=1e-310)
 
 
