@@ -23,8 +23,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from gvdn.errors import GvdnError
+from gvdn.switch import AGENT_NAMES, NOOP
 from sim2real.adg import has_left
 from sim2real.layout import GridLayout, parse_layout
+from sim2real.plan import GridPlan
 
 IDLE, ACTIVE, SUCCEEDED, FAILED = "idle", "active", "succeeded", "failed"
 
@@ -77,6 +79,32 @@ def layout_of(schedule: Mapping[str, Any]) -> GridLayout:
     if "*" in frames:
         layout_doc["frame"] = frames["*"]
     return parse_layout(layout_doc, source="schedule layout")
+
+
+def plan_of(schedule: Mapping[str, Any]) -> GridPlan:
+    """The grid plan a schedule was made from: each robot's start cell and its moves by grid step.
+
+    Raises ``GvdnError`` for a schedule whose waypoints do not chain (a waypoint not starting where the
+    last one ended) or whose robots are not the first agents in colour order.
+    """
+    robots = list(schedule["robots"])
+    if tuple(robots) != AGENT_NAMES[: len(robots)]:
+        raise GvdnError(f"schedule robots {robots} are not the first {len(robots)} of {list(AGENT_NAMES)}")
+    steps = int(schedule["plan"]["grid_steps"])
+    trace = np.zeros((steps + 1, len(robots), 2), dtype=np.int64)
+    for i, r in enumerate(robots):
+        cell = list(schedule["robots"][r]["start"]["cell"])
+        by_step = {int(w["step"]): w for w in schedule["robots"][r]["waypoints"]}
+        for t in range(steps + 1):
+            w = by_step.get(t)
+            if w is not None:
+                if list(w["from"]) != cell:
+                    raise GvdnError(f"schedule: {w['id']} starts at {w['from']}, but {r} is at {cell} then")
+                cell = list(w["to"])
+            trace[t, i] = cell
+    arrival = {r: schedule["plan"]["arrival_step"].get(r) for r in robots}
+    return GridPlan(trace=trace, actions=np.full((steps, len(robots)), NOOP, dtype=np.int64),
+                    blocked=[[] for _ in range(steps)], arrival_step=arrival)
 
 
 class ScheduleExecutor:

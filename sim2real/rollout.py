@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
@@ -38,7 +38,7 @@ from gvdn.switch import ACTION_NAMES, AGENT_NAMES, COLS, GOALS
 from sim2real.adg import DependencyGraph, Move, build_graph, has_left
 from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
-from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor
+from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of, plan_of
 from sim2real.executor import IDLE as NAV_IDLE
 from sim2real.lab import Lab, LabConfig, start_yaw
 from sim2real.layout import GridLayout
@@ -347,9 +347,9 @@ class RolloutReport:
         return clean(out)
 
 
-def _config_dict(config: RolloutConfig, layout: GridLayout, policy: PolicyLike) -> dict[str, Any]:
+def _config_dict(config: RolloutConfig, layout: GridLayout, env_kwargs: Mapping | None) -> dict[str, Any]:
     return {**asdict(config), "execution": config.execution, "layout": layout.to_dict(),
-            "env": dict(policy.env_kwargs)}
+            "env": None if env_kwargs is None else dict(env_kwargs)}
 
 
 class Hooks(Protocol):
@@ -397,15 +397,42 @@ def run_rollout(
     layout = layout or GridLayout()
     wall_start = time.perf_counter()
     plan = play_grid(policy, seed=config.seed)
-    dag = build_graph(plan.trace)
-    run = _Execution(plan=plan, graph=dag, config=config, layout=layout, hooks=hooks, lab=lab)
-    run.run()
-    report = run.report(graph=graph, policy_label=policy_label, wall_start=wall_start)
-    report.config = _config_dict(config, layout, policy)
+    report = _execute(plan, config=config, layout=layout, hooks=hooks, lab=lab, schedule=None, graph=graph,
+                      policy_label=policy_label, wall_start=wall_start)
+    report.config = _config_dict(config, layout, policy.env_kwargs)
     if progress is not None:
         for s in report.steps:
             progress(s.step, s)
     return report
+
+
+def run_schedule(
+    *,
+    schedule: Mapping[str, Any],
+    config: RolloutConfig | None = None,
+    hooks: Hooks | None = None,
+    lab: Lab | None = None,
+) -> RolloutReport:
+    """Execute an exported schedule (``export-schedule``) with the MuJoCo robots: the same executor
+    (``sim2real.executor``) and checks as ``run_rollout`` in adg mode, on the schedule's own plan and layout."""
+    config = config or RolloutConfig()
+    if config.execution != "adg":
+        raise GvdnError(f"a schedule is executed by its dependency graph (adg), not by {config.execution}")
+    wall_start = time.perf_counter()
+    layout = layout_of(schedule)
+    report = _execute(plan_of(schedule), config=config, layout=layout, hooks=hooks, lab=lab, schedule=schedule,
+                      graph=str(schedule.get("graph", "")), policy_label=str(schedule["policy"]["label"]),
+                      wall_start=wall_start)
+    report.config = _config_dict(config, layout, None)
+    return report
+
+
+def _execute(plan: GridPlan, *, config: RolloutConfig, layout: GridLayout, hooks: Hooks | None, lab: Lab | None,
+             schedule: Mapping[str, Any] | None, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
+    run = _Execution(plan=plan, graph=build_graph(plan.trace), config=config, layout=layout, hooks=hooks, lab=lab,
+                     schedule=schedule)
+    run.run()
+    return run.report(graph=graph, policy_label=policy_label, wall_start=wall_start)
 
 
 IDLE, SENT, DRIVING, PAUSED = range(4)
@@ -446,7 +473,7 @@ class _Execution:
     nothing progresses for ``step_timeout`` (a stall) or ``max_time`` passes."""
 
     def __init__(self, *, plan: GridPlan, graph: DependencyGraph, config: RolloutConfig, layout: GridLayout,
-                 hooks: Hooks | None, lab: Lab | None) -> None:
+                 hooks: Hooks | None, lab: Lab | None, schedule: Mapping[str, Any] | None = None) -> None:
         n = plan.trace.shape[1]
         self.plan, self.graph, self.config, self.layout, self.hooks, self.n = plan, graph, config, layout, hooks, n
         self.names = AGENT_NAMES[:n]
@@ -512,8 +539,9 @@ class _Execution:
         self.seen = lab.poses()
         self.executor: ScheduleExecutor | None = None
         if config.execution == "adg":  # the same executor that runs an exported schedule in the lab
-            schedule = build_schedule(plan, layout, network=RelationalNetwork(np.eye(n)), graph_name="rollout",
-                                      policy_label="", policy_file=None)
+            if schedule is None:
+                schedule = build_schedule(plan, layout, network=RelationalNetwork(np.eye(n)), graph_name="rollout",
+                                          policy_label="", policy_file=None)
             self.executor = ScheduleExecutor(
                 schedule, {name: _SimNavigator(self, i) for i, name in enumerate(self.names)},
                 config=ExecutorConfig(min_clearance=config.min_clearance, radius=self.radius, goal_timeout=math.inf),

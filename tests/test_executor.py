@@ -1,0 +1,177 @@
+"""The schedule executor: an exported schedule driven through the navigator protocol, in MuJoCo and with
+scripted navigators that fail, stall or finish."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gvdn import load_policy
+from gvdn.errors import GvdnError
+from gvdn.policy import shipped_policy_path
+from sim2real.disturbances import LEVELS
+from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, plan_of
+from sim2real.layout import GridLayout
+from sim2real.plan import play_grid
+from sim2real.rollout import RolloutConfig, run_rollout, run_schedule
+from sim2real.schedule import build_schedule, write_schedule
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def fig2i_schedule(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """fig2i's schedule as export-schedule writes it, read back from its JSON file."""
+    policy = load_policy("fig2i")
+    schedule = build_schedule(play_grid(policy), GridLayout(), network=policy.network, graph_name="fig2i",
+                              policy_label="shipped policy fig2i", policy_file=shipped_policy_path("fig2i"))
+    out = tmp_path_factory.mktemp("plan") / "plan"
+    write_schedule(schedule, out)
+    return json.loads((out / "schedule.json").read_text())
+
+
+def _facts(report) -> dict:
+    return {"arrival_time": report.arrival_time, "arrival_step": report.physics_arrival_step,
+            "order": report.physics_crossing_order, "pairs": report.min_pair_clearance,
+            "walls": report.min_wall_clearance, "makespan": report.makespan,
+            "released": [(m.robot, m.index, m.released) for m in report.moves]}
+
+
+@pytest.mark.parametrize("level", ["nominal", "moderate"])
+def test_the_exported_schedule_in_mujoco_is_rollout_physics_adg(fig2i_schedule: dict, level: str) -> None:
+    config = RolloutConfig(execution="adg", disturbances=LEVELS[level], seed=4)
+    from_schedule = run_schedule(schedule=fig2i_schedule, config=config)
+    from_policy = run_rollout(policy=load_policy("fig2i"), config=config)
+    assert _facts(from_schedule) == _facts(from_policy)
+    assert from_schedule.agrees and from_schedule.grid_crossing_order == fig2i_schedule["plan"]["crossing_order"]
+
+
+def test_the_plan_is_read_back_from_the_schedule(fig2i_schedule: dict) -> None:
+    plan, grid = plan_of(fig2i_schedule), play_grid(load_policy("fig2i"))
+    assert (plan.trace == grid.trace).all() and plan.arrival_step == grid.arrival_step
+    broken = json.loads(json.dumps(fig2i_schedule))
+    broken["robots"]["blue"]["waypoints"][2]["from"] = [0, 0]
+    with pytest.raises(GvdnError, match="blue#2 starts at"):
+        plan_of(broken)
+    with pytest.raises(GvdnError, match="dependency graph"):
+        run_schedule(schedule=fig2i_schedule, config=RolloutConfig(execution="barrier"))
+
+
+class _Scripted:
+    """A navigator that reaches each goal ``ticks`` polls after it was sent (teleporting there), and fails
+    the goals listed in ``fail`` (every time) or never finishes those in ``hang``."""
+
+    def __init__(self, start: tuple[float, float], *, ticks: int = 3, fail: tuple[str, ...] = (),
+                 hang: tuple[str, ...] = (), ids: list[str] | None = None) -> None:
+        self.xy, self.ticks, self.fail, self.hang = start, ticks, fail, hang
+        self.ids, self.goal, self.left, self.state = ids or [], None, 0, IDLE
+        self.sent: list[tuple[float, float]] = []
+        self.k = 0  # the waypoint being driven to (a retry sends the same one again)
+        self.cancelled = 0
+
+    def go_to(self, x: float, y: float, yaw: float) -> None:
+        if not self.sent or self.sent[-1] != (x, y) or self.state == SUCCEEDED:
+            self.k += 1
+        self.goal, self.left, self.state = (x, y), self.ticks, ACTIVE
+        self.sent.append((x, y))
+
+    def tick(self) -> None:
+        if self.state != ACTIVE:
+            return
+        gid = self.ids[self.k - 1]
+        self.left -= 1
+        if self.left <= 0 and gid not in self.hang:
+            if gid in self.fail:
+                self.state = FAILED
+            else:
+                self.xy, self.state = self.goal, SUCCEEDED
+
+    def status(self) -> str:
+        return self.state
+
+    def cancel(self) -> None:
+        self.cancelled += 1
+        self.state = IDLE
+
+    def pose(self) -> tuple[float, float, float]:
+        return (*self.xy, 0.0)
+
+
+def _fleet(schedule: dict, **kwargs) -> dict[str, _Scripted]:
+    fleet = {}
+    for name, robot in schedule["robots"].items():
+        ids = [w["id"] for w in robot["waypoints"]]
+        fleet[name] = _Scripted((robot["start"]["x"], robot["start"]["y"]), ids=ids, **kwargs)
+    return fleet
+
+
+def _run(schedule: dict, fleet: dict[str, _Scripted], *, config: ExecutorConfig | None = None,
+         limit: int = 2000) -> tuple[ScheduleExecutor, list[tuple[str, str]]]:
+    logs: list[tuple[str, str]] = []
+    ex = ScheduleExecutor(schedule, fleet, config=config, log=lambda level, text: logs.append((level, text)))
+    clock = {"t": 0.0}
+
+    def tick() -> None:
+        clock["t"] += 0.5
+        for nav in fleet.values():
+            nav.tick()
+
+    ex.run(clock=lambda: clock["t"], tick=tick, timeout=limit)
+    return ex, logs
+
+
+def test_scripted_navigators_finish_the_schedule_in_the_graphs_order(fig2i_schedule: dict) -> None:
+    fleet = _fleet(fig2i_schedule)
+    ex, _ = _run(fig2i_schedule, fleet)
+    assert ex.finished and ex.aborted is None
+    for name, robot in fig2i_schedule["robots"].items():  # every waypoint sent once, in order, where the JSON says
+        assert fleet[name].sent == [(w["x"], w["y"]) for w in robot["waypoints"]]
+        for w, log in zip(robot["waypoints"], ex.logs[name], strict=True):
+            for dep in w["wait_for"]:  # a waypoint goes only after the one it waits for was sent
+                other, k = ex.index[dep["waypoint"]]
+                assert ex.logs[other][k].sent < log.sent
+
+
+def test_a_failing_goal_is_retried_then_the_run_aborts_and_stops_every_robot(fig2i_schedule: dict) -> None:
+    fleet = _fleet(fig2i_schedule, fail=("blue#2",))
+    ex, logs = _run(fig2i_schedule, fleet, config=ExecutorConfig(retries=2))
+    assert not ex.finished and ex.aborted == "blue's goal blue#2 failed 3 times"
+    assert fleet["blue"].sent.count(tuple(fleet["blue"].sent[-1])) == 3  # the first send and two retries
+    assert all(nav.cancelled >= 1 for nav in fleet.values())  # every robot stopped
+    assert sum("sending it again" in text for _, text in logs) == 2 and logs[-1][0] == "ERROR"
+    sent = {name: len(nav.sent) for name, nav in fleet.items()}
+    ex.poll(10_000.0)  # after an abort nothing more is sent
+    assert {name: len(nav.sent) for name, nav in fleet.items()} == sent
+
+
+def test_a_goal_that_never_finishes_times_out(fig2i_schedule: dict) -> None:
+    fleet = _fleet(fig2i_schedule, hang=("yellow#0",))
+    ex, logs = _run(fig2i_schedule, fleet, config=ExecutorConfig(goal_timeout=5.0, retries=1))
+    assert ex.aborted == "yellow's goal yellow#0 did not finish within 5 s 2 times"
+    assert any("did not finish within 5 s; sending it again" in text for _, text in logs)
+
+
+def test_an_executor_needs_a_navigator_per_robot_and_a_schedule(fig2i_schedule: dict) -> None:
+    fleet = _fleet(fig2i_schedule)
+    del fleet["green"]
+    with pytest.raises(GvdnError, match="no navigator for green"):
+        ScheduleExecutor(fig2i_schedule, fleet)
+    with pytest.raises(GvdnError, match="not a gvdn schedule"):
+        ScheduleExecutor({"schema": "other"}, fleet)
+
+
+def test_the_ros_runner_says_in_one_line_where_it_can_run(fig2i_schedule: dict, tmp_path: Path) -> None:
+    (tmp_path / "schedule.json").write_text(json.dumps(fig2i_schedule))
+    result = subprocess.run([sys.executable, str(ROOT / "scripts" / "run_schedule_ros.py"), "--schedule",
+                             str(tmp_path)], capture_output=True, text=True, check=False)
+    try:
+        import rclpy  # noqa: F401
+    except ImportError:
+        assert result.returncode == 2 and result.stderr.count("\n") == 1
+        assert result.stderr.startswith("error: rclpy is not importable here")
+    else:  # pragma: no cover - only on a ROS 2 machine
+        pytest.skip("rclpy is installed: the runner would talk to real robots")
