@@ -20,3 +20,6 @@ for _n in (2, 3, 4):
     if _id not in _gym.registry:
         _gym.register(_id, entry_point="gvdn.switch:Switch", kwargs={"n_agents": _n}, max_episode_steps=None,
                       disable_env_checker=True)  # per-agent reward/flag arrays, which the checker expects scalar
+    _id = f"gvdn/SwitchTeam{_n}-v0"
+    if _id not in _gym.registry:  # the joint problem as one agent: scalar team reward, env checker on
+        _gym.register(_id, entry_point="gvdn.team_env:SwitchTeam", kwargs={"n_agents": _n}, max_episode_steps=None)
