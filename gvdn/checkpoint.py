@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import stat
 import tempfile
 import zipfile
 import zlib
@@ -22,6 +23,48 @@ from gvdn.errors import GvdnError
 
 META_KEY = "__meta__"
 FORMAT = "gvdn"
+
+
+MAX_JSON_BYTES = 64 * 2**20
+"""Cap on a run folder's JSON records (config.json, reproduce.json): far above any real one."""
+
+
+def read_text_file(path: str | Path, *, what: str = "file", max_bytes: int = MAX_JSON_BYTES) -> str:
+    """The UTF-8 text of a regular file of at most ``max_bytes``, else ``GvdnError``: a device
+    (``/dev/zero``), a FIFO (which would block) or a huge file is refused without reading it all."""
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))  # a FIFO must not block the open
+    except OSError as exc:
+        raise GvdnError(f"cannot read {what} {path}: {exc.strerror}") from None
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+            raise GvdnError(f"{what} {path} is not a regular file")
+        try:
+            data = f.read(max_bytes + 1)
+        except OSError as exc:
+            raise GvdnError(f"cannot read {what} {path}: {exc.strerror}") from None
+    if len(data) > max_bytes:
+        raise GvdnError(f"{what} {path} is larger than {max_bytes // 2**10} KiB")
+    try:
+        return data.decode()
+    except UnicodeDecodeError:
+        raise GvdnError(f"{what} {path} is not a text file (not UTF-8)") from None
+
+
+def parse_json(text: str, *, what: str) -> Any:
+    """``json.loads``, with bad or absurdly nested JSON as ``GvdnError``."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GvdnError(f"corrupted {what}: {exc}") from None
+    except RecursionError:
+        raise GvdnError(f"corrupted {what}: nested too deeply") from None
+
+
+def read_json_file(path: str | Path, *, what: str | None = None, max_bytes: int = MAX_JSON_BYTES) -> Any:
+    """A regular, size-capped JSON file's content; every failure is one ``GvdnError`` line."""
+    return parse_json(read_text_file(path, what="file", max_bytes=max_bytes), what=what or str(path))
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -73,7 +116,7 @@ def load_npz(path: str | Path, *, kind: str,
     """
     path = Path(path)
     if not path.is_file():
-        raise GvdnError(f"no such file: {path}")
+        raise GvdnError(f"{path} is not a regular file" if path.exists() else f"no such file: {path}")
     try:
         with np.load(path, allow_pickle=False) as archive:
             names = [META_KEY] if header_only and META_KEY in archive.files else archive.files
@@ -86,6 +129,8 @@ def load_npz(path: str | Path, *, kind: str,
         meta = json.loads(arrays.pop(META_KEY).tobytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise GvdnError(f"corrupted header in {path}: {exc}") from None
+    except RecursionError:
+        raise GvdnError(f"corrupted header in {path}: nested too deeply") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise GvdnError(f"{path} is not a gvdn file")
     if meta.get("kind") != kind:

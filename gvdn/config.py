@@ -7,8 +7,29 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import numpy as np
+
 from gvdn.errors import GvdnError
 from gvdn.switch import MAX_STEPS_LIMIT
+
+FLOAT32_MAX = 3.4028234663852886e38
+
+
+def as_int(value: Any, what: str) -> int:
+    """``value`` as an int: ints and integral floats (``800.0``, as JSON tools may write them) pass,
+    anything else (``800.5``, ``true``, ``"800"``, NaN) raises ``GvdnError`` naming ``what``."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise GvdnError(f"{what} must be an integer, got {value!r:.60}")
+    if isinstance(value, float | np.floating) and not (math.isfinite(value) and float(value).is_integer()):
+        raise GvdnError(f"{what} must be an integer, got {value!r}")
+    return int(value)
+
+
+def as_float(value: Any, what: str) -> float:
+    """``value`` as a float: ints and floats pass, booleans, strings and the like raise ``GvdnError``."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise GvdnError(f"{what} must be a number, got {value!r:.60}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -78,6 +99,16 @@ class TrainConfig:
     """torch intra-op threads, set for the whole process (reproducible for a fixed thread count)."""
 
     def __post_init__(self) -> None:
+        hints = {"int": as_int, "float": as_float, "float | None": as_float}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            flag = f.name.replace("_", "-")
+            if f.type == "bool":
+                if not isinstance(value, bool | np.bool_):
+                    raise GvdnError(f"{flag} must be true or false, got {value!r:.60}")
+                object.__setattr__(self, f.name, bool(value))
+            elif f.type in hints and not (value is None and f.type == "float | None"):
+                object.__setattr__(self, f.name, hints[f.type](value, flag))
         positive = ("episodes", "batch_size", "buffer_size", "hidden", "target_period", "test_every",
                     "max_steps", "threads")
         for name in positive:
@@ -100,6 +131,15 @@ class TrainConfig:
             raise GvdnError(f"loss must be 'mse' or 'huber', got {self.loss!r}")
         if not math.isfinite(self.step_cost):
             raise GvdnError(f"step-cost must be a finite number, got {self.step_cost}")
+        # training runs in float32: a team return (up to 4 agents x weight 4 x max_steps steps) must fit it
+        limit = FLOAT32_MAX / (16 * self.max_steps)
+        if abs(self.step_cost) > limit:
+            raise GvdnError(f"step-cost must lie within +-{limit:.3g} (training is float32 and a team return of "
+                            f"{self.max_steps} steps must fit it), got {self.step_cost}")
+        for name in ("lr", "lr_end", "grad_clip"):
+            value = getattr(self, name)
+            if value is not None and value > FLOAT32_MAX:
+                raise GvdnError(f"{name.replace('_', '-')} must be at most {FLOAT32_MAX:.3g} (float32), got {value}")
         if self.max_steps > MAX_STEPS_LIMIT:
             raise GvdnError(f"max-steps must be at most {MAX_STEPS_LIMIT}, got {self.max_steps}")
         if self.grad_clip is not None and not self.grad_clip > 0:

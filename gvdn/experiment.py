@@ -17,7 +17,6 @@ and merges them into this layout.
 from __future__ import annotations
 
 import dataclasses
-import json
 import signal
 import time
 from collections.abc import Callable, Sequence
@@ -28,13 +27,13 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from gvdn.checkpoint import atomic_write_json, atomic_write_text, load_npz, save_npz
-from gvdn.config import TrainConfig
+from gvdn.checkpoint import atomic_write_json, atomic_write_text, load_npz, read_json_file, save_npz
+from gvdn.config import TrainConfig, as_int
 from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy, save_policy
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
-from gvdn.trainer import BatchTrainer, Run
+from gvdn.trainer import BatchTrainer, Run, TrainingDiverged
 
 CHECKPOINT_KIND = "checkpoint"
 def mean_ci(values: np.ndarray, *, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
@@ -54,7 +53,7 @@ def runs_to_json(runs: Sequence[Run]) -> list[dict[str, Any]]:
 
 def runs_from_json(data: list[dict[str, Any]]) -> list[Run]:
     return [Run(RelationalNetwork(d["network"]["weights"], d["network"]["names"], label=d["network"]["label"],
-                                  warn=False), int(d["seed"])) for d in data]
+                                  warn=False), as_int(d["seed"], "seed")) for d in data]
 
 
 # ---- checkpoints ---------------------------------------------------------------------
@@ -157,17 +156,20 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
         load_checkpoint(ckpt_path, trainer)
     record = {"config": config.to_dict(), "runs": runs_to_json(runs), "provenance": provenance(argv)}
     if resume and config_path.exists():
-        try:
-            previous = json.loads(config_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise GvdnError(f"corrupted {config_path}: {exc}") from None
+        previous = read_json_file(config_path)
         record["provenance"]["resumed_from"] = previous.get("provenance") if isinstance(previous, dict) else None
     atomic_write_json(config_path, record)
     start, last_save, first = time.perf_counter(), time.perf_counter(), trainer.episode
+    saved = trainer.episode if resume else None  # the episode of the checkpoint on disk
     interrupted = False
     with StopRequest() as stop:
         while not trainer.done:
-            trainer.train_episode()
+            try:
+                trainer.train_episode()
+            except TrainingDiverged as exc:  # keep the last good checkpoint, write no outputs
+                kept = (f"the last good checkpoint (episode {saved}) is kept in {ckpt_path}" if saved is not None
+                        else "no checkpoint was saved")
+                raise GvdnError(f"{exc}; {kept}") from None
             if on_episode is not None:
                 on_episode(trainer)
             if stop.requested or (should_stop is not None and should_stop()):
@@ -175,7 +177,7 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
                 break
             if time.perf_counter() - last_save > checkpoint_every_s:
                 save_checkpoint(ckpt_path, trainer)
-                last_save = time.perf_counter()
+                last_save, saved = time.perf_counter(), trainer.episode
         save_checkpoint(ckpt_path, trainer)
     results = [] if interrupted else finish_folder(out, trainer, record["provenance"])
     return BatchResult(trainer, results, interrupted, time.perf_counter() - start, trainer.episode - first)

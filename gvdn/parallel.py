@@ -15,7 +15,6 @@ worker that fails stops the others the same way, and workers stop if the parent 
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
 import queue
@@ -28,13 +27,20 @@ from typing import Any
 
 import numpy as np
 
-from gvdn.checkpoint import atomic_write_bytes, atomic_write_json, atomic_write_text, load_npz, save_npz
+from gvdn.checkpoint import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    load_npz,
+    read_json_file,
+    save_npz,
+)
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import RunResult, format_summary, runs_to_json, summarize, train_folder
 from gvdn.policy import load_policy
 from gvdn.switch import AGENT_NAMES
-from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run
+from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run, checkpoint_episode
 
 Job = tuple[Path, list[Run]]
 Progress = Callable[[int, int, "list[float] | None"], None]
@@ -96,10 +102,7 @@ def _worker(jobs: list[tuple[int, Job]], config: TrainConfig, resume: bool, argv
 
 def check_finished(folder: Path, config: TrainConfig, runs: Sequence[Run]) -> None:
     """A finished folder is reused only if it holds exactly these runs with this config."""
-    try:
-        stored = json.loads((folder / "config.json").read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise GvdnError(f"unreadable {folder / 'config.json'}: {exc}") from None
+    stored = read_json_file(folder / "config.json")
     if not isinstance(stored, dict) or stored.get("config") != config.to_dict() \
             or stored.get("runs") != runs_to_json(runs):
         raise GvdnError(f"{folder} holds finished runs of another config or seeds")
@@ -113,7 +116,10 @@ def progress_so_far(jobs: Sequence[Job], config: TrainConfig) -> list[int]:
             done.append(len(runs) * config.episodes)
         elif (folder / "checkpoint.npz").exists():
             _, meta = load_npz(folder / "checkpoint.npz", kind="checkpoint", header_only=True)
-            done.append(len(runs) * int(meta.get("episode", 0)))
+            try:
+                done.append(len(runs) * checkpoint_episode(meta.get("episode", 0), config))
+            except GvdnError as exc:
+                raise GvdnError(f"corrupted checkpoint {folder / 'checkpoint.npz'}: {exc}") from None
         else:
             done.append(0)
     return done

@@ -51,7 +51,12 @@ class GridPolicy:
         together they hold every agent's position, and concatenated they are exactly the
         full observation each agent was trained on.
         """
-        obs = np.asarray(obs, dtype=np.float32)
+        try:
+            obs = np.asarray(obs, dtype=np.float32)
+        except (TypeError, ValueError):
+            raise GvdnError("observations must be an array of numbers") from None
+        if not np.isfinite(obs).all():
+            raise GvdnError("observations must be finite (got NaN or infinity)")
         own = 2 + int(self.env_kwargs["clock"])
         if self.env_kwargs["full_observable"] and obs.ndim >= 2 and obs.shape[-2:] == (self.n_agents, own):
             flat = obs.reshape(*obs.shape[:-2], 1, self.n_agents * own)

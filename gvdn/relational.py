@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gvdn.checkpoint import read_text_file
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
 
@@ -34,6 +35,8 @@ PRESETS: dict[str, tuple[int, str, str]] = {
     "fig2h": (4, "R->R, B->B, G->G, Y->Y", "VDN, 4 agents (self-interest)"),
     "fig2i": (4, "R->R, B->B, G->G, Y->Y, R->Y, B->Y, G->Y", "yellow first, then blue"),
 }
+MAX_NETWORK_FILE_BYTES = 2**20
+"""A network file is a few lines; anything over 1 MiB is refused unread."""
 VDN_PRESETS = {2: "fig2a", 3: "fig2d", 4: "fig2h"}
 _EDGE = re.compile(r"^\s*([A-Za-z]+)\s*->\s*([A-Za-z]+)\s*(?::\s*([^\s,]+))?\s*$")
 
@@ -65,6 +68,27 @@ def _in_switch_order(w: np.ndarray, names: Sequence[str]) -> np.ndarray:
     return w[np.ix_(order, order)]
 
 
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float | np.integer | np.floating) and not isinstance(x, bool | np.bool_)
+
+
+def _check_numbers(weights: object) -> None:
+    """Refuse weights numpy would quietly convert: booleans (``true`` -> 1.0) and strings (``"1"`` -> 1.0)."""
+    if isinstance(weights, np.ndarray):
+        if weights.dtype.kind not in "iuf":
+            raise GvdnError(f"relational network weights must be numbers, got an array of {weights.dtype}")
+        return
+    if not isinstance(weights, list | tuple):
+        return  # not a matrix: the shape check below says so
+    for row in weights:
+        entries = row.tolist() if isinstance(row, np.ndarray) else row
+        if not isinstance(entries, list | tuple):
+            entries = [entries]
+        for x in entries:
+            if not _is_number(x) and not isinstance(x, list | tuple | np.ndarray):
+                raise GvdnError(f"relational network weights must be numbers in [0, 1], got {x!r:.40}")
+
+
 def preset_key(name: str) -> str | None:
     """The preset a name means (``fig2i``, ``FIG2I``, ``i``), or None if it names none."""
     if not isinstance(name, str):
@@ -83,6 +107,7 @@ class RelationalNetwork:
 
     def __init__(self, weights: Sequence[Sequence[float]] | np.ndarray, names: Sequence[str] | None = None,
                  *, label: str | None = None, warn: bool = True) -> None:
+        _check_numbers(weights)
         try:
             w = np.array(weights, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -211,18 +236,19 @@ class RelationalNetwork:
         (a string or a list of edge strings) and optionally ``names``.
         """
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise GvdnError(f"cannot read network file {path}: {exc.strerror}") from None
-        except UnicodeDecodeError:
-            raise GvdnError(f"network file {path} is not a text file") from None
+        text = read_text_file(path, what="network file", max_bytes=MAX_NETWORK_FILE_BYTES)
         try:
             data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
         except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
             raise GvdnError(f"bad network file {path}: {exc}") from None
+        except RecursionError:
+            raise GvdnError(f"bad network file {path}: nested too deeply") from None
         if not isinstance(data, dict) or ("weights" in data) == ("edges" in data):
             raise GvdnError(f"network file {path} must have exactly one of 'weights' or 'edges'")
+        unknown = sorted(set(data) - {"weights", "names", "edges"})
+        if unknown:
+            raise GvdnError(f"network file {path}: unknown key(s) {', '.join(map(repr, unknown))} (expected "
+                            "'weights' with optional 'names', or 'edges')")
         if "edges" in data:
             edges = data["edges"]
             if isinstance(edges, str):

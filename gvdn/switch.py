@@ -162,11 +162,14 @@ class VecSwitch:
         Returns obs (E, N, obs_dim), rewards (E, N) float64, terminated (E, N) (at goal),
         truncated (E, N) (step limit reached before the goal).
         """
-        actions = np.asarray(actions, dtype=np.int64)
+        actions = np.asarray(actions)
+        if actions.dtype.kind not in "iu":
+            raise GvdnError(f"actions must be integers in 0..4, got an array of {actions.dtype}")
         if actions.shape != (self.n_envs, self.n_agents):
-            raise ValueError(f"actions must have shape {(self.n_envs, self.n_agents)}, got {actions.shape}")
+            raise GvdnError(f"actions must have shape {(self.n_envs, self.n_agents)}, got {actions.shape}")
         if ((actions < 0) | (actions >= N_ACTIONS)).any():
-            raise ValueError("actions must be integers in 0..4")
+            raise GvdnError("actions must be integers in 0..4")
+        actions = actions.astype(np.int64, copy=False)
         live = ~self.finished
         self.steps = self.steps + live
         rewards = np.where(live[:, None], self.step_cost, 0.0).repeat(self.n_agents, axis=1)
@@ -278,14 +281,19 @@ class Switch(gym.Env):
             raise RuntimeError("call reset() before step()")
         if all(self._done):
             raise RuntimeError("the episode is over; call reset()")
-        actions = np.asarray(actions)
-        if actions.dtype.kind not in "iu" and not (actions.size and (actions == np.round(actions)).all()):
-            raise ValueError("actions must be integers in 0..4")
-        actions = [int(a) for a in actions.reshape(-1).tolist()]
-        if len(actions) != self.n_agents:
-            raise ValueError(f"expected {self.n_agents} actions, got {len(actions)}")
-        if not all(a in _ACTIONS for a in actions):
-            raise ValueError("actions must be integers in 0..4")
+        given = actions
+        if type(actions) in (list, tuple):  # the common case, checked without numpy
+            ok = len(actions) == self.n_agents and all(
+                (type(a) is int or isinstance(a, np.integer)) and a in _ACTIONS for a in actions)
+            actions = [int(a) for a in actions] if ok else actions
+        else:
+            arr = np.asarray(actions) if isinstance(actions, np.ndarray) or hasattr(actions, "__array__") else None
+            ok = arr is not None and arr.dtype.kind in "iu" and arr.shape == (self.n_agents,)
+            actions = arr.tolist() if ok else actions
+            ok = ok and all(a in _ACTIONS for a in actions)
+        if not ok:
+            raise GvdnError(f"actions must be {self.n_agents} integers in 0..4 (an integer array of shape "
+                            f"({self.n_agents},)), got {given!r:.80}")
         self._steps += 1
         rewards = [self.step_cost] * self.n_agents
         cells, occupied, done = self._cells, self._occupied, self._done

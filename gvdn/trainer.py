@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from gvdn.buffer import ReplayBuffer
-from gvdn.config import TrainConfig
+from gvdn.config import TrainConfig, as_int
 from gvdn.errors import GvdnError
 from gvdn.evaluate import Rollout, greedy_rollout
 from gvdn.mlp import LAYERS, init_agent_params
@@ -71,6 +71,23 @@ def run_rngs(seed: int) -> dict[str, np.random.Generator]:
     """A run's private random streams (init, explore, sample), derived from its seed only."""
     children = np.random.SeedSequence(seed).spawn(len(_STREAMS))
     return {name: np.random.Generator(np.random.PCG64(child)) for name, child in zip(_STREAMS, children, strict=True)}
+
+
+class TrainingDiverged(GvdnError):
+    """A loss or weight became NaN or infinite; ``episode`` is the (1-based) episode where it happened.
+    The trainer's state is then unusable: nothing of it should be saved."""
+
+    def __init__(self, message: str, *, episode: int) -> None:
+        super().__init__(message)
+        self.episode = episode
+
+
+def checkpoint_episode(value: object, config: TrainConfig) -> int:
+    """A saved episode count, checked: a whole number in ``0..config.episodes``."""
+    episode = as_int(value, "episode")
+    if not 0 <= episode <= config.episodes:
+        raise GvdnError(f"episode must lie in 0..{config.episodes}, got {episode}")
+    return episode
 
 
 class BatchTrainer:
@@ -287,12 +304,26 @@ class BatchTrainer:
         if e >= cfg.warmup_episodes and cfg.updates_per_episode:
             for group in self.optimizer.param_groups:
                 group["lr"] = cfg.learning_rate(e)
-            self.metrics["loss"][:, e] = self._update()
+            losses = self._update()
+            self.metrics["loss"][:, e] = losses
+            self._check_finite(e, losses)
         if cfg.copies_target_after(e):
             self._copy_target()
         if (e + 1) % cfg.test_every == 0:
             self.metrics["test_rewards"][:, (e + 1) // cfg.test_every - 1] = self.greedy_episode().totals
         self.episode += 1
+
+    def _check_finite(self, episode: int, losses: np.ndarray) -> None:
+        """Raise ``TrainingDiverged`` if a run's loss or weights are no longer finite (cheap: the
+        weights are small next to one update round's activations)."""
+        bad = ~np.isfinite(losses)
+        for p in self.params.values():
+            bad |= ~torch.isfinite(p.reshape(self.n_runs, -1)).all(dim=1).numpy()
+        if bad.any():
+            runs = ", ".join(str(k) for k in np.flatnonzero(bad)[:10])
+            raise TrainingDiverged(f"training diverged at episode {episode + 1}: non-finite loss or weights in "
+                                   f"run(s) {runs} (lower --lr, set --grad-clip, or shrink --step-cost)",
+                                   episode=episode + 1)
 
     @property
     def done(self) -> bool:
@@ -324,8 +355,69 @@ class BatchTrainer:
         rng_states = [{name: g.bit_generator.state for name, g in rngs.items()} for rngs in self.rngs]
         return {"arrays": arrays, "rng_states": rng_states, "episode": self.episode}
 
+    def _expected_arrays(self, arrays: dict[str, np.ndarray]) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
+        """Every array ``load_state`` needs, with its dtype and shape (Adam's only where ``arrays`` has them)."""
+        expected = {name: (a.dtype, a.shape) for name, a in self.state()["arrays"].items()
+                    if not name.startswith("adam/")}
+        for k in LAYERS:
+            keys = [f"adam/{k}/exp_avg", f"adam/{k}/exp_avg_sq", f"adam/{k}/step"]
+            if any(key in arrays for key in keys):
+                shape = tuple(self.params[k].shape)
+                expected |= {keys[0]: (np.dtype(np.float32), shape), keys[1]: (np.dtype(np.float32), shape),
+                             keys[2]: (np.dtype(np.float64), ())}
+        return expected
+
+    def validate_state(self, state: dict) -> None:
+        """Check a saved state field by field (presence, dtype, shape, range, finiteness) before it is
+        trusted: ``GvdnError`` naming the first bad field, so a doctored checkpoint fails at load."""
+        cfg, arrays = self.config, state.get("arrays")
+        if not isinstance(arrays, dict):
+            raise GvdnError("no arrays")
+        checkpoint_episode(state.get("episode"), cfg)
+        expected = self._expected_arrays(arrays)
+        unknown = sorted(set(arrays) - set(expected))
+        if unknown:
+            raise GvdnError(f"unexpected field(s) {', '.join(unknown[:5])}")
+        for name, (dtype, shape) in expected.items():
+            if name not in arrays:
+                raise GvdnError(f"field {name} is missing")
+            a = arrays[name]
+            if a.dtype != dtype or a.shape != shape:
+                raise GvdnError(f"field {name} is {a.dtype} of shape {a.shape}, expected {dtype} of shape {shape}")
+            if a.dtype.kind == "f" and not np.isfinite(a).all():
+                raise GvdnError(f"field {name} holds non-finite values")
+        steps_range = (0, cfg.max_steps)
+        ranges = {"buffer/cells": (0, N_CELLS - 1), "buffer/next_cells": (0, N_CELLS - 1),
+                  "buffer/actions": (0, N_ACTIONS - 1), "buffer/steps": steps_range,
+                  "buffer/next_steps": steps_range, "buffer/pos": (0, cfg.buffer_size - 1),
+                  "buffer/size": (0, cfg.buffer_size), "metrics/train_steps": steps_range,
+                  "metrics/epsilon": (0.0, 1.0)}
+        ranges |= {f"adam/{k}/exp_avg_sq": (0.0, np.inf) for k in LAYERS}
+        ranges |= {f"adam/{k}/step": (0.0, float(cfg.episodes * cfg.updates_per_episode)) for k in LAYERS}
+        for name, (low, high) in ranges.items():
+            if name in arrays and arrays[name].size and not (low <= arrays[name].min() and arrays[name].max() <= high):
+                raise GvdnError(f"field {name} holds values outside {low}..{high}")
+        pos, size = arrays["buffer/pos"], arrays["buffer/size"]
+        if ((size < cfg.buffer_size) & (pos != size)).any():
+            raise GvdnError("field buffer/pos does not match buffer/size")
+        for k in LAYERS:
+            step = arrays.get(f"adam/{k}/step")
+            if step is not None and not float(step).is_integer():
+                raise GvdnError(f"field adam/{k}/step must be a whole number, got {float(step)}")
+        if not np.array_equal(arrays["metrics/test_episodes"], self.metrics["test_episodes"]):
+            raise GvdnError("field metrics/test_episodes does not match the config")
+        rng_states = state.get("rng_states")
+        if not isinstance(rng_states, list) or len(rng_states) != self.n_runs or not all(
+                isinstance(r, dict) and set(r) == set(_STREAMS) for r in rng_states):
+            raise GvdnError(f"field rng_states must hold the streams {', '.join(_STREAMS)} of {self.n_runs} run(s)")
+
     def load_state(self, state: dict) -> None:
-        """Restore what ``state()`` returned, so training continues bit-identically."""
+        """Restore what ``state()`` returned, so training continues bit-identically.
+
+        The state is validated first (``validate_state``); a bad one raises ``GvdnError`` and
+        leaves the trainer as it was, except for the random streams if one of those is bad.
+        """
+        self.validate_state(state)
         arrays = state["arrays"]
         for k in LAYERS:
             self.params[k].copy_(torch.from_numpy(arrays[f"params/{k}"]))
@@ -343,7 +435,7 @@ class BatchTrainer:
         for rngs, saved in zip(self.rngs, state["rng_states"], strict=True):
             for name, g in rngs.items():
                 g.bit_generator.state = saved[name]
-        self.episode = int(state["episode"])
+        self.episode = checkpoint_episode(state["episode"], self.config)
 
     def agent_params(self, run: int) -> dict[str, np.ndarray]:
         """Run ``run``'s trained MLPs, each array with a leading agent axis (N, ...)."""

@@ -147,3 +147,24 @@ def test_weights_are_read_only():
     net = RelationalNetwork.preset("fig2b")
     with pytest.raises(ValueError):
         net.weights[0, 0] = 0.0
+
+
+def test_unknown_keys_and_boolean_or_string_weights_are_refused(tmp_path):
+    typo = tmp_path / "typo.toml"
+    typo.write_text('weights = [[1, 0], [1, 1]]\nnmaes = ["blue", "red"]\n')
+    with pytest.raises(GvdnError, match=r"unknown key\(s\) 'nmaes'.*expected 'weights'"):
+        RelationalNetwork.from_file(typo)
+    extra = tmp_path / "extra.json"
+    extra.write_text(json.dumps({"edges": "R->B", "label": "x"}))
+    with pytest.raises(GvdnError, match=r"unknown key.*'label'"):
+        RelationalNetwork.from_file(extra)
+    for text in ("weights = [[true, false], [false, true]]", 'weights = [[1, 0], [0, "1"]]'):
+        path = tmp_path / "bool.toml"
+        path.write_text(text)
+        with pytest.raises(GvdnError, match="must be numbers"):
+            RelationalNetwork.from_file(path)
+    with pytest.raises(GvdnError, match="must be numbers"):
+        RelationalNetwork(np.eye(2, dtype=bool))
+    with pytest.raises(GvdnError, match="must be numbers"):
+        RelationalNetwork([[1, 0], [np.True_, 1]])
+    assert RelationalNetwork([[1, 0], [0.5, np.float32(1)]]).weights[1, 0] == 0.5

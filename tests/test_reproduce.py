@@ -62,3 +62,11 @@ def test_a_corrupted_group_checkpoint_is_one_error_line(tmp_path, capsys):
     assert "Traceback" not in err
     lines = [line for line in err.splitlines() if not line.startswith("warning: ")]  # fig2g: red's zero weight
     assert len(lines) == 1 and lines[0].startswith("error: ") and "corrupted" in lines[0]
+
+
+def test_resume_of_a_missing_reproduction_is_refused(tmp_path, capsys):
+    typo = tmp_path / "no-such-folder"
+    assert run_cli(main, ["--out", str(typo), "--resume", "--seeds", "1", "--episodes", "20", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: nothing to resume in")
+    assert not typo.exists()

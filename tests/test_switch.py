@@ -234,3 +234,28 @@ def test_vectorized_env_matches_reference_copies(n_agents):
                 np.testing.assert_array_equal(rewards[e], ref_r)
                 np.testing.assert_array_equal(vec.done[e], ref_done)
             assert (rewards[~live] == 0).all()
+
+
+@pytest.mark.parametrize("bad", [[True, False], np.array([True, False]), np.array([[0, 4]]), [[0, 4]], ["UP", 0],
+                                 "UP", None, [2**70, 0], np.array([2.0, 0.0]), [2.0, 0], [0, -1], 3, [0, 4, 4],
+                                 np.uint8([0, 5])])
+def test_step_refuses_anything_but_n_integer_actions(bad):
+    from gvdn import GvdnError
+
+    env = Switch(n_agents=2)
+    env.reset()
+    with pytest.raises(GvdnError, match=r"actions must be 2 integers in 0\.\.4"):
+        env.step(bad)
+    assert env.step_count == 0 and env.positions == [(0, 1), (0, 5)]
+    for good in ([0, 4], (np.int64(0), 4), np.array([0, 4], dtype=np.int8), np.uint8([0, 4])):
+        env.reset()
+        env.step(good)
+
+
+def test_vec_step_refuses_boolean_or_fractional_actions():
+    from gvdn import GvdnError
+
+    vec = VecSwitch(2, n_agents=2)
+    for bad in (np.ones((2, 2), dtype=bool), np.full((2, 2), 2.7)):
+        with pytest.raises(GvdnError, match=r"integers in 0\.\.4"):
+            vec.step(bad)

@@ -199,3 +199,71 @@ def test_mask_done_leaves_agents_on_their_goal_out():
     np.testing.assert_array_equal(trainer._live_masks(cells).numpy(), [[0, 1], [1, 0]])
     plain = trained(dataclasses.replace(config, mask_done=False), trainer.runs)
     assert not np.array_equal(plain.metrics["loss"], trainer.metrics["loss"])
+
+
+def _doctored(tmp_path, trainer, name, change):
+    """The checkpoint of ``trainer`` with one field changed by ``change(arrays, meta)``."""
+    from gvdn.checkpoint import load_npz, save_npz
+
+    save_checkpoint(tmp_path / "good.npz", trainer)
+    arrays, meta = load_npz(tmp_path / "good.npz", kind="checkpoint")
+    change(arrays, meta)
+    meta = {k: v for k, v in meta.items() if k not in ("format", "kind")}
+    save_npz(tmp_path / f"{name}.npz", arrays, meta, kind="checkpoint", compress=False)
+    return tmp_path / f"{name}.npz"
+
+
+def _set(key, value):
+    def change(arrays, meta):
+        arrays[key] = arrays[key].copy()
+        arrays[key].flat[0] = value
+    return change
+
+
+def _meta(key, value):
+    def change(arrays, meta):
+        meta[key] = value
+    return change
+
+
+def _replace(key, make):
+    def change(arrays, meta):
+        arrays[key] = make(arrays[key])
+    return change
+
+
+@pytest.mark.parametrize(("name", "change", "field"), [
+    ("pos", _set("buffer/pos", 10**9), "buffer/pos"),
+    ("size", _set("buffer/size", -1), "buffer/size"),
+    ("cells", _set("buffer/cells", 99), "buffer/cells"),
+    ("next_cells", _set("buffer/next_cells", -3), "buffer/next_cells"),
+    ("actions", _set("buffer/actions", 7), "buffer/actions"),
+    ("steps", _set("buffer/steps", 9999), "buffer/steps"),
+    ("rewards", _set("buffer/rewards", np.inf), "buffer/rewards"),
+    ("episode-neg", _meta("episode", -50), "episode"),
+    ("episode-big", _meta("episode", 10**9), "episode"),
+    ("episode-frac", _meta("episode", 12.7), "episode"),
+    ("episode-bool", _meta("episode", True), "episode"),
+    ("nan-weight", _set("params/w2", np.nan), "params/w2"),
+    ("nan-target", _set("target/b1", np.nan), "target/b1"),
+    ("nan-adam", _set("adam/w1/exp_avg", np.nan), "adam/w1/exp_avg"),
+    ("neg-adam", _set("adam/w3/exp_avg_sq", -1.0), "adam/w3/exp_avg_sq"),
+    ("adam-step", _replace("adam/w1/step", lambda a: np.asarray(2.5)), "adam/w1/step"),
+    ("dtype", _replace("params/w1", lambda a: a.astype(np.float64)), "params/w1"),
+    ("shape", _replace("buffer/cells", lambda a: a[:, :10]), "buffer/cells"),
+    ("missing", lambda arrays, meta: arrays.pop("metrics/loss"), "metrics/loss"),
+    ("extra", lambda arrays, meta: arrays.__setitem__("params/w9", np.zeros(1)), "params/w9"),
+    ("loss", _set("metrics/loss", np.nan), "metrics/loss"),
+    ("rng", _meta("rng_states", [{}]), "rng_states"),
+])
+def test_checkpoint_with_bad_values_is_refused_naming_the_field(tmp_path, name, change, field):
+    from gvdn import GvdnError
+
+    config = dataclasses.replace(FAST, episodes=20, test_every=10, buffer_size=500, hidden=8)
+    runs = [Run(RelationalNetwork.preset("fig2b"), 0)]
+    path = _doctored(tmp_path, trained(config, runs, until=5), name, change)
+    fresh = BatchTrainer(config, runs)
+    with pytest.raises(GvdnError, match=f"corrupted checkpoint .*{field}") as exc:
+        load_checkpoint(path, fresh)
+    assert "\n" not in str(exc.value)
+    assert fresh.episode == 0 and np.isfinite(fresh.params["w2"].numpy()).all()

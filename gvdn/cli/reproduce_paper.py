@@ -15,9 +15,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gvdn.checkpoint import atomic_write_json
+from gvdn.checkpoint import atomic_write_json, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
-from gvdn.config import TrainConfig
+from gvdn.config import TrainConfig, as_int
 from gvdn.errors import GvdnError
 from gvdn.experiment import config_from_overrides
 from gvdn.parallel import progress_so_far
@@ -48,9 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     record_path = args.out / "reproduce.json"
     if (args.resume or args.report_only) and record_path.exists():
         # continue with what is stored; explicit options must agree with it
+        stored = read_json_file(record_path)
         try:
-            stored = json.loads(record_path.read_text())
-            stored_config, stored_seeds = TrainConfig.from_dict(stored["config"]), int(stored["seeds"])
+            stored_config, stored_seeds = TrainConfig.from_dict(stored["config"]), as_int(stored["seeds"], "seeds")
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             raise GvdnError(f"corrupted {record_path}: {exc}") from None
         if config_from_overrides(stored_config, overrides) != stored_config or (
@@ -59,12 +59,14 @@ def main(argv: list[str] | None = None) -> int:
         config, args.seeds = stored_config, stored_seeds
     elif args.report_only:
         raise GvdnError(f"nothing to report in {args.out} (no reproduce.json)")
+    elif args.resume:
+        raise GvdnError(f"nothing to resume in {args.out} (no reproduce.json)")
     elif not args.resume and record_path.exists():
         raise GvdnError(f"{args.out} already holds a reproduction: pass --resume to continue it")
     total = sum(args.seeds * config.episodes for _ in COLUMNS)
     start = time.perf_counter()
     if not args.report_only:
-        if not args.resume or not record_path.exists():
+        if not args.resume:
             atomic_write_json(record_path, {"config": config.to_dict(), "seeds": args.seeds,
                                             "provenance": provenance(argv)})
         done = sum(progress_so_far(group_jobs(args.out, args.seeds), config)) if args.resume else 0
@@ -79,10 +81,10 @@ def main(argv: list[str] | None = None) -> int:
             return 130
     seconds = time.perf_counter() - start
     if not args.report_only:  # keep the training time with the record, for later --report-only runs
-        record = json.loads(record_path.read_text())
+        record = read_json_file(record_path)
         record["train_seconds"] = record.get("train_seconds", 0.0) + seconds
         atomic_write_json(record_path, record)
-    seconds = json.loads(record_path.read_text()).get("train_seconds")
+    seconds = read_json_file(record_path).get("train_seconds")
     scores = write_report(args.out, config, seconds)
     print(table_markdown(scores))
     print(f"\n{len(COLUMNS)} columns x {args.seeds} seeds x {config.episodes} episodes; "

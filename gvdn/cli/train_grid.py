@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from gvdn.checkpoint import atomic_write_json
+from gvdn.checkpoint import atomic_write_json, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
-from gvdn.config import TrainConfig
+from gvdn.config import TrainConfig, as_int
 from gvdn.errors import GvdnError
 from gvdn.experiment import (
     config_differences,
@@ -75,11 +75,11 @@ def main(argv: list[str] | None = None) -> int:
         stored_path = args.out / "config.json"
         if not stored_path.is_file():
             raise GvdnError(f"nothing to resume in {args.out} (no config.json)")
+        stored = read_json_file(stored_path)
         try:
-            stored = json.loads(stored_path.read_text())
             stored_config = TrainConfig.from_dict(stored["config"])
             runs = runs_from_json(stored["runs"])
-            shards = int(stored.get("shards", 1))
+            shards = as_int(stored.get("shards", 1), "shards")
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             raise GvdnError(f"corrupted {stored_path}: {exc}") from None
         if not 1 <= shards <= len(runs):

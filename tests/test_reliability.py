@@ -1,0 +1,162 @@
+"""Holes found by an adversarial pass: hand-edited or hostile files and numbers are one-line errors."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gvdn.cli.common import run_cli
+from gvdn.cli.train_grid import main as train_grid
+from gvdn.config import TrainConfig
+from gvdn.errors import GvdnError
+
+TINY = ["--episodes", "20", "--test-every", "10", "--buffer-size", "500", "--hidden", "8", "--seeds", "1",
+        "--quiet"]
+
+
+def cli(main, argv, capsys):
+    code = run_cli(main, argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_error_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    return lines[0]
+
+
+@pytest.fixture
+def finished_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, _, err = cli(train_grid, ["--graph", "fig2b", "--out", str(out), *TINY], capsys)
+    assert code == 0, err
+    return out
+
+
+# ---- 1. integral floats in config.json ----------------------------------------------------
+
+
+def test_resume_accepts_integral_floats_and_refuses_fractions(finished_run, capsys):
+    path = finished_run / "config.json"
+    record = json.loads(path.read_text())
+    record["config"]["episodes"], record["config"]["hidden"] = 20.0, 8.0
+    record["runs"][0]["seed"] = 0.0
+    path.write_text(json.dumps(record))
+    code, _, err = cli(train_grid, ["--out", str(finished_run), "--resume", "--quiet"], capsys)
+    assert code == 0, err
+    for key, value in (("episodes", 20.5), ("hidden", True), ("lr", "0.001")):
+        record = json.loads(path.read_text())
+        good = record["config"][key]
+        record["config"][key] = value
+        path.write_text(json.dumps(record))
+        code, _, err = cli(train_grid, ["--out", str(finished_run), "--resume", "--quiet"], capsys)
+        assert code == 2 and key.replace("_", "-") in one_error_line(err)
+        record["config"][key] = good
+        path.write_text(json.dumps(record))
+
+
+def test_config_fields_are_typed():
+    assert TrainConfig(episodes=800.0).episodes == 800 and isinstance(TrainConfig(episodes=800.0).episodes, int)
+    assert TrainConfig(episodes=800.0) == TrainConfig(episodes=800)
+    for bad in ({"episodes": 800.5}, {"episodes": float("nan")}, {"batch_size": True}, {"lr": "1e-3"},
+                {"double_q": 1}, {"lr_end": False}):
+        with pytest.raises(GvdnError):
+            TrainConfig(**bad)
+    assert TrainConfig(lr_end=None).lr_end is None and TrainConfig(lr=1).lr == 1.0
+
+
+# ---- 5. divergence to NaN -----------------------------------------------------------------
+
+
+def test_diverging_training_stops_naming_the_episode_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
+    from gvdn.experiment import load_checkpoint, runs_from_json
+    from gvdn.trainer import BatchTrainer
+
+    out = tmp_path / "nan"
+    code, _, err = cli(train_grid, ["--graph", "fig2b", "--out", str(out), *TINY, "--lr", "1e30", "--lr-end",
+                                    "none", "--warmup-episodes", "3", "--checkpoint-every", "1e-9"], capsys)
+    assert code == 2
+    line = one_error_line(err)
+    assert "diverged at episode 4" in line and "last good checkpoint (episode 3)" in line
+    assert not (out / "summary.json").exists() and not (out / "policies").exists()
+    record = json.loads((out / "config.json").read_text())
+    trainer = BatchTrainer(TrainConfig.from_dict(record["config"]), runs_from_json(record["runs"]))
+    load_checkpoint(out / "checkpoint.npz", trainer)  # the good state, which validates
+    assert trainer.episode == 3
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--step-cost", "-1e308"), ("--step-cost", "1e37"),
+                                             ("--lr", "1e39"), ("--lr-end", "1e39"), ("--grad-clip", "1e39")])
+def test_options_that_overflow_float32_are_refused_up_front(tmp_path, capsys, flag, value):
+    out = tmp_path / "o"
+    code, _, err = cli(train_grid, ["--graph", "fig2b", "--out", str(out), *TINY, f"{flag}={value}"], capsys)
+    assert code == 2 and flag[2:] in one_error_line(err) and "float32" in err
+    assert not out.exists()
+
+
+# ---- 6. hostile files ------------------------------------------------------------------------
+
+
+def _parse_in_subprocess(spec: str, tmp_path) -> subprocess.CompletedProcess:
+    """``train-grid --graph spec`` in a child with a memory cap and a timeout, so a regression
+    (reading /dev/zero, blocking on a FIFO) fails the test instead of hanging or exhausting the machine."""
+    code = ("import resource, sys; resource.setrlimit(resource.RLIMIT_DATA, (2 * 2**30, 2 * 2**30)); "
+            "from gvdn.cli.common import run_cli; from gvdn.cli.train_grid import main; "
+            f"sys.exit(run_cli(main, ['--graph', sys.argv[1], '--out', sys.argv[2], *{TINY!r}]))")
+    return subprocess.run([sys.executable, "-c", code, spec, str(tmp_path / "out")], capture_output=True, text=True,
+                          timeout=60)
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo"])
+def test_graph_that_is_not_a_regular_file_is_refused(tmp_path, kind):
+    if kind == "device":
+        spec = "/dev/zero"
+    else:
+        spec = str(tmp_path / "pipe.toml")
+        os.mkfifo(spec)
+    result = _parse_in_subprocess(spec, tmp_path)
+    assert result.returncode == 2 and "not a regular file" in one_error_line(result.stderr)
+
+
+@pytest.mark.parametrize(("name", "text"), [
+    ("deep.json", '{"weights": ' + "[" * 200_000 + "]" * 200_000 + "}"),
+    ("deep.toml", "weights = " + "[" * 100_000 + "]" * 100_000 + "\n"),
+    ("big.toml", 'edges = "R->B"\n' + "# padding\n" * 200_000),
+])
+def test_deep_or_huge_network_files_are_one_line(tmp_path, capsys, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    code, _, err = cli(train_grid, ["--graph", str(path), "--out", str(tmp_path / "out"), *TINY], capsys)
+    assert code == 2 and ("nested too deeply" in err or "larger than 1024 KiB" in err)
+    one_error_line(err)
+
+
+def test_deeply_nested_config_json_is_one_line(finished_run, capsys):
+    (finished_run / "config.json").write_text("[" * 200_000 + "]" * 200_000)
+    code, _, err = cli(train_grid, ["--out", str(finished_run), "--resume", "--quiet"], capsys)
+    assert code == 2 and "nested too deeply" in one_error_line(err)
+
+
+# ---- 7. non-finite observations ------------------------------------------------------------
+
+
+def test_policy_refuses_non_finite_or_non_numeric_observations():
+    from gvdn import Switch, load_policy
+
+    policy = load_policy("fig2b")
+    env = Switch(n_agents=2, **policy.env_kwargs)
+    obs, _ = env.reset()
+    assert policy.act(obs).shape == (2,)
+    for value in (np.nan, np.inf, -np.inf):
+        bad = obs.copy()
+        bad[1, 0] = value
+        with pytest.raises(GvdnError, match="observations must be finite"):
+            policy.act(bad)
+        with pytest.raises(GvdnError, match="observations must be finite"):
+            policy.act(np.stack([obs, bad]))
+    with pytest.raises(GvdnError, match="array of numbers"):
+        policy.act([["a", "b"], ["c", "d"]])
