@@ -33,7 +33,8 @@ TRAIL_EVERY = 3
 SIM_TIME, GRID_STEP = "sim_time", "grid_step"
 
 
-def _rgb(name: str, alpha: float = 1.0) -> list[int]:
+def rgb(name: str, alpha: float = 1.0) -> list[int]:
+    """A robot's colour as 8-bit RGBA."""
     r, g, b, _ = COLOURS[name]
     return [round(255 * r), round(255 * g), round(255 * b), round(255 * alpha)]
 
@@ -84,7 +85,7 @@ class Recorder:
         self.names = AGENT_NAMES[:n_agents]
         self.layout = layout
         self.name = name
-        self._colours = np.array([_rgb(n) for n in self.names], dtype=np.uint8)
+        self._colours = np.array([rgb(n) for n in self.names], dtype=np.uint8)
         self._lab: Lab | None = None
         # physics samples
         self._t: list[float] = []
@@ -166,6 +167,7 @@ class Recorder:
             self._send_physics(rec)
             self._send_safety(rec)
             self._send_events(rec)
+            self.extra_layers(rec)
             rec.flush()
             rec.disconnect()
             umask = os.umask(0)
@@ -175,6 +177,9 @@ class Recorder:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+
+    def extra_layers(self, rec: rr.RecordingStream) -> None:
+        """Hook for subclasses (``sim2real.compare``): more layers, written after the others, before the file closes."""
 
     @staticmethod
     def _index(t: list[float] | np.ndarray, k: list[int] | np.ndarray) -> list[rr.TimeColumn]:
@@ -191,7 +196,7 @@ class Recorder:
         c = net.team_weights
         rec.log("network", rr.GraphNodes(node_ids=list(names), positions=np.column_stack([np.cos(angle),
                                                                                           -np.sin(angle)]) * 120,
-                                         colors=[_rgb(n) for n in names],
+                                         colors=[rgb(n) for n in names],
                                          labels=[f"{n} (c={c[i]:g})" for i, n in enumerate(names)]), static=True)
         w = net.weights
         edges = [(names[i], names[j]) for i in range(len(names)) for j in range(len(names)) if w[i, j] > 0 and i != j]
@@ -218,12 +223,12 @@ class Recorder:
             wall = np.array([c[1] for c in clear])
             for p, (a, b) in enumerate(pairs):
                 label = f"{self.names[a]}-{self.names[b]}"
-                rec.log(f"plots/clearance/robots/{label}", rr.SeriesLines(names=[label], colors=[_rgb(self.names[a])]),
+                rec.log(f"plots/clearance/robots/{label}", rr.SeriesLines(names=[label], colors=[rgb(self.names[a])]),
                         static=True)
                 rec.send_columns(f"plots/clearance/robots/{label}", indexes=index,
                                  columns=rr.Scalars.columns(scalars=pair[:, p]))
             for i, name in enumerate(self.names):
-                rec.log(f"plots/clearance/walls/{name}", rr.SeriesLines(names=[name], colors=[_rgb(name)]),
+                rec.log(f"plots/clearance/walls/{name}", rr.SeriesLines(names=[name], colors=[rgb(name)]),
                         static=True)
                 rec.send_columns(f"plots/clearance/walls/{name}", indexes=index,
                                  columns=rr.Scalars.columns(scalars=wall[:, i]))
@@ -250,7 +255,7 @@ class Recorder:
                                          colors=[[115, 84, 56]], labels=["wall"] * len(walls)), static=True)
         goals = [(GOALS[i][1], GOALS[i][0]) for i in range(len(self.names))]
         rec.log("grid/goals", rr.Boxes2D(centers=goals, half_sizes=[[0.4, 0.4]] * len(goals),
-                                         colors=[_rgb(n, 0.6) for n in self.names],
+                                         colors=[rgb(n, 0.6) for n in self.names],
                                          labels=[f"{n} goal" for n in self.names]), static=True)
         half = layout.cell_size / 2
         lo, hi = layout.extent()
@@ -267,21 +272,21 @@ class Recorder:
                                           colors=[[115, 84, 56]], fill_mode="solid"), static=True)
         pads = [[*layout.nominal(*GOALS[i]), 0.003] for i in range(len(self.names))]
         rec.log("world/goals", rr.Boxes3D(centers=pads, half_sizes=[[0.32 * layout.cell_size] * 2 + [0.002]],
-                                          colors=[_rgb(n) for n in self.names], fill_mode="solid",
+                                          colors=[rgb(n) for n in self.names], fill_mode="solid",
                                           labels=[f"{n} goal" for n in self.names]), static=True)
         radius, height = robot_outline()
         for name in self.names:
             rec.log(f"world/robots/{name}/body",
                     rr.Cylinders3D(lengths=[height], radii=[radius], centers=[[0, 0, height / 2]],
-                                   colors=[_rgb(name)], fill_mode="solid", labels=[name]), static=True)
+                                   colors=[rgb(name)], fill_mode="solid", labels=[name]), static=True)
             rec.log(f"world/robots/{name}/heading",
                     rr.Arrows3D(origins=[[0, 0, height + 0.01]], vectors=[[0.25, 0, 0]],
                                 colors=[[255, 255, 255]]), static=True)
             for part in ("linear_velocity", "angular_velocity"):
-                rec.log(f"plots/{part}/{name}", rr.SeriesLines(colors=[_rgb(name)], names=[name]), static=True)
+                rec.log(f"plots/{part}/{name}", rr.SeriesLines(colors=[rgb(name)], names=[name]), static=True)
             for side, dark in (("left", 1.0), ("right", 0.55)):
-                rgb = [round(c * dark) for c in _rgb(name)[:3]]
-                rec.log(f"plots/wheel_speed/{name}/{side}", rr.SeriesLines(colors=[rgb], names=[f"{name} {side}"]),
+                shade = [round(c * dark) for c in rgb(name)[:3]]
+                rec.log(f"plots/wheel_speed/{name}/{side}", rr.SeriesLines(colors=[shade], names=[f"{name} {side}"]),
                         static=True)
 
     def _send_grid(self, rec: rr.RecordingStream) -> None:
