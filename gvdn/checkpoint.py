@@ -7,6 +7,8 @@ an interrupted run never leaves a half-written checkpoint behind.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import io
 import json
 import os
@@ -14,6 +16,7 @@ import stat
 import tempfile
 import zipfile
 import zlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -136,3 +139,25 @@ def load_npz(path: str | Path, *, kind: str,
     if meta.get("kind") != kind:
         raise GvdnError(f"{path} is a gvdn {meta.get('kind')} file, expected a {kind} file")
     return arrays, meta
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (its ``.lock`` file, made with the folder if need be) while one
+    process writes into it: a second process on the same folder gets one error line instead of mixing
+    two runs. The lock goes with the process (the kernel releases it even after SIGKILL)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = os.read(fd, 32).decode("ascii", errors="replace").strip()
+            raise GvdnError(f"{folder} is in use by another process{f' (pid {pid})' if pid else ''}: wait for it "
+                            "to finish or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode("ascii"))
+        yield
+    finally:
+        os.close(fd)

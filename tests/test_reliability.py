@@ -4,10 +4,13 @@ import json
 import os
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from gvdn.checkpoint import folder_lock
 from gvdn.cli.common import run_cli
 from gvdn.cli.train_grid import main as train_grid
 from gvdn.config import TrainConfig
@@ -160,3 +163,26 @@ def test_policy_refuses_non_finite_or_non_numeric_observations():
             policy.act(np.stack([obs, bad]))
     with pytest.raises(GvdnError, match="array of numbers"):
         policy.act([["a", "b"], ["c", "d"]])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tool", ["train-grid", "reproduce-paper"])
+def test_a_second_process_on_the_same_folder_is_refused(tmp_path, tool):
+    exe = str(Path(sys.executable).with_name(tool))
+    out = tmp_path / "out"
+    args = ["--out", str(out), "--episodes", "100000", "--quiet"] + (["--graph", "fig2a", "--seeds", "1"]
+                                                                       if tool == "train-grid" else ["--seeds", "1"])
+    first = subprocess.Popen([exe, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while not ((out / ".lock").exists() and (out / ".lock").read_text().strip() == str(first.pid)):
+            assert time.monotonic() < deadline and first.poll() is None, "the first process never took the lock"
+            time.sleep(0.05)
+        second = subprocess.run([exe, *args], capture_output=True, text=True, check=False)
+        assert second.returncode == 2 and second.stderr.count("\n") == 1
+        assert second.stderr.startswith(f"error: {out} is in use by another process (pid {first.pid})")
+    finally:
+        first.kill()
+        first.wait()
+    with folder_lock(out):  # the lock died with the killed process
+        pass

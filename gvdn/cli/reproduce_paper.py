@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gvdn.checkpoint import atomic_write_json, read_json_file
+from gvdn.checkpoint import atomic_write_json, folder_lock, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig, as_int
 from gvdn.errors import GvdnError
@@ -45,6 +45,14 @@ def main(argv: list[str] | None = None) -> int:
         raise GvdnError(f"--workers must be at least 1, got {args.workers}")
     overrides = dataclass_overrides(args, TrainConfig)
     config = config_from_overrides(TrainConfig(), overrides)
+    if (args.resume or args.report_only) and not args.out.is_dir():
+        raise GvdnError(f"nothing to {'report' if args.report_only else 'resume'} in {args.out} (no such folder)")
+    with folder_lock(args.out):  # a second reproduce-paper on this --out gets one error line
+        return _reproduce(args, argv, config, overrides)
+
+
+def _reproduce(args: argparse.Namespace, argv: list[str] | None, config: TrainConfig, overrides: dict) -> int:
+    """Train (or continue) the columns, then write the table and figures."""
     record_path = args.out / "reproduce.json"
     if (args.resume or args.report_only) and record_path.exists():
         # continue with what is stored; explicit options must agree with it

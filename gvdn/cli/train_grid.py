@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from gvdn.checkpoint import atomic_write_json, read_json_file
+from gvdn.checkpoint import atomic_write_json, folder_lock, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig, as_int
 from gvdn.errors import GvdnError
@@ -121,9 +121,18 @@ def main(argv: list[str] | None = None) -> int:
     if not args.resume and ((out / "checkpoint.npz").exists() or any(out.glob("shard-*/checkpoint.npz"))):
         raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
     argv_used = sys.argv[1:] if argv is None else argv
-    if shards > 1:
-        return _train_sharded(args, out, config, runs, shards, argv_used,
-                              resumed_from=stored.get("provenance") if args.resume else None)
+    if args.resume and not out.is_dir():
+        raise GvdnError(f"nothing to resume in {out} (no such folder)")
+    with folder_lock(out):  # a second train-grid on this --out gets one error line
+        if shards > 1:
+            return _train_sharded(args, out, config, runs, shards, argv_used,
+                                  resumed_from=stored.get("provenance") if args.resume else None)
+        return _train_one(args, out, config, runs, argv_used)
+
+
+def _train_one(args: argparse.Namespace, out: Path, config: TrainConfig, runs: list[Run],
+               argv_used: list[str]) -> int:
+    """Train the runs in this process, with a progress bar; the summary table at the end."""
 
     names = runs[0].network.names
     bars: list[tqdm] = []  # made on the first episode, so input errors print without a bar
