@@ -145,7 +145,8 @@ def load_npz(path: str | Path, *, kind: str,
 def folder_lock(folder: str | Path) -> Iterator[None]:
     """Hold an exclusive lock on ``folder`` (its ``.lock`` file, made with the folder if need be) while one
     process writes into it: a second process on the same folder gets one error line instead of mixing
-    two runs. The lock goes with the process (the kernel releases it even after SIGKILL)."""
+    two runs. The lock goes with the process (the kernel releases it even after SIGKILL); the temporary
+    files such a process left behind (``atomic_write_*``) are removed when the lock is taken."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     fd = os.open(folder / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
@@ -158,6 +159,8 @@ def folder_lock(folder: str | Path) -> Iterator[None]:
                             "to finish or choose another --out") from None
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode("ascii"))
+        for stale in folder.glob(".*.tmp"):  # half-written files of a process killed mid-write (we hold the lock)
+            stale.unlink(missing_ok=True)
         yield
     finally:
         os.close(fd)

@@ -60,6 +60,15 @@ def memory_needed(config: TrainConfig, n_runs: int, n_agents: int) -> int:
     return 4 * (5 * nets * per_net + activations) + replay + metrics
 
 
+def check_memory(config: TrainConfig, n_runs: int, n_agents: int) -> None:
+    """Refuse a batch that needs more memory than the machine has (before anything is built for it)."""
+    needed, available = memory_needed(config, n_runs, n_agents), _physical_memory()
+    if available is not None and needed > available:
+        raise GvdnError(f"{n_runs} run(s) of this config need about {needed / 2**30:.1f} GiB of memory, more "
+                        f"than this machine's {available / 2**30:.1f} GiB: train fewer runs at once, or lower "
+                        "--hidden, --buffer-size, --batch-size or --episodes")
+
+
 def _physical_memory() -> int | None:
     try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -99,11 +108,7 @@ class BatchTrainer:
         n_agents = runs[0].network.n_agents
         if any(r.network.n_agents != n_agents for r in runs):
             raise GvdnError("all runs of a batch must have the same number of agents")
-        needed, available = memory_needed(config, len(runs), n_agents), _physical_memory()
-        if available is not None and needed > available:
-            raise GvdnError(f"{len(runs)} run(s) of this config need about {needed / 2**30:.1f} GiB of memory, more "
-                            f"than this machine's {available / 2**30:.1f} GiB: train fewer runs at once, or lower "
-                            "--hidden, --buffer-size, --batch-size or --episodes")
+        check_memory(config, len(runs), n_agents)
         torch.set_num_threads(config.threads)
         torch.set_flush_denormal(True)  # Adam's moments decay into denormals and halve the speed otherwise
         self.config, self.runs = config, list(runs)

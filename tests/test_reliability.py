@@ -186,3 +186,18 @@ def test_a_second_process_on_the_same_folder_is_refused(tmp_path, tool):
         first.wait()
     with folder_lock(out):  # the lock died with the killed process
         pass
+
+
+def test_a_huge_seed_count_is_refused_before_the_run_list_is_built(capsys):
+    # building 10^8 runs first took minutes and gigabytes; the memory check now comes before it
+    code, _, err = cli(train_grid, ["--graph", "fig2a", "--seeds", "100000000", "--out", "/nonexistent/x"], capsys)
+    assert code == 2 and "100000000 run(s) of this config need about" in one_error_line(err)
+
+
+def test_a_killed_writers_temporary_files_are_removed_with_the_next_lock(tmp_path):
+    stale = tmp_path / ".checkpoint.npz.abc123.tmp"
+    stale.write_bytes(b"\0" * 1024)
+    kept = tmp_path / "checkpoint.npz"
+    kept.write_bytes(b"x")
+    with folder_lock(tmp_path):
+        assert not stale.exists() and kept.exists()

@@ -31,7 +31,7 @@ from gvdn.experiment import (
 from gvdn.parallel import progress_so_far, shard_jobs, train_sharded
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
-from gvdn.trainer import BatchTrainer, Run
+from gvdn.trainer import BatchTrainer, Run, check_memory
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         networks = [n if n.label is None or labels.count(n.label) == 1 else
                     RelationalNetwork(n.weights, n.names, label=f"{n.label}-{k}", warn=False)
                     for k, n in enumerate(networks)]
+        check_memory(config, len(networks) * seeds, networks[0].n_agents)  # before building the run list
         runs = [Run(net, seed_base + s) for net in networks for s in range(seeds)]
         shards = min(args.workers or 1, len(runs))
     out = args.out or Path("runs") / _safe_name(args.graph[0])
