@@ -201,3 +201,16 @@ def test_a_killed_writers_temporary_files_are_removed_with_the_next_lock(tmp_pat
     kept.write_bytes(b"x")
     with folder_lock(tmp_path):
         assert not stale.exists() and kept.exists()
+
+
+def test_two_identical_runs_have_bit_identical_arrays(tmp_path, capsys):
+    for name in ("a", "b"):
+        assert run_cli(train_grid, ["--graph", "fig2a", *TINY, "--out", str(tmp_path / name)]) == 0
+    script = Path(__file__).resolve().parents[1] / "scripts" / "compare_runs.py"
+    same = subprocess.run([sys.executable, str(script), str(tmp_path / "a"), str(tmp_path / "b")],
+                          capture_output=True, text=True, check=False)
+    assert same.returncode == 0 and "bit-identical" in same.stdout and "DIFFERS" not in same.stdout
+    assert run_cli(train_grid, ["--graph", "fig2a", *TINY, "--seed-base", "1", "--out", str(tmp_path / "c")]) == 0
+    other = subprocess.run([sys.executable, str(script), str(tmp_path / "a"), str(tmp_path / "c")],
+                           capture_output=True, text=True, check=False)
+    assert other.returncode == 1 and "DIFFERS" in other.stdout
