@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gvdn import load_policy
-from gvdn.checkpoint import atomic_write_json
+from gvdn.checkpoint import atomic_write_json, read_json_file
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
@@ -28,6 +28,7 @@ from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from sim2real.controller import PROFILES
 from sim2real.disturbances import LEVELS, load_disturbances
+from sim2real.executor import layout_of, plan_of
 from sim2real.lab import robot_outline
 from sim2real.layout import DEFAULT_CELL_SIZE, GridLayout, load_layout
 from sim2real.recording import Recorder
@@ -39,6 +40,7 @@ from sim2real.rollout import (
     StepRecord,
     check_passable,
     run_rollout,
+    run_schedule,
 )
 from sim2real.safety import DEFAULT_MIN_CLEARANCE
 
@@ -62,6 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--graph", help="relational network: preset fig2a..fig2i, a file, or a string such as "
                    "'R->R, B->B' (default: the --policy file's network, else fig2i)")
     p.add_argument("--policy", help="trained policy file from train-grid (default: the preset's shipped policy)")
+    p.add_argument("--schedule", help="an export-schedule folder (or its schedule.json) to execute instead of a "
+                   "policy: its own plan and layout, with the adg executor")
     p.add_argument("--out", help="recording path (default <graph>.rrd); the report goes to the same name .json")
     p.add_argument("--report", help="JSON report path (default: --out with .json)")
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
@@ -117,6 +121,30 @@ def resolve_policy(graph: str | None, policy_path: str | None) -> ResolvedPolicy
     if shipped is None:
         raise _no_policy(graph)
     return ResolvedPolicy(load_policy(shipped), network, f"shipped policy {network.label}")
+
+
+def load_schedule(path: str) -> dict:
+    """An ``export-schedule`` folder's (or file's) schedule, checked to be one: one line if it is not."""
+    file = Path(path)
+    file = file / "schedule.json" if file.is_dir() else file
+    doc = read_json_file(file, what=f"schedule {file}")
+    if not isinstance(doc, dict) or doc.get("schema") != "gvdn.schedule/1":
+        raise GvdnError(f"{file} is not a gvdn schedule (no \"schema\": \"gvdn.schedule/1\")")
+    try:
+        plan_of(doc)
+        layout_of(doc)
+        RelationalNetwork(doc["network"]["weights"], doc["network"]["names"], warn=False)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise GvdnError(f"{file} is not a valid schedule: {type(exc).__name__} {exc}") from None
+    return doc
+
+
+def _schedule_source(schedule: dict, path: str) -> ResolvedPolicy:
+    """What a schedule run reports as its policy and network (it plays no policy: the plan is the schedule's)."""
+    net = schedule["network"]
+    network = RelationalNetwork(net["weights"], net["names"], label=net.get("label"), warn=False)
+    return ResolvedPolicy(policy=None, network=network,  # type: ignore[arg-type]
+                          label=f"schedule {path} ({schedule['policy']['label']})")
 
 
 def output_stem(label: str | None) -> str:
@@ -233,14 +261,23 @@ def run(argv: list[str] | None = None) -> int:
     Bad input raises ``GvdnError`` (or ``OSError``); ``main`` turns those into one line and 2.
     """
     args = _parser().parse_args(argv)
+    schedule = None
+    if args.schedule is not None:
+        clash = [f for f, v in (("--graph", args.graph), ("--policy", args.policy), ("--layout", args.layout),
+                                ("--cell-size", args.cell_size), ("--step-period", args.step_period)) if v is not None]
+        if clash or args.execution not in (None, "adg"):
+            drop = ", ".join(clash) or "--execution"
+            raise GvdnError(f"--schedule brings its own plan, layout and execution: drop {drop}")
+        schedule = load_schedule(args.schedule)
     cell_size = args.cell_size
-    layout = (load_layout(args.layout, cell_size=cell_size) if args.layout
-              else GridLayout(cell_size=DEFAULT_CELL_SIZE if cell_size is None else cell_size))
+    layout = (layout_of(schedule) if schedule is not None else load_layout(args.layout, cell_size=cell_size)
+              if args.layout else GridLayout(cell_size=DEFAULT_CELL_SIZE if cell_size is None else cell_size))
     config = RolloutConfig(execution=args.execution, step_period=args.step_period, step_timeout=args.step_timeout,
                            controller=args.controller, min_clearance=args.min_clearance,
                            disturbances=load_disturbances(args.disturb), record_rate=args.record_rate, seed=args.seed)
     check_passable(layout, radius=robot_outline()[0], min_clearance=config.min_clearance)
-    resolved = resolve_policy(args.graph, args.policy)
+    resolved = (resolve_policy(args.graph, args.policy) if schedule is None
+                else _schedule_source(schedule, args.schedule))
     graph = args.graph if args.graph is not None else (resolved.network.label or "rollout")
     stem = output_stem(resolved.network.label)
     out = None if args.no_record else Path(args.out or f"{stem}.rrd")
@@ -260,8 +297,14 @@ def run(argv: list[str] | None = None) -> int:
     prov = provenance(argv)
     recorder = (Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem, network=resolved.network,
                          min_clearance=config.min_clearance) if out else None)
-    report = run_rollout(policy=resolved.policy, config=config, layout=layout, hooks=recorder, graph=stem,
-                         policy_label=resolved.label, progress=None if args.quiet else _progress)
+    if schedule is not None:
+        report = run_schedule(schedule=schedule, config=config, hooks=recorder)
+        if not args.quiet:
+            for step in report.steps:
+                _progress(step.step, step)
+    else:
+        report = run_rollout(policy=resolved.policy, config=config, layout=layout, hooks=recorder, graph=stem,
+                             policy_label=resolved.label, progress=None if args.quiet else _progress)
     failed_recording = None
     if recorder is not None:
         try:
@@ -272,7 +315,7 @@ def run(argv: list[str] | None = None) -> int:
     doc = report.to_dict()
     # provenance of this run; the rollout options, layout and grid env options are in doc["config"]
     doc["run"] = {**prov, "graph": graph, "policy_file": args.policy, "layout_file": args.layout,
-                  "network": resolved.network.to_dict()}
+                  "schedule_file": args.schedule, "network": resolved.network.to_dict()}
     atomic_write_json(report_path, doc)
     if failed_recording is not None:
         raise GvdnError(f"{failed_recording}; the report is in {report_path}")

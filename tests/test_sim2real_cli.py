@@ -286,3 +286,21 @@ def test_mujoco_warnings_fail_the_run(tmp_path: Path, capsys, monkeypatch: pytes
     monkeypatch.setattr(Lab, "warnings", lambda self: {"mjWARN_BADQACC": 2})
     assert main(["--graph", "fig2a", "--no-record", "--quiet", "--report", str(tmp_path / "r.json")]) == 1
     assert "FAILED: MuJoCo warnings {'mjWARN_BADQACC': 2}" in capsys.readouterr().err
+
+
+def test_an_exported_schedule_runs_with_the_same_report_as_its_policy(tmp_path: Path, capsys) -> None:
+    from sim2real.schedule_cli import main as export
+
+    assert export(["--graph", "fig2i", "--out", str(tmp_path / "plan")]) == 0
+    capsys.readouterr()
+    args = ["--no-record", "--quiet", "--disturb", "moderate", "--seed", "2"]
+    assert main(["--schedule", str(tmp_path / "plan"), *args, "--report", str(tmp_path / "s.json")]) == 0
+    assert "verdict: SAFE and AGREES" in capsys.readouterr().out
+    assert main(["--graph", "fig2i", *args, "--report", str(tmp_path / "p.json")]) == 0
+    from_schedule, from_policy = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("s", "p"))
+    for key in ("moves", "contacts", "violations", "arrival_time", "min_pair_clearance", "min_wall_clearance",
+                "physics_crossing_order", "makespan"):
+        assert from_schedule[key] == from_policy[key], key
+    assert from_schedule["run"]["schedule_file"] == str(tmp_path / "plan")
+    assert main(["--schedule", str(tmp_path / "plan"), "--graph", "fig2i"]) == 2
+    assert capsys.readouterr().err == "error: --schedule brings its own plan, layout and execution: drop --graph\n"
