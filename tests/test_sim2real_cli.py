@@ -304,3 +304,12 @@ def test_an_exported_schedule_runs_with_the_same_report_as_its_policy(tmp_path: 
     assert from_schedule["run"]["schedule_file"] == str(tmp_path / "plan")
     assert main(["--schedule", str(tmp_path / "plan"), "--graph", "fig2i"]) == 2
     assert capsys.readouterr().err == "error: --schedule brings its own plan, layout and execution: drop --graph\n"
+
+
+def test_recordings_get_the_umasks_permissions_like_every_other_output(tmp_path: Path) -> None:
+    out = tmp_path / "f.rrd"
+    script = (f"import os, sys; os.umask(0o022); from sim2real.cli import main; "
+              f"sys.exit(main(['--graph', 'fig2a', '--policy', {str(SHIPPED_FIG2I.with_name('fig2a.npz'))!r}, "
+              f"'--out', {str(out)!r}, '--quiet']))")
+    assert subprocess.run([sys.executable, "-c", script], capture_output=True, check=False).returncode == 0
+    assert out.stat().st_mode & 0o777 == 0o644 == out.with_suffix(".json").stat().st_mode & 0o777
