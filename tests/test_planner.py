@@ -146,6 +146,7 @@ def vdn4_ranking():
     return rank_orders(RelationalNetwork.vdn(4))
 
 
+@pytest.mark.slow
 def test_four_agents_every_order_and_the_optimum(vdn4_ranking):
     plans = vdn4_ranking.plans
     assert len(plans) == 24

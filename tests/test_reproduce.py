@@ -38,12 +38,14 @@ def test_table_is_written_and_parses(reproduction):
     assert len(orders) == 2 * len(COLUMNS)
 
 
+@pytest.mark.slow
 def test_figures_are_images(reproduction):
     for name, panels in (("fig3", 3), ("fig4", 4), ("fig5", 2)):
         image = mpimg.imread(reproduction / f"{name}.png")
         assert image.ndim == 3 and image.shape[1] > 300 * panels
 
 
+@pytest.mark.slow
 def test_report_only_rebuilds_and_a_second_run_needs_resume(reproduction, capsys):
     assert run_cli(main, ["--out", str(reproduction), "--seeds", "2", "--episodes", "150", "--test-every", "50",
                           "--buffer-size", "5000", "--report-only", "--quiet"]) == 0
