@@ -157,7 +157,8 @@ def test_lab_compiles_with_prefixed_robots_and_steps(n_robots: int, cell_size: f
 
 def test_robot_spec_is_fresh_each_time() -> None:
     a, b = build_robot_spec(colour="red"), build_robot_spec(colour="blue")
-    assert a is not b
+    a.material("marker").rgba = [0.0, 0.0, 0.0, 1.0]  # changing one spec leaves the next one as built
+    assert tuple(build_robot_spec(colour="red").material("marker").rgba) != (0.0, 0.0, 0.0, 1.0)
     assert tuple(a.material("marker").rgba) != tuple(b.material("marker").rgba)
     assert ROBOT_XML.is_file()
 

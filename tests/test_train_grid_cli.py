@@ -252,3 +252,12 @@ def test_ctrl_c_while_workers_start_is_not_lost(tmp_path):
                              capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     assert len(json.loads((out / "summary.json").read_text())["fig2b"]["seeds"]) == 2
+
+
+def test_the_closing_lines_name_the_policies_and_the_command_that_drives_the_robots(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert run_cli(main, ["--graph", "fig2a", "--seeds", "1", "--episodes", "20", "--test-every", "10",
+                          "--hidden", "8", "--out", str(out), "--quiet"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last == f"  rollout-physics --policy {out}/policies/run-0.npz --graph fig2a"
+    assert (out / "policies" / "run-0.npz").is_file()

@@ -164,7 +164,14 @@ def _train_one(args: argparse.Namespace, out: Path, config: TrainConfig, runs: l
     now = "" if result.episodes_trained == config.episodes else f", {result.episodes_trained} of them after the resume,"
     print(f"\n{len(runs)} run(s) x {config.episodes} episodes{now} in {result.seconds:.0f} s "
           f"({rate:.0f} run-episodes/s); outputs in {out}/")
+    print(_next_steps(out, runs[0].network.label))
     return 0
+
+
+def _next_steps(out: Path, label: str | None) -> str:
+    """Where the policies are and how to drive the robots with one."""
+    return (f"policies: {out}/policies/run-K.npz (K = 0..); drive the robots with one:\n"
+            f"  rollout-physics --policy {out}/policies/run-0.npz" + (f" --graph {label}" if label else ""))
 
 
 def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, runs: list[Run], shards: int,
@@ -205,6 +212,7 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
     print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {processes} process(es), "
           f"{time.perf_counter() - start:.0f} s; outputs in {out}/ (each process's own folder and checkpoint "
           f"in {out}/shard-*/)")
+    print(_next_steps(out, runs[0].network.label))
     return 0
 
 
