@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import matplotlib.image as mpimg
 import pytest
@@ -72,3 +73,12 @@ def test_resume_of_a_missing_reproduction_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: nothing to resume in")
     assert not typo.exists()
+
+
+def test_the_default_output_is_not_the_committed_reproduction(tmp_path, monkeypatch, capsys):
+    from gvdn.cli.reproduce_paper import build_parser
+
+    assert build_parser().parse_args([]).out == Path("runs/paper")
+    monkeypatch.chdir(tmp_path)  # a fresh checkout: nothing to report or resume under runs/paper
+    assert run_cli(main, ["--report-only"]) == 2
+    assert capsys.readouterr().err == "error: nothing to report in runs/paper (no such folder)\n"

@@ -27,7 +27,8 @@ from gvdn.reproduce import COLUMNS, group_jobs, table_markdown, train_groups, wr
 
 def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="reproduce-paper", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder")
+    p.add_argument("--out", type=Path, default=Path("runs/paper"),
+                   help="output folder (default runs/paper; the committed reproduction is results/paper)")
     p.add_argument("--seeds", type=int, default=10, help="seeds per column (paper: 10)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (one per core)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted reproduction in --out")
