@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import io
 import json
 import os
@@ -68,6 +69,14 @@ def parse_json(text: str, *, what: str) -> Any:
 def read_json_file(path: str | Path, *, what: str | None = None, max_bytes: int = MAX_JSON_BYTES) -> Any:
     """A regular, size-capped JSON file's content; every failure is one ``GvdnError`` line."""
     return parse_json(read_text_file(path, what="file", max_bytes=max_bytes), what=what or str(path))
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes (outputs record the files they came from); unreadable is one line."""
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise GvdnError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:

@@ -11,17 +11,15 @@ failed and waited on is written to ``--report``.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 from gvdn.checkpoint import atomic_write_json
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
-from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, ScheduleExecutor
+from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, load_schedule
 
 
 class TurtleBot4Nav:
@@ -81,12 +79,7 @@ def run(argv: list[str] | None = None) -> int:
     p.add_argument("--retries", type=int, default=2, help="sends of a failed goal before aborting (default 2)")
     p.add_argument("--report", default="run.json", help="where to write the log (default run.json)")
     args = p.parse_args(argv)
-    path = Path(args.schedule)
-    path = path / "schedule.json" if path.is_dir() else path
-    try:
-        schedule = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise GvdnError(f"cannot read the schedule {path}: {exc}") from None
+    schedule = load_schedule(args.schedule)
     ros = _ros()
     ros["rclpy"].init()
     navs = {name: TurtleBot4Nav(robot["namespace"], ros) for name, robot in schedule["robots"].items()}
@@ -110,7 +103,7 @@ def run(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         executor.abort("Ctrl-C")
     finally:
-        atomic_write_json(args.report, {"schedule": str(path), "aborted": executor.aborted, "log": log,
+        atomic_write_json(args.report, {"schedule": args.schedule, "aborted": executor.aborted, "log": log,
                                         "waypoints": {r: [vars(w) for w in ws] for r, ws in executor.logs.items()}})
         ros["rclpy"].shutdown()
     print(f"{'finished' if executor.finished else 'ABORTED: ' + str(executor.aborted)}; log in {args.report}")

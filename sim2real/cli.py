@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gvdn import load_policy
-from gvdn.checkpoint import atomic_write_json, read_json_file
+from gvdn.checkpoint import atomic_write_json
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
@@ -28,9 +28,9 @@ from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from sim2real.controller import PROFILES
 from sim2real.disturbances import LEVELS, load_disturbances
-from sim2real.executor import layout_of, plan_of
+from sim2real.executor import layout_of, load_schedule
 from sim2real.lab import robot_outline
-from sim2real.layout import DEFAULT_CELL_SIZE, GridLayout, load_layout
+from sim2real.layout import layout_from
 from sim2real.recording import Recorder
 from sim2real.rollout import (
     EXECUTIONS,
@@ -55,22 +55,28 @@ class ResolvedPolicy:
     note: str = ""
 
 
+def add_plan_flags(p: argparse.ArgumentParser) -> None:
+    """The flags that choose what is played and where: ``--graph``, ``--policy``, ``--layout``, ``--cell-size``
+    (``rollout-physics``, ``sweep-physics``, ``export-schedule``)."""
+    p.add_argument("--graph", help="relational network: preset fig2a..fig2i, a file, or a string such as "
+                   "'R->R, B->B' (default: the --policy file's network, else fig2i)")
+    p.add_argument("--policy", help="trained policy file from train-grid (default: the preset's shipped policy)")
+    p.add_argument("--layout", help="layout TOML: cell size, origin, map frames, measured cell centres per robot")
+    p.add_argument("--cell-size", type=float, help="grid cell size in metres (default 0.8, or the layout file's)")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = ArgumentParser(
         prog="rollout-physics",
         description="Drive MuJoCo TurtleBot4-like robots through the Switch grid with a trained G-VDN policy; "
         "check timing and collisions; write a Rerun recording and a JSON report.",
     )
-    p.add_argument("--graph", help="relational network: preset fig2a..fig2i, a file, or a string such as "
-                   "'R->R, B->B' (default: the --policy file's network, else fig2i)")
-    p.add_argument("--policy", help="trained policy file from train-grid (default: the preset's shipped policy)")
+    add_plan_flags(p)
     p.add_argument("--schedule", help="an export-schedule folder (or its schedule.json) to execute instead of a "
                    "policy: its own plan and layout, with the adg executor")
     p.add_argument("--out", help="recording path (default <graph>.rrd); the report goes to the same name .json")
     p.add_argument("--report", help="JSON report path (default: --out with .json)")
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
-    p.add_argument("--cell-size", type=float, help="grid cell size in metres (default 0.8, or the layout file's)")
-    p.add_argument("--layout", help="layout TOML: cell size, origin, per-robot calibrated cell coordinates")
     p.add_argument("--execution", choices=EXECUTIONS,
                    help="when a robot may start its next move: adg (the dependency graph, default), barrier "
                    "(every grid step together) or period (a clock; needs --step-period)")
@@ -121,22 +127,6 @@ def resolve_policy(graph: str | None, policy_path: str | None) -> ResolvedPolicy
     if shipped is None:
         raise _no_policy(graph)
     return ResolvedPolicy(load_policy(shipped), network, f"shipped policy {network.label}")
-
-
-def load_schedule(path: str) -> dict:
-    """An ``export-schedule`` folder's (or file's) schedule, checked to be one: one line if it is not."""
-    file = Path(path)
-    file = file / "schedule.json" if file.is_dir() else file
-    doc = read_json_file(file, what=f"schedule {file}")
-    if not isinstance(doc, dict) or doc.get("schema") != "gvdn.schedule/1":
-        raise GvdnError(f"{file} is not a gvdn schedule (no \"schema\": \"gvdn.schedule/1\")")
-    try:
-        plan_of(doc)
-        layout_of(doc)
-        RelationalNetwork(doc["network"]["weights"], doc["network"]["names"], warn=False)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise GvdnError(f"{file} is not a valid schedule: {type(exc).__name__} {exc}") from None
-    return doc
 
 
 def _schedule_source(schedule: dict, path: str) -> ResolvedPolicy:
@@ -270,8 +260,7 @@ def run(argv: list[str] | None = None) -> int:
             raise GvdnError(f"--schedule brings its own plan, layout and execution: drop {drop}")
         schedule = load_schedule(args.schedule)
     cell_size = args.cell_size
-    layout = (layout_of(schedule) if schedule is not None else load_layout(args.layout, cell_size=cell_size)
-              if args.layout else GridLayout(cell_size=DEFAULT_CELL_SIZE if cell_size is None else cell_size))
+    layout = layout_of(schedule) if schedule is not None else layout_from(args.layout, cell_size=cell_size)
     config = RolloutConfig(execution=args.execution, step_period=args.step_period, step_timeout=args.step_timeout,
                            controller=args.controller, min_clearance=args.min_clearance,
                            disturbances=load_disturbances(args.disturb), record_rate=args.record_rate, seed=args.seed)
@@ -298,10 +287,8 @@ def run(argv: list[str] | None = None) -> int:
     recorder = (Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem, network=resolved.network,
                          min_clearance=config.min_clearance) if out else None)
     if schedule is not None:
-        report = run_schedule(schedule=schedule, config=config, hooks=recorder)
-        if not args.quiet:
-            for step in report.steps:
-                _progress(step.step, step)
+        report = run_schedule(schedule=schedule, config=config, hooks=recorder,
+                              progress=None if args.quiet else _progress)
     else:
         report = run_rollout(policy=resolved.policy, config=config, layout=layout, hooks=recorder, graph=stem,
                              policy_label=resolved.label, progress=None if args.quiet else _progress)

@@ -27,7 +27,6 @@ JSON. Bad input: one ``error:`` line and exit status 2.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -45,12 +44,12 @@ from gvdn.checkpoint import atomic_write_json
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
-from sim2real.executor import layout_of, plan_of
+from sim2real.executor import layout_of, load_schedule
 from sim2real.lab import Lab, robot_outline
 from sim2real.layout import GridLayout
 from sim2real.recording import SIM_TIME, Recorder, rgb
 from sim2real.rollout import RolloutConfig, RolloutReport, run_schedule
-from sim2real.schedule import SCHEDULE_FILE, SCHEMA, TYPESTORE
+from sim2real.schedule import TYPESTORE
 
 AMCL_TYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
@@ -80,28 +79,6 @@ class Arrival:
     approach: float
     stop: int
     stop_xy: tuple[float, float]
-
-
-def load_schedule(path: str | Path) -> dict[str, Any]:
-    """``schedule.json`` in the folder ``path`` (or the file ``path`` itself), checked to be ``gvdn.schedule/1``."""
-    path = Path(path)
-    file = path / SCHEDULE_FILE if path.is_dir() else path
-    if not file.is_file():
-        raise GvdnError(f"no schedule at {path}" + (f" (no {SCHEDULE_FILE} in it)" if path.is_dir() else ""))
-    try:
-        doc = json.loads(file.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise GvdnError(f"cannot read the schedule {file}: {exc}") from None
-    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
-        raise GvdnError(f"{file} is not a {SCHEMA} schedule (export-schedule writes one)")
-    try:
-        plan_of(doc)
-        layout_of(doc)
-    except (KeyError, TypeError, ValueError) as exc:
-        if isinstance(exc, GvdnError):
-            raise
-        raise GvdnError(f"{file}: malformed schedule ({exc!r})") from None
-    return doc
 
 
 def _yaw(q: Any) -> float:

@@ -18,17 +18,21 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
+from gvdn.checkpoint import read_json_file
 from gvdn.errors import GvdnError
+from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
 from sim2real.adg import has_left
 from sim2real.layout import GridLayout, parse_layout
 from sim2real.plan import GridPlan
 
 IDLE, ACTIVE, SUCCEEDED, FAILED = "idle", "active", "succeeded", "failed"
+SCHEMA, SCHEDULE_FILE = "gvdn.schedule/1", "schedule.json"
 
 
 class Navigator(Protocol):
@@ -81,6 +85,27 @@ def layout_of(schedule: Mapping[str, Any]) -> GridLayout:
     return parse_layout(layout_doc, source="schedule layout")
 
 
+def load_schedule(path: str | Path) -> dict[str, Any]:
+    """``schedule.json`` in the folder ``path`` (or the file ``path`` itself), checked to be a whole
+    ``gvdn.schedule/1`` (its plan, layout and network read back); anything else is one ``GvdnError`` line."""
+    path = Path(path)
+    file = path / SCHEDULE_FILE if path.is_dir() else path
+    if not file.is_file():
+        raise GvdnError(f"no schedule at {path}" + (f" (no {SCHEDULE_FILE} in it)" if path.is_dir() else ""))
+    doc = read_json_file(file, what=f"schedule {file}")
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        raise GvdnError(f"{file} is not a {SCHEMA} schedule (export-schedule writes one)")
+    try:
+        plan_of(doc)
+        layout_of(doc)
+        RelationalNetwork(doc["network"]["weights"], doc["network"]["names"], warn=False)
+    except GvdnError:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        raise GvdnError(f"{file}: malformed schedule ({exc!r})") from None
+    return doc
+
+
 def plan_of(schedule: Mapping[str, Any]) -> GridPlan:
     """The grid plan a schedule was made from: each robot's start cell and its moves by grid step.
 
@@ -121,8 +146,8 @@ class ScheduleExecutor:
                  config: ExecutorConfig | None = None, start_at: Mapping[str, float] | None = None,
                  log: Callable[[str, str], None] | None = None,
                  target: Callable[[str, Any], np.ndarray] | None = None) -> None:
-        if schedule.get("schema") != "gvdn.schedule/1":
-            raise GvdnError(f"not a gvdn schedule (schema {schedule.get('schema')!r}; expected 'gvdn.schedule/1')")
+        if schedule.get("schema") != SCHEMA:
+            raise GvdnError(f"not a gvdn schedule (schema {schedule.get('schema')!r}; expected {SCHEMA!r})")
         self.config = config or ExecutorConfig()
         self.layout = layout_of(schedule)
         self.robots = list(schedule["robots"])

@@ -186,12 +186,7 @@ class Lab:
         self._wheel_qvel = np.array(
             [[model.joint(f"{n}/{side}_wheel").dofadr[0] for side in ("left", "right")] for n in self.names]
         )
-        # geom id -> robot index (or -1), and geom id -> is a wall, for classifying contacts.
-        body_robot = np.full(model.nbody, -1)
-        for i, n in enumerate(self.names):
-            root_body = model.body(f"{n}/base").id
-            body_robot[model.body_rootid == root_body] = i
-        self.geom_robot = body_robot[model.geom_bodyid]
+        # geom names, and geom id -> is a wall, for classifying contacts
         self.geom_names = [model.geom(g).name for g in range(model.ngeom)]
         self.geom_is_wall = np.array([name.startswith("wall_") for name in self.geom_names])
         # geom id -> robot index for each robot's collision hull (-1 for every other geom)

@@ -299,6 +299,14 @@ def parse_layout(doc: Mapping[str, object], *, source: str = "layout") -> GridLa
     return GridLayout(cell_size=cell_size, origin=origin, calibration=calibration, frames=frames)
 
 
+def layout_from(path: str | Path | None, *, cell_size: float | None = None) -> GridLayout:
+    """The layout the command line asks for: the ``--layout`` file (its cell size overridden by
+    ``--cell-size`` when given), else the nominal grid of ``--cell-size`` (default 0.8 m)."""
+    if path is not None:
+        return load_layout(path, cell_size=cell_size)
+    return GridLayout(cell_size=DEFAULT_CELL_SIZE if cell_size is None else cell_size)
+
+
 def load_layout(path: str | Path, *, cell_size: float | None = None) -> GridLayout:
     """Read a layout TOML file; ``cell_size`` (from the command line) overrides the file's."""
     path = Path(path)

@@ -397,13 +397,9 @@ def run_rollout(
     layout = layout or GridLayout()
     wall_start = time.perf_counter()
     plan = play_grid(policy, seed=config.seed)
-    report = _execute(plan, config=config, layout=layout, hooks=hooks, lab=lab, schedule=None, graph=graph,
-                      policy_label=policy_label, wall_start=wall_start)
-    report.config = _config_dict(config, layout, policy.env_kwargs)
-    if progress is not None:
-        for s in report.steps:
-            progress(s.step, s)
-    return report
+    return _execute(plan, config=config, layout=layout, hooks=hooks, lab=lab, schedule=None, graph=graph,
+                    policy_label=policy_label, env_kwargs=policy.env_kwargs, progress=progress,
+                    wall_start=wall_start)
 
 
 def run_schedule(
@@ -412,6 +408,7 @@ def run_schedule(
     config: RolloutConfig | None = None,
     hooks: Hooks | None = None,
     lab: Lab | None = None,
+    progress: Callable[[int, StepRecord], None] | None = None,
 ) -> RolloutReport:
     """Execute an exported schedule (``export-schedule``) with the MuJoCo robots: the same executor
     (``sim2real.executor``) and checks as ``run_rollout`` in adg mode, on the schedule's own plan and layout."""
@@ -420,19 +417,24 @@ def run_schedule(
         raise GvdnError(f"a schedule is executed by its dependency graph (adg), not by {config.execution}")
     wall_start = time.perf_counter()
     layout = layout_of(schedule)
-    report = _execute(plan_of(schedule), config=config, layout=layout, hooks=hooks, lab=lab, schedule=schedule,
-                      graph=str(schedule.get("graph", "")), policy_label=str(schedule["policy"]["label"]),
-                      wall_start=wall_start)
-    report.config = _config_dict(config, layout, None)
-    return report
+    return _execute(plan_of(schedule), config=config, layout=layout, hooks=hooks, lab=lab, schedule=schedule,
+                    graph=str(schedule.get("graph", "")), policy_label=str(schedule["policy"]["label"]),
+                    env_kwargs=None, progress=progress, wall_start=wall_start)
 
 
 def _execute(plan: GridPlan, *, config: RolloutConfig, layout: GridLayout, hooks: Hooks | None, lab: Lab | None,
-             schedule: Mapping[str, Any] | None, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
+             schedule: Mapping[str, Any] | None, graph: str, policy_label: str, env_kwargs: Mapping | None,
+             progress: Callable[[int, StepRecord], None] | None, wall_start: float) -> RolloutReport:
+    """Execute a grid plan in the physics and judge it: the body of ``run_rollout`` and ``run_schedule``."""
     run = _Execution(plan=plan, graph=build_graph(plan.trace), config=config, layout=layout, hooks=hooks, lab=lab,
                      schedule=schedule)
     run.run()
-    return run.report(graph=graph, policy_label=policy_label, wall_start=wall_start)
+    report = run.report(graph=graph, policy_label=policy_label, wall_start=wall_start)
+    report.config = _config_dict(config, layout, env_kwargs)
+    if progress is not None:
+        for step in report.steps:
+            progress(step.step, step)
+    return report
 
 
 IDLE, SENT, DRIVING, PAUSED = range(4)

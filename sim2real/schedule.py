@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import hashlib
 import io
 import json
 import math
@@ -44,18 +43,17 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from gvdn.analysis import crossing_order
-from gvdn.checkpoint import atomic_write_bytes, atomic_write_text
+from gvdn.checkpoint import atomic_write_bytes, atomic_write_text, sha256_file
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
 from sim2real.adg import DependencyGraph, Move, build_graph
+from sim2real.executor import SCHEDULE_FILE, SCHEMA
 from sim2real.lab import start_yaw
 from sim2real.layout import GridLayout
 from sim2real.plan import GridPlan
 
-SCHEMA = "gvdn.schedule/1"
 SCHEMA_FILE = "schedule.schema.json"
-SCHEDULE_FILE = "schedule.json"
 BAG_DIR = "bag"
 FRAME_ID = "map"
 SCHEDULE_TOPIC = "/schedule"
@@ -76,15 +74,6 @@ TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 def schema_text() -> str:
     """The shipped JSON Schema (draft 2020-12) of ``gvdn.schedule/1``."""
     return resources.files("sim2real.schemas").joinpath(SCHEMA_FILE).read_text(encoding="utf-8")
-
-
-def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    path = Path(path)
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError as exc:
-        raise GvdnError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
 def _clean(value: float, digits: int) -> float:

@@ -23,9 +23,9 @@ from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
 from gvdn.provenance import provenance
 from gvdn.switch import AGENT_NAMES
-from sim2real.cli import resolve_policy
+from sim2real.cli import add_plan_flags, resolve_policy
 from sim2real.lab import robot_outline
-from sim2real.layout import DEFAULT_CELL_SIZE, GridLayout, load_layout
+from sim2real.layout import layout_from
 from sim2real.rollout import check_passable, play_grid
 from sim2real.safety import DEFAULT_MIN_CLEARANCE
 from sim2real.schedule import build_schedule, check_out, rosbags_version, write_schedule
@@ -37,11 +37,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Export a G-VDN grid policy's plan for the real lab: per-robot waypoints in each robot's map "
         "frame with what each waits for, as JSON (with its JSON Schema), CSV per robot and a ROS 2 bag.",
     )
-    p.add_argument("--graph", help="relational network: preset fig2a..fig2i, a file, or a string such as "
-                   "'R->R, B->B' (default: the --policy file's network, else fig2i)")
-    p.add_argument("--policy", help="trained policy file from train-grid (default: the preset's shipped policy)")
-    p.add_argument("--layout", help="layout TOML: cell size, origin, map frames, measured cell centres per robot")
-    p.add_argument("--cell-size", type=float, help="grid cell size in metres (default 0.8, or the layout file's)")
+    add_plan_flags(p)
     p.add_argument("--namespace", action="append", default=[], metavar="COLOUR=NS",
                    help="a robot's ROS 2 namespace, e.g. red=robot1 (repeatable; default: its colour)")
     p.add_argument("--out", required=True, help="output folder (must be empty or new, unless --force)")
@@ -90,8 +86,7 @@ def run(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     check_out(out, force=args.force)  # fail before the work
     namespaces = parse_namespaces(args.namespace)
-    layout = (load_layout(args.layout, cell_size=args.cell_size) if args.layout
-              else GridLayout(cell_size=DEFAULT_CELL_SIZE if args.cell_size is None else args.cell_size))
+    layout = layout_from(args.layout, cell_size=args.cell_size)
     check_passable(layout, radius=robot_outline()[0], min_clearance=DEFAULT_MIN_CLEARANCE)
     resolved = resolve_policy(args.graph, args.policy)
     graph = args.graph if args.graph is not None else (resolved.network.label or "schedule")

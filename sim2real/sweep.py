@@ -14,7 +14,6 @@ is off, ``worst-<mode>-<level>.rrd``: the worst trial of each cell re-run with a
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -31,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from gvdn.checkpoint import atomic_write_bytes, atomic_write_json, atomic_write_text
+from gvdn.checkpoint import atomic_write_bytes, atomic_write_json, atomic_write_text, sha256_file
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from sim2real.disturbances import LEVELS, Disturbances, load_disturbances
 from sim2real.lab import Lab, LabConfig
-from sim2real.layout import DEFAULT_CELL_SIZE, GridLayout, load_layout
+from sim2real.layout import GridLayout, layout_from
 from sim2real.rollout import PolicyLike, RolloutConfig, check_passable, run_rollout
 from sim2real.safety import DEFAULT_MIN_CLEARANCE
 
@@ -121,16 +120,6 @@ def split_list(text: str, what: str) -> list[str]:
     return items
 
 
-def file_sha256(path: str | None) -> str | None:
-    """A file's hash, so a resumed sweep can tell that its policy or layout file changed."""
-    if path is None:
-        return None
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except OSError as exc:
-        raise GvdnError(f"cannot read {path}: {exc.strerror or exc}") from None
-
-
 @dataclass(frozen=True)
 class SweepConfig:
     """What a sweep runs. ``identity`` (everything that changes a trial or the table) must match
@@ -171,9 +160,9 @@ class SweepConfig:
                 raise GvdnError(f"{what} {', '.join(dup)} is given more than once")
         self.rollout(self.modes[0], self.levels[0], 0)  # checks controller and min_clearance
         if self.policy is not None and self.policy_sha256 is None:
-            object.__setattr__(self, "policy_sha256", file_sha256(self.policy))
+            object.__setattr__(self, "policy_sha256", sha256_file(self.policy))
         if self.layout is not None and self.layout_sha256 is None:
-            object.__setattr__(self, "layout_sha256", file_sha256(self.layout))
+            object.__setattr__(self, "layout_sha256", sha256_file(self.layout))
 
     def rollout(self, mode: Mode, level: Level, trial: int) -> RolloutConfig:
         """The rollout options of one trial (seed ``seed + trial``)."""
@@ -199,9 +188,7 @@ class SweepConfig:
 
     def make_layout(self) -> GridLayout:
         """The lab layout: the ``--layout`` file (with ``--cell-size`` overriding), else the nominal grid."""
-        if self.layout is not None:
-            return load_layout(self.layout, cell_size=self.cell_size)
-        return GridLayout(cell_size=DEFAULT_CELL_SIZE if self.cell_size is None else self.cell_size)
+        return layout_from(self.layout, cell_size=self.cell_size)
 
     def tasks(self) -> list[tuple[int, int, int]]:
         """(trial, mode index, level index) in trial-major order, so an interrupted sweep is even across cells."""

@@ -16,6 +16,7 @@ import sys
 
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
+from sim2real.cli import add_plan_flags
 from sim2real.controller import PROFILES
 from sim2real.safety import DEFAULT_MIN_CLEARANCE
 from sim2real.sweep import SweepConfig, parse_level, parse_mode, run_sweep, split_list
@@ -34,17 +35,13 @@ def _parser() -> argparse.ArgumentParser:
         description="Run a grid policy many times in the MuJoCo lab for each execution mode and disturbance level "
         "(trial t of every cell uses seed S + t) and tabulate collisions, stalls, makespans and clearances.",
     )
-    p.add_argument("--graph", help="relational network: preset fig2a..fig2i, a file, or a string such as "
-                   "'R->R, B->B' (default: the --policy file's network, else fig2i)")
-    p.add_argument("--policy", help="trained policy file from train-grid (default: the preset's shipped policy)")
+    add_plan_flags(p)
     p.add_argument("--trials", type=int, default=200, help="trials per cell (default 200)")
     p.add_argument("--execution", default="barrier,adg",
                    help="comma-separated modes: barrier, adg, period:P (P s per grid step); default barrier,adg")
     p.add_argument("--disturb", default="moderate",
                    help="comma-separated disturbance levels: nominal, moderate, harsh or TOML files (default moderate)")
     p.add_argument("--out", help="sweep folder (default sweeps/<graph>)")
-    p.add_argument("--layout", help="layout TOML: cell size, origin, per-robot calibrated cell coordinates")
-    p.add_argument("--cell-size", type=float, help="grid cell size in metres (default 0.8, or the layout file's)")
     p.add_argument("--controller", choices=sorted(PROFILES), default="create3", help="controller profile")
     p.add_argument("--min-clearance", type=float, default=DEFAULT_MIN_CLEARANCE,
                    help=f"clearance (m) below which a trial is unsafe (default {DEFAULT_MIN_CLEARANCE:g})")
