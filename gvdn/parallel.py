@@ -11,22 +11,32 @@ Ctrl-C is the parent's alone (workers keep SIGINT blocked). The first one asks e
 worker to stop, and each saves a checkpoint after its current episode; a second one
 ends them at once (checkpoints are written atomically, so the last one stands). A
 worker that fails stops the others the same way, and workers stop if the parent dies.
+
+``backend="ray"`` runs each worker's share as one Ray task instead (``gvdn.backend``), on this
+machine or a cluster: the task trains in a temporary folder on its worker and sends each run
+folder's files back when the folder finishes or stops (Ctrl-C: after the current episode, with
+its checkpoint), and this process writes them. A task that is killed sends nothing, so its
+folder restarts from the last state written here (its checkpoint from an earlier stop, or the
+start) on ``--resume``; the folders that came back stand.
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import queue
 import signal
 import sys
+import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gvdn import backend as ray_backend
 from gvdn.checkpoint import (
     atomic_write_bytes,
     atomic_write_json,
@@ -130,17 +140,30 @@ def _cost(job: Job) -> int:
     return len(runs) * runs[0].network.n_agents
 
 
+def _shares(jobs: Sequence[Job], workers: int) -> list[list[tuple[int, Job]]]:
+    """Jobs balanced by cost (runs x agents) over ``workers``, the biggest first."""
+    shares: list[list[tuple[int, Job]]] = [[] for _ in range(max(1, min(workers, len(jobs))))]
+    for index, job in sorted(enumerate(jobs), key=lambda ij: -_cost(ij[1])):
+        min(shares, key=lambda share: sum(_cost(j) for _, j in share)).append((index, job))
+    return shares
+
+
 def train_parallel(jobs: Sequence[Job], config: TrainConfig, *, workers: int, resume: bool,
                    argv: Sequence[str] | None = None, checkpoint_every_s: float = 60.0,
-                   on_progress: Progress | None = None) -> bool:
-    """Train each ``(folder, runs)`` job with ``train_folder`` in ``workers`` processes; True when all finished.
+                   on_progress: Progress | None = None, backend: str = "local",
+                   ray_address: str | None = None) -> bool:
+    """Train each ``(folder, runs)`` job with ``train_folder`` in ``workers`` processes (or, with
+    ``backend="ray"``, as many Ray tasks); True when all finished.
 
     Jobs are balanced by cost (runs x agents), the biggest first. ``on_progress`` hears of
     run-episodes as they are done, counted from ``progress_so_far`` when resuming.
     """
-    shares: list[list[tuple[int, Job]]] = [[] for _ in range(max(1, min(workers, len(jobs))))]
-    for index, job in sorted(enumerate(jobs), key=lambda ij: -_cost(ij[1])):
-        min(shares, key=lambda share: sum(_cost(j) for _, j in share)).append((index, job))
+    shares = _shares(jobs, workers)
+    if backend == "ray":
+        return _train_on_ray(jobs, shares, config, resume=resume, argv=argv, on_progress=on_progress,
+                             address=ray_address)
+    if backend != "local":
+        raise GvdnError(f"unknown backend {backend!r}: use local or ray")
     ctx = mp.get_context("spawn")
     shared = _Shared(ctx, len(jobs))
     seen = progress_so_far(jobs, config) if resume else [0] * len(jobs)
@@ -208,6 +231,133 @@ def train_parallel(jobs: Sequence[Job], config: TrainConfig, *, workers: int, re
     return all(p.exitcode == 0 for p in procs)
 
 
+# ---- the same shares as Ray tasks ------------------------------------------------------------------
+
+_SYNC_S = 0.25
+"""How often a Ray task reports progress and asks whether to stop."""
+
+
+def _ray_share(share: list[tuple[int, str, list[Run], dict[str, bytes]]], config: TrainConfig, argv: list[str] | None,
+               control: Any) -> Iterator[tuple[int, dict[str, bytes], bool, str | None]]:
+    """One Ray task: ``_worker``'s loop in a temporary folder. Yields ``(job, files, finished, error)``
+    for each folder it trained (a folder stopped or failed part-way sends its checkpoint)."""
+    import ray
+
+    stop, last = [False], [-math.inf]
+
+    def sync(index: int, done: int, n_tests: int, test: list[float] | None, *, now: bool = False) -> None:
+        if now or time.monotonic() - last[0] >= _SYNC_S:
+            stop[0] = ray.get(control.update.remote(index, done, n_tests, test))
+            last[0] = time.monotonic()
+
+    with tempfile.TemporaryDirectory(prefix="gvdn-ray-") as tmp:
+        for index, name, runs, files in share:
+            sync(index, 0, 0, None, now=True)
+            if stop[0]:
+                return
+            folder = Path(tmp) / str(index)
+            ray_backend.write_files(folder=folder, files=files)
+            tests = [0]
+
+            def report(trainer: BatchTrainer, index: int = index, tests: list[int] = tests) -> None:
+                e, every = trainer.episode, trainer.config.test_every
+                test = None
+                if e % every == 0:
+                    tests[0] += 1
+                    test = trainer.metrics["test_rewards"][:, e // every - 1].mean(axis=0).tolist()
+                sync(index, len(trainer.runs) * e, tests[0], test)
+
+            try:  # checkpoints stay in memory until the folder goes back: the worker's disk is not kept
+                result = train_folder(folder, config, runs, resume=bool(files), argv=argv, on_episode=report,
+                                      checkpoint_every_s=math.inf, should_stop=lambda: stop[0])
+            except GvdnError as exc:
+                yield index, ray_backend.folder_files(folder=folder), False, str(exc).replace(str(folder), name)
+                return
+            yield index, ray_backend.folder_files(folder=folder), not result.interrupted, None
+            if result.interrupted:
+                return
+
+
+def _train_on_ray(jobs: Sequence[Job], shares: list[list[tuple[int, Job]]], config: TrainConfig, *, resume: bool,
+                  argv: Sequence[str] | None, on_progress: Progress | None, address: str | None) -> bool:
+    """``train_parallel`` with one Ray task per share; each folder's files are written here as they come."""
+    seen = progress_so_far(jobs, config) if resume else [0] * len(jobs)
+    finished = set()
+    payloads: list[list[tuple[int, str, list[Run], dict[str, bytes]]]] = []
+    for share in shares:
+        payload = []
+        for index, (folder, runs) in share:
+            if (folder / "summary.json").exists():
+                check_finished(folder, config, runs)  # here, before any task starts
+                finished.add(index)
+                continue
+            if (folder / "checkpoint.npz").exists() and not resume:
+                raise GvdnError(f"{folder} already holds a run: pass --resume to continue it or choose another --out")
+            state = ({name: (folder / name).read_bytes() for name in ("config.json", "checkpoint.npz")
+                      if (folder / name).exists()} if resume and (folder / "checkpoint.npz").exists() else {})
+            payload.append((index, str(folder), list(runs), state))
+        if payload:
+            payloads.append(payload)
+    if not payloads:
+        return True
+    errors: list[str] = []
+    failures: list[str] = []
+    totals = [len(runs) * config.episodes for _, runs in jobs]
+    seen_tests = [0] * len(jobs)
+
+    def progress(index: int, done: int, test: list[float] | None) -> None:
+        if on_progress is not None and (done > seen[index] or test is not None):
+            on_progress(index, max(done - seen[index], 0), test)
+        seen[index] = max(seen[index], done)
+
+    argv = None if argv is None else list(argv)
+    with ray_backend.session(address=address) as ray:
+        ctl = ray_backend.control(ray)
+        interrupts = [0]
+        previous = signal.signal(signal.SIGINT, lambda *_: interrupts.__setitem__(0, interrupts[0] + 1))
+        handled, cancelled = 0, False
+        try:
+            with ray_backend.Streams(ray, _ray_share, [(p, config, argv, ctl) for p in payloads]) as streams:
+                while streams.running:
+                    for _, item in streams.poll(timeout=_POLL_S):
+                        if isinstance(item, ray_backend.Failed):
+                            failures.append(item.message)
+                            ctl.stop.remote()  # the others save and stop
+                            continue
+                        index, files, done, error = item
+                        ray_backend.write_files(folder=jobs[index][0], files=files)
+                        if done:
+                            finished.add(index)
+                            progress(index, totals[index], None)
+                        if error is not None:
+                            errors.append(error)
+                            ctl.stop.remote()
+                    if interrupts[0] > handled:
+                        handled = interrupts[0]
+                        if handled == 1:
+                            print("\nstopping: each Ray task sends its folders back after its current episode "
+                                  "(Ctrl-C again: stop now) ...", file=sys.stderr)
+                            ctl.stop.remote()
+                        else:
+                            print("\nstopping now: the folders already written here stand", file=sys.stderr)
+                            cancelled = True
+                            streams.cancel()
+                    for index, (done, n_tests, test) in ray.get(ctl.take.remote()).items():
+                        if index not in finished:
+                            new_test = test if n_tests > seen_tests[index] else None
+                            seen_tests[index] = max(seen_tests[index], n_tests)
+                            progress(index, done, new_test)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+    if errors:
+        raise GvdnError(errors[0])
+    if failures and not cancelled:
+        raise GvdnError(f"a Ray training task failed ({failures[0]}); the folders the others sent back are "
+                        "kept, so --resume continues from there (the failed task's folder from its last "
+                        "checkpoint here)")
+    return len(finished) == len(jobs)
+
+
 # ---- one batch split over processes ------------------------------------------------------------
 
 
@@ -228,12 +378,14 @@ def shard_jobs(out: Path, runs: Sequence[Run], shards: int) -> list[Job]:
 
 def train_sharded(out: Path, config: TrainConfig, runs: Sequence[Run], *, shards: int, workers: int,
                   resume: bool, argv: Sequence[str] | None = None, checkpoint_every_s: float = 60.0,
-                  on_progress: Progress | None = None) -> list[RunResult] | None:
-    """Train ``runs`` as ``shards`` run folders ``out/shard-K`` in ``workers`` processes, then merge
-    them into ``out`` (the one-process layout); returns the results, or None when interrupted."""
+                  on_progress: Progress | None = None, backend: str = "local",
+                  ray_address: str | None = None) -> list[RunResult] | None:
+    """Train ``runs`` as ``shards`` run folders ``out/shard-K`` in ``workers`` processes (or Ray tasks),
+    then merge them into ``out`` (the one-process layout); returns the results, or None when interrupted."""
     jobs = shard_jobs(out, runs, shards)
     if not train_parallel(jobs, config, workers=workers, resume=resume, argv=argv,
-                          checkpoint_every_s=checkpoint_every_s, on_progress=on_progress):
+                          checkpoint_every_s=checkpoint_every_s, on_progress=on_progress, backend=backend,
+                          ray_address=ray_address):
         return None
     return merge_shards(out, [folder for folder, _ in jobs], runs)
 

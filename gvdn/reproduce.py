@@ -71,8 +71,10 @@ def group_jobs(out: Path, seeds: int) -> list[tuple[Path, list[Run]]]:
 
 
 def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, workers: int = 2,
-                 on_progress: Callable[[int], None] | None = None) -> bool:
-    """Train every agent-count group in ``workers`` processes; True when all finished.
+                 on_progress: Callable[[int], None] | None = None, backend: str = "local",
+                 ray_address: str | None = None) -> bool:
+    """Train every agent-count group in ``workers`` processes (or Ray tasks, ``backend="ray"``);
+    True when all finished.
 
     ``on_progress(run_episodes)`` is called as work is done. The first Ctrl-C lets every
     worker finish its episode and save a checkpoint; ``resume`` continues from there.
@@ -82,7 +84,8 @@ def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, wo
         if not resume and (folder / "checkpoint.npz").exists():
             raise GvdnError(f"{out} already holds a reproduction: pass --resume to continue it")
     report = None if on_progress is None else lambda _job, added, _test: on_progress(added)
-    return train_parallel(jobs, config, workers=workers, resume=resume, on_progress=report)
+    return train_parallel(jobs, config, workers=workers, resume=resume, on_progress=report, backend=backend,
+                          ray_address=ray_address)
 
 
 # ---- scoring ---------------------------------------------------------------------------------

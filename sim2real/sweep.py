@@ -6,6 +6,10 @@ compared on equal luck. A trial depends on its seed alone, so the table is the s
 number of workers. Each finished trial is appended to ``trials.jsonl`` (fsync per line), which is
 also the resume state: an interrupted sweep keeps what finished, and ``--resume`` runs the rest.
 
+``backend="ray"`` runs chunks of trials as Ray tasks (``gvdn.backend``) instead of worker
+processes: each task gets the policy and layout files' bytes, sends every trial record (and a
+worst-trial recording's bytes) back as it finishes, and this process writes them as before.
+
 Outputs in the sweep folder: ``config.json`` (exact config and provenance, written first),
 ``trials.jsonl``, ``sweep.json``, ``sweep.csv``, ``sweep.md``, ``sweep.png`` and, unless recording
 is off, ``worst-<mode>-<level>.rrd``: the worst trial of each cell re-run with a ``Recorder``.
@@ -22,14 +26,16 @@ import os
 import re
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gvdn import backend as ray_backend
 from gvdn.checkpoint import atomic_write_bytes, atomic_write_json, atomic_write_text, sha256_file
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
@@ -123,7 +129,7 @@ def split_list(text: str, what: str) -> list[str]:
 @dataclass(frozen=True)
 class SweepConfig:
     """What a sweep runs. ``identity`` (everything that changes a trial or the table) must match
-    the folder's ``config.json`` to resume; ``workers``, ``resume`` and ``record`` may differ."""
+    the folder's ``config.json`` to resume; ``workers``, ``resume``, ``record`` and the backend may differ."""
 
     out: str
     graph: str | None = None
@@ -139,6 +145,8 @@ class SweepConfig:
     workers: int = 1
     resume: bool = False
     record: bool = True
+    backend: str = "local"
+    ray_address: str | None = None
     policy_sha256: str | None = field(default=None, compare=False)
     layout_sha256: str | None = field(default=None, compare=False)
 
@@ -147,6 +155,7 @@ class SweepConfig:
             raise GvdnError(f"--trials must be >= 1, got {self.trials}")
         if self.workers < 1:
             raise GvdnError(f"--workers must be >= 1, got {self.workers}")
+        ray_backend.check_backend(backend=self.backend, ray_address=self.ray_address)
         if self.seed < 0:
             raise GvdnError(f"--seed must be >= 0, got {self.seed}")
         if not self.modes:
@@ -184,7 +193,8 @@ class SweepConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """The identity plus the run options (config.json, sweep.json)."""
-        return {**self.identity(), "out": self.out, "workers": self.workers, "record": self.record}
+        return {**self.identity(), "out": self.out, "workers": self.workers, "record": self.record,
+                "backend": self.backend}
 
     def make_layout(self) -> GridLayout:
         """The lab layout: the ``--layout`` file (with ``--cell-size`` overriding), else the nominal grid."""
@@ -591,14 +601,22 @@ def _prepare_folder(config: SweepConfig, out: Path, argv: Sequence[str] | None) 
 
 @dataclass
 class _Runner:
-    """Runs trial tasks in this process (one worker) or a pool of worker processes; results as they finish."""
+    """Runs trial tasks in this process (one worker), a pool of worker processes, or Ray tasks
+    (``backend="ray"``); results as they finish."""
 
     config: SweepConfig
     workers: int
     pool: Any = None
+    ray: Any = None
+    _session: Any = None
+    _streams: list[ray_backend.Streams] = field(default_factory=list)
 
     def __enter__(self) -> _Runner:
-        if self.workers == 1:
+        if self.config.backend == "ray":
+            self._session = ray_backend.session(address=self.config.ray_address)
+            self.ray = self._session.__enter__()
+            self.workers = ray_backend.cluster_cpus(self.ray)
+        elif self.workers == 1:
             _init(self.config, in_worker=False)
         else:
             ctx = mp.get_context("spawn")
@@ -613,14 +631,72 @@ class _Runner:
         return self
 
     def map(self, jobs: list[tuple[tuple[int, int, int], str | None]]) -> Iterator[dict[str, Any]]:
+        if self.ray is not None:
+            return self._ray_map(jobs)
         if self.pool is None:
             return (run_trial(*job) for job in jobs)
         return self.pool.imap_unordered(_worker_trial, jobs, chunksize=1)
+
+    def _ray_map(self, jobs: list[tuple[tuple[int, int, int], str | None]]) -> Iterator[dict[str, Any]]:
+        """Chunks of trials as Ray tasks (four per CPU, so uneven trials even out); a recording comes back
+        as bytes and is written at its path here. A failed task: the records already sent are written,
+        then one error."""
+        n = min(len(jobs), 4 * self.workers)
+        files = {key: Path(path).read_bytes() for key, path in (("policy", self.config.policy),
+                                                                 ("layout", self.config.layout)) if path is not None}
+        chunks = [[(task, None if rec is None else Path(rec).name) for task, rec in jobs[k::n]] for k in range(n)]
+        paths = {task: rec for task, rec in jobs}
+        streams = ray_backend.Streams(self.ray, _ray_trials, [(self.config, files, chunk) for chunk in chunks])
+        self._streams.append(streams)
+        failed: str | None = None
+        with streams:
+            while streams.running:
+                for _, item in streams.poll(timeout=0 if failed else 0.5):
+                    if isinstance(item, ray_backend.Failed):
+                        failed = failed or item.message
+                        continue
+                    rec, recording = item
+                    if recording is not None:
+                        path = paths[(rec["trial"], [m.label for m in self.config.modes].index(rec["mode"]),
+                                      [lv.label for lv in self.config.levels].index(rec["level"]))]
+                        atomic_write_bytes(Path(path), recording)
+                    yield rec
+                if failed is not None:
+                    break
+        if failed is not None:
+            raise GvdnError(f"a Ray sweep task failed ({failed}); the finished trials are kept in "
+                            f"{Path(self.config.out) / TRIALS_FILE}: rerun the same command with --resume")
 
     def __exit__(self, *exc: object) -> None:
         if self.pool is not None:
             self.pool.terminate()
             self.pool.join()
+        for streams in self._streams:
+            streams.cancel()
+        if self._session is not None:
+            self._session.__exit__(None, None, None)
+
+
+def _ray_trials(config: SweepConfig, files: dict[str, bytes],
+                jobs: list[tuple[tuple[int, int, int], str | None]]) -> Iterator[tuple[dict[str, Any], bytes | None]]:
+    """One Ray task: ``_init`` from the files sent along (the worker may not see the driver's disk),
+    then each trial's record, with its recording's bytes when one was asked for."""
+    with tempfile.TemporaryDirectory(prefix="gvdn-sweep-") as tmp:
+        local = {}
+        for key, data in files.items():
+            path = Path(tmp) / key / Path(getattr(config, key)).name
+            path.parent.mkdir()
+            path.write_bytes(data)
+            local[key] = str(path)
+        _init(replace(config, **local), in_worker=False)
+        assert _CTX is not None
+        _CTX.config = config  # the trials and labels name the driver's files, as the local workers' do
+        if "policy" in local:
+            _CTX.policy_label = _CTX.policy_label.replace(local["policy"], str(config.policy))
+        for task, name in jobs:
+            path = None if name is None else str(Path(tmp) / name)
+            rec = run_trial(task, path)
+            yield rec, None if path is None else Path(path).read_bytes()
 
 
 def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
@@ -641,14 +717,16 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
             if (config.modes[task[1]].label, config.levels[task[2]].label, task[0]) not in done]
     total = len(config.tasks())
     workers = min(config.workers, max(len(todo), 1))
+    where = "Ray tasks" if config.backend == "ray" else f"{workers} worker(s)"
     print(f"sweep-physics: {graph}, {len(config.modes)} mode(s) x {len(config.levels)} level(s) x "
-          f"{config.trials} trials = {total}; {len(done)} done, {len(todo)} to run, {workers} worker(s) -> {out}",
+          f"{config.trials} trials = {total}; {len(done)} done, {len(todo)} to run, {where} -> {out}",
           flush=True)
     started = time.perf_counter()
     log = TrialLog(log_path)
     bar = tqdm(total=total, initial=len(done), unit="trial", desc="sweep", dynamic_ncols=True, file=sys.stderr)
     try:
         with _Runner(config, workers) as runner:
+            workers = runner.workers  # with Ray: the cluster's CPUs
             for rec in runner.map([(task, None) for task in todo]):
                 rec = log.append(rec)
                 done[(rec["mode"], rec["level"], rec["trial"])] = rec
@@ -682,7 +760,8 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
     print()
     print(table, end="")
     rate = f", {timing['trials_per_s']:.2f} trials/s" if timing["trials_per_s"] else ""
-    print(f"{ran} trials in {elapsed:.1f} s with {workers} worker(s){rate}; outputs in {out}")
+    where = f"as Ray tasks on {workers} CPU(s)" if config.backend == "ray" else f"with {workers} worker(s)"
+    print(f"{ran} trials in {elapsed:.1f} s {where}{rate}; outputs in {out}")
     return 0
 
 

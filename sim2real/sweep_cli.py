@@ -2,6 +2,7 @@
 
     sweep-physics --graph fig2i --trials 200 --execution barrier,period:4,period:5,adg \\
                   --disturb moderate,harsh --out sweeps/fig2i [--workers K] [--resume] [--no-record]
+                  [--backend ray [--ray-address auto]]
 
 Writes sweep.md / .csv / .json / .png, trials.jsonl and config.json into ``--out`` (see
 ``sim2real.sweep``). Bad input: one ``error:`` line and exit status 2; Ctrl-C keeps the finished
@@ -14,6 +15,7 @@ import argparse
 import os
 import sys
 
+from gvdn.backend import add_backend_flags
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from sim2real.cli import add_plan_flags
@@ -49,6 +51,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="base seed: trial t uses seed S + t (default 0)")
     p.add_argument("--resume", action="store_true", help="finish the interrupted sweep in --out")
     p.add_argument("--no-record", action="store_true", help="skip the worst-trial Rerun recordings")
+    add_backend_flags(p)
     return p
 
 
@@ -65,7 +68,8 @@ def run(argv: list[str] | None = None) -> int:
     config = SweepConfig(out=args.out, graph=args.graph, policy=args.policy, layout=args.layout,
                          cell_size=args.cell_size, controller=args.controller, min_clearance=args.min_clearance,
                          trials=args.trials, modes=modes, levels=levels, seed=args.seed, workers=args.workers,
-                         resume=args.resume, record=not args.no_record)
+                         resume=args.resume, record=not args.no_record, backend=args.backend,
+                         ray_address=args.ray_address)
     return run_sweep(config, argv)
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from gvdn.backend import add_backend_flags, check_backend
 from gvdn.checkpoint import atomic_write_json, folder_lock, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig, as_int
@@ -30,7 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("runs/paper"),
                    help="output folder (default runs/paper; the committed reproduction is results/paper)")
     p.add_argument("--seeds", type=int, default=10, help="seeds per column (paper: 10)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (one per core)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (one per core), or Ray tasks")
+    add_backend_flags(p)
     p.add_argument("--resume", action="store_true", help="continue an interrupted reproduction in --out")
     p.add_argument("--report-only", action="store_true", help="only rebuild the table and figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -44,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         raise GvdnError(f"--seeds must be at least 1, got {args.seeds}")
     if args.workers < 1:
         raise GvdnError(f"--workers must be at least 1, got {args.workers}")
+    check_backend(backend=args.backend, ray_address=args.ray_address)
     overrides = dataclass_overrides(args, TrainConfig)
     config = config_from_overrides(TrainConfig(), overrides)
     if (args.resume or args.report_only) and not args.out.is_dir():
@@ -82,7 +85,7 @@ def _reproduce(args: argparse.Namespace, argv: list[str] | None, config: TrainCo
         bar = tqdm(total=total, initial=done, disable=args.quiet, unit="run-ep", dynamic_ncols=True,
                    smoothing=0.05, desc="reproduce-paper")
         finished = train_groups(args.out, config, seeds=args.seeds, resume=args.resume, workers=args.workers,
-                                on_progress=bar.update)
+                                on_progress=bar.update, backend=args.backend, ray_address=args.ray_address)
         bar.close()
         if not finished:
             print(f"interrupted: checkpoints saved; continue with: reproduce-paper --out {args.out} --resume "

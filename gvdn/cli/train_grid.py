@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from gvdn.backend import add_backend_flags, check_backend
 from gvdn.checkpoint import atomic_write_json, folder_lock, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.config import TrainConfig, as_int
@@ -48,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, metavar="K",
                    help="processes, one per core (default 1): the runs are split into K shard-k folders trained "
                         "side by side and merged into --out at the end, with the same results as one process")
+    add_backend_flags(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_dataclass_flags(p, TrainConfig)
     return p
@@ -64,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         raise GvdnError(f"--checkpoint-every must be a positive number of seconds, got {args.checkpoint_every}")
     if args.workers is not None and args.workers < 1:
         raise GvdnError(f"--workers must be at least 1, got {args.workers}")
+    check_backend(backend=args.backend, ray_address=args.ray_address)
     shards = 1
     if args.resume:
         if args.out is None:
@@ -118,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
         check_memory(config, len(networks) * seeds, networks[0].n_agents)  # before building the run list
         runs = [Run(net, seed_base + s) for net in networks for s in range(seeds)]
         shards = min(args.workers or 1, len(runs))
+    if args.backend == "ray" and shards == 1:
+        raise GvdnError(f"{args.out} was started in one process; resume it without --backend ray" if args.resume
+                        else "--backend ray runs the --workers K shard folders as Ray tasks: give --workers 2 or more")
     out = args.out or Path("runs") / _safe_name(args.graph[0])
     if not args.resume and ((out / "checkpoint.npz").exists() or any(out.glob("shard-*/checkpoint.npz"))):
         raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
@@ -186,8 +192,9 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
     names, latest = runs[0].network.names, {}
     shard_sizes = [len(part) for _, part in jobs]
     processes = min(args.workers or shards, shards)
+    where = f"{processes} Ray task(s)" if args.backend == "ray" else f"{processes} process(es)"
     bar = tqdm(total=len(runs) * config.episodes, initial=done, disable=args.quiet, unit="run-ep",
-               dynamic_ncols=True, desc=f"{len(runs)} run(s) in {processes} process(es)")
+               dynamic_ncols=True, desc=f"{len(runs)} run(s) in {where}")
 
     def on_progress(job: int, added: int, test: list[float] | None) -> None:
         bar.update(added)
@@ -201,7 +208,8 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
     start = time.perf_counter()
     try:
         results = train_sharded(out, config, runs, shards=shards, workers=processes, resume=args.resume, argv=argv,
-                                checkpoint_every_s=args.checkpoint_every, on_progress=on_progress)
+                                checkpoint_every_s=args.checkpoint_every, on_progress=on_progress,
+                                backend=args.backend, ray_address=args.ray_address)
     finally:
         bar.close()
     if results is None:
@@ -209,7 +217,7 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
               file=sys.stderr)
         return 130
     print(format_summary(summarize(results)))
-    print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {processes} process(es), "
+    print(f"\n{len(runs)} run(s) x {config.episodes} episodes in {where}, "
           f"{time.perf_counter() - start:.0f} s; outputs in {out}/ (each process's own folder and checkpoint "
           f"in {out}/shard-*/)")
     print(_next_steps(out, runs[0].network.label))
