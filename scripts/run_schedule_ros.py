@@ -1,12 +1,15 @@
 """Run an exported schedule on the lab's TurtleBot4s: one TurtleBot4Navigator per namespace, non-blocking
 goals, and the dependency graph's waits (``sim2real.executor.ScheduleExecutor``).
 
-    python scripts/run_schedule_ros.py --schedule plan/ [--goal-timeout 120] [--retries 2] [--report run.json]
+    python scripts/run_schedule_ros.py --schedule plan/ [--goal-timeout 120] [--retries 2]
+                                       [--out lab_run.rrd] [--report lab_run.json]
 
 Runs only where ROS 2 (``rclpy``) and ``turtlebot4_navigation`` are importable: on the lab's machine,
 after ``source /opt/ros/humble/setup.bash``; elsewhere it says so in one line. Each robot's pose is its
-``/<namespace>/amcl_pose``. Ctrl-C cancels every robot's goal. The log of every goal sent, done,
-failed and waited on is written to ``--report``.
+``/<namespace>/amcl_pose``. Ctrl-C cancels every robot's goal. The run is logged and judged as
+``rollout-physics`` logs a simulated one (``sim2real.lab_run``): the same JSON report (every goal
+sent, done, failed and waited on; clearances, arrivals, crossing order, the verdict) and the same
+Rerun layout, written even after an abort or Ctrl-C.
 """
 
 from __future__ import annotations
@@ -19,7 +22,12 @@ from typing import Any
 from gvdn.checkpoint import atomic_write_json
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
-from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, load_schedule
+from gvdn.provenance import provenance
+from gvdn.relational import RelationalNetwork
+from sim2real.cli import summary_table
+from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, layout_of, load_schedule
+from sim2real.lab_run import ReportedRun
+from sim2real.recording import Recorder
 
 
 class TurtleBot4Nav:
@@ -77,21 +85,17 @@ def run(argv: list[str] | None = None) -> int:
     p.add_argument("--schedule", required=True, help="the export-schedule folder (or its schedule.json)")
     p.add_argument("--goal-timeout", type=float, default=120.0, help="seconds a goal may take (default 120)")
     p.add_argument("--retries", type=int, default=2, help="sends of a failed goal before aborting (default 2)")
-    p.add_argument("--report", default="run.json", help="where to write the log (default run.json)")
+    p.add_argument("--out", default="lab_run.rrd", help="the Rerun recording (default lab_run.rrd)")
+    p.add_argument("--report", default="lab_run.json", help="the JSON report (default lab_run.json)")
     args = p.parse_args(argv)
     schedule = load_schedule(args.schedule)
     ros = _ros()
     ros["rclpy"].init()
     navs = {name: TurtleBot4Nav(robot["namespace"], ros) for name, robot in schedule["robots"].items()}
-    log: list[dict[str, Any]] = []
-    start = time.monotonic()
-
-    def note(level: str, text: str) -> None:
-        log.append({"t": round(time.monotonic() - start, 3), "level": level, "text": text})
-        print(f"{log[-1]['t']:8.2f} s  {level:5s} {text}", flush=True)
-
-    executor = ScheduleExecutor(schedule, navs, log=note,
-                                config=ExecutorConfig(goal_timeout=args.goal_timeout, retries=args.retries))
+    network = RelationalNetwork(schedule["network"]["weights"], schedule["network"]["names"], warn=False)
+    recorder = Recorder(args.out, layout=layout_of(schedule), n_agents=len(navs), name="lab_run", network=network)
+    lab_run = ReportedRun(schedule, navs, config=ExecutorConfig(goal_timeout=args.goal_timeout, retries=args.retries),
+                          hooks=recorder, echo=lambda line: print(line, flush=True))
 
     def tick() -> None:
         for nav in navs.values():
@@ -99,15 +103,17 @@ def run(argv: list[str] | None = None) -> int:
         time.sleep(0.05)
 
     try:
-        executor.run(clock=time.monotonic, tick=tick)
-    except KeyboardInterrupt:
-        executor.abort("Ctrl-C")
+        finished = lab_run.run(clock=time.monotonic, tick=tick)
     finally:
-        atomic_write_json(args.report, {"schedule": args.schedule, "aborted": executor.aborted, "log": log,
-                                        "waypoints": {r: [vars(w) for w in ws] for r, ws in executor.logs.items()}})
         ros["rclpy"].shutdown()
-    print(f"{'finished' if executor.finished else 'ABORTED: ' + str(executor.aborted)}; log in {args.report}")
-    return 0 if executor.finished else 1
+        report = lab_run.report()
+        recorder.close()
+        report.recording = args.out
+        atomic_write_json(args.report, {**report.to_dict(), "run": {**provenance(argv), "schedule_file": args.schedule,
+                                                                    "network": network.to_dict()}})
+    print(summary_table(report))
+    print(f"report: {args.report}   recording: {args.out}")
+    return 0 if finished else 1
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from sim2real.layout import layout_from
 from sim2real.recording import Recorder
 from sim2real.rollout import (
     EXECUTIONS,
+    LAB_MODE,
     PolicyLike,
     RolloutConfig,
     RolloutReport,
@@ -172,7 +173,8 @@ def _progress(k: int, r: StepRecord) -> None:
 def summary_table(report: RolloutReport) -> str:
     """The end-of-run table: per robot, grid vs physics; then the totals and the verdict."""
     names = list(report.grid_arrival_step)
-    rows = [("robot", "grid arrival", "physics arrival", "arrived at", "crossing (grid)", "crossing (physics)",
+    real = "lab" if report.mode == LAB_MODE else "physics"
+    rows = [("robot", "grid arrival", f"{real} arrival", "arrived at", "crossing (grid)", f"crossing ({real})",
              "mean move s", "waited s")]
     for name in names:
         moves = [m for m in report.moves if m.robot == name]
@@ -192,16 +194,19 @@ def summary_table(report: RolloutReport) -> str:
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     makespan = "never (stalled)" if report.makespan is None else f"{report.makespan:.1f} s"
+    contacts = ("contacts not observed (reported poses)" if report.mode == LAB_MODE
+                else f"contacts {report.collisions} (robot-robot {report.robot_collisions})")
+    speed = "" if report.mode == LAB_MODE else f"   real-time factor {report.real_time_factor:.0f}x"
     lines += [
         "",
         f"execution {report.mode}, controller {report.controller}   grid steps {len(report.steps)}   "
-        f"makespan {makespan}   wall {report.wall_time:.2f} s   real-time factor {report.real_time_factor:.0f}x",
-        f"contacts {report.collisions} (robot-robot {report.robot_collisions})   clearance violations "
+        f"makespan {makespan}   wall {report.wall_time:.2f} s{speed}",
+        f"{contacts}   clearance violations "
         f"{len(report.violations)} (< {report.min_clearance:g} m)   "
         f"min robot clearance {report.min_robot_clearance:.3f} m   min wall clearance {report.min_wall:.3f} m",
         f"divergences {report.divergences}   late moves {report.late_moves}   "
-        f"lost goals re-sent {sum(m.retries for m in report.moves)}",
-        f"crossing order: grid {', '.join(report.grid_crossing_order) or '(nobody crossed)'} | physics "
+        f"goals re-sent {sum(m.retries for m in report.moves)}",
+        f"crossing order: grid {', '.join(report.grid_crossing_order) or '(nobody crossed)'} | {real} "
         f"{', '.join(report.physics_crossing_order) or '(nobody crossed)'}",
     ]
     lines += verdict_lines(report)
@@ -224,8 +229,9 @@ def verdict_lines(report: RolloutReport) -> list[str]:
         worst = max(late, key=lambda m: m.late_by or 0.0)
         out.append(f"LATE {len(late)} move(s) after their slot; worst {worst.robot} at step {worst.step}, "
                    f"{worst.late_by:.2f} s late")
+    seen = " on the reported poses (contacts not observed)" if report.mode == LAB_MODE else ""
     if report.agrees and not late:
-        out.append("verdict: SAFE and AGREES with the grid (same crossing order and arrival steps)")
+        out.append(f"verdict: SAFE{seen} and AGREES with the grid (same crossing order and arrival steps)")
     elif report.agrees:
         out.append("verdict: SAFE and AGREES with the grid's order, but LATE")
     elif not report.unsafe and report.completed and not report.divergence:

@@ -264,12 +264,17 @@ class ScheduleExecutor:
         self.active[robot] = k
         self.nav[robot].go_to(float(w["x"]), float(w["y"]), float(w["yaw"]))
 
-    def run(self, *, clock: Callable[[], float], tick: Callable[[], None], timeout: float = math.inf) -> bool:
+    def run(self, *, clock: Callable[[], float], tick: Callable[[], None], timeout: float = math.inf,
+            observe: Callable[[float], None] | None = None) -> bool:
         """Poll until every waypoint is done, an abort, or ``timeout`` s on ``clock``; ``tick`` waits (or
-        steps a simulation) between polls. Returns whether the schedule finished."""
+        steps a simulation) between polls, ``observe(t)`` hears each poll's time (after it). Returns
+        whether the schedule finished."""
         start = clock()
         while not self.finished and self.aborted is None:
-            self.poll(clock() - start)
+            t = clock() - start
+            self.poll(t)
+            if observe is not None:
+                observe(t)
             if clock() - start > timeout:
                 self.abort(f"the schedule did not finish within {timeout:g} s")
                 break

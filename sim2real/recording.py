@@ -8,6 +8,8 @@ waited for). ``network`` is the relational network itself, as a graph and as tex
 Everything is buffered in memory during the rollout (physics samples at ``record_rate`` as raw
 states, grid steps and events as small records) and written once at the end as columns
 (``send_columns``): no Rerun stream or writer thread competes with the simulation while it runs.
+A run on real robots (``sim2real.lab_run``) feeds reported poses (``sample_poses``) instead of
+physics states: the same layers, less the wheel and velocity plots it cannot know.
 Rerun quaternions are x, y, z, w; MuJoCo's are w, x, y, z (converted here).
 """
 
@@ -92,6 +94,7 @@ class Recorder:
         self._k: list[int] = []
         self._qpos: list[np.ndarray] = []
         self._qvel: list[np.ndarray] = []
+        self._poses: list[np.ndarray] = []  # reported world x, y, yaw (n, 3), when there is no physics
         # grid steps (logged at the step's start) and step ends
         self._grid: list[dict] = []
         self._ends: list[dict] = []
@@ -110,6 +113,14 @@ class Recorder:
         self._k.append(step)
         self._qpos.append(lab.data.qpos.copy())
         self._qvel.append(lab.data.qvel.copy())
+
+    def sample_poses(self, *, t: float, step: int, poses: np.ndarray) -> None:
+        """Keep reported world poses (n, 3) x, y (m), yaw (rad) of robots that have no physics (a lab run)."""
+        if self._lab is not None:
+            raise GvdnError("a recording holds physics states or reported poses, not both")
+        self._t.append(t)
+        self._k.append(step)
+        self._poses.append(np.asarray(poses, dtype=float).copy())
 
     def grid_step(self, *, t: float, step: int, before: list, after: list, actions: np.ndarray,
                   blocked: list[int], targets: np.ndarray) -> None:
@@ -209,13 +220,29 @@ class Recorder:
                 + "\n\nc = " + ", ".join(f"{n} {c[i]:g}" for i, n in enumerate(names)))
         rec.log("network_table", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
+    def _states(self) -> dict[str, np.ndarray] | None:
+        """Every sample's robot positions (T, n, 3) and Rerun x, y, z, w quaternions (T, n, 4), plus the
+        physics states (``Lab.states``) when the run was simulated; None without samples."""
+        if not self._t:
+            return None
+        if self._lab is not None:
+            st = self._lab.states(np.stack(self._qpos), np.stack(self._qvel))
+            return {**st, "quat": st["quat_wxyz"][..., [1, 2, 3, 0]]}  # MuJoCo w,x,y,z -> Rerun x,y,z,w
+        poses = np.stack(self._poses)  # (T, n, 3)
+        half = poses[..., 2] / 2
+        zeros = np.zeros_like(half)
+        return {"position": np.concatenate([poses[..., :2], zeros[..., None]], axis=-1),
+                "quat": np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)}
+
     def _send_safety(self, rec: rr.RecordingStream) -> None:
         """Clearance per robot pair and per robot to the walls (true poses, real shell) with the threshold
         line, and the safety event log (contact and clearance intervals, waits)."""
-        if self._t and self._lab is not None:
+        st = self._states()
+        if st is not None:
             index = self._index(self._t, self._k)
-            xy = self._lab.states(np.stack(self._qpos), np.stack(self._qvel))["position"][..., :2]  # (T, n, 2)
-            monitor = SafetyMonitor(n=len(self.names), radius=self._lab.hull_radius, rects=wall_rects(self.layout),
+            xy = st["position"][..., :2]  # (T, n, 2)
+            radius = self._lab.hull_radius if self._lab is not None else robot_outline()[0]
+            monitor = SafetyMonitor(n=len(self.names), radius=radius, rects=wall_rects(self.layout),
                                     min_clearance=self.min_clearance)
             pairs = list(zip(monitor.pi, monitor.pj, strict=True))
             clear = [monitor.clearances(p) for p in xy]
@@ -329,14 +356,16 @@ class Recorder:
             positions=targets, colors=np.tile(self._colours, (len(rows), 1))).partition([n] * len(rows)))
 
     def _send_physics(self, rec: rr.RecordingStream) -> None:
-        """Robot transforms, trails and the time series, from the raw states."""
-        if self._t and self._lab is not None:
+        """Robot transforms, trails and the time series, from the raw states (or the reported poses)."""
+        st = self._states()
+        if st is not None:
             index = self._index(self._t, self._k)
-            st = self._lab.states(np.stack(self._qpos), np.stack(self._qvel))
-            pos, quat = st["position"], st["quat_wxyz"][..., [1, 2, 3, 0]]  # MuJoCo w,x,y,z -> Rerun x,y,z,w
+            pos, quat = st["position"], st["quat"]
             for i, name in enumerate(self.names):
                 rec.send_columns(f"world/robots/{name}", indexes=index, columns=rr.Transform3D.columns(
                     translation=pos[:, i], quaternion=quat[:, i]))
+                if "forward" not in st:
+                    continue
                 rec.send_columns(f"plots/linear_velocity/{name}", indexes=index,
                                  columns=rr.Scalars.columns(scalars=st["forward"][:, i]))
                 rec.send_columns(f"plots/angular_velocity/{name}", indexes=index,

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
@@ -52,6 +52,8 @@ from sim2real.safety import (
 from sim2real.schedule import build_schedule
 
 EXECUTIONS = ("barrier", "period", "adg")
+LAB_MODE = "lab"
+"""The report's mode for a run on real robots (``sim2real.lab_run``)."""
 DEFAULT_EXECUTION = "adg"
 
 
@@ -376,6 +378,67 @@ class Hooks(Protocol):
 
     def wait(self, *, robot: str, start: float, end: float, step: int, reason: str) -> None:
         """A robot held from ``start`` to ``end`` (s) before its move of grid step ``step``."""
+
+
+def step_records(plan: GridPlan, records: Mapping[tuple[int, int], MoveRecord], *, execution: str = "adg",
+                 step_start: Mapping[int, float] | None = None, step_period: float | None = None) -> list[StepRecord]:
+    """Each grid step of ``plan`` from its moves' records (keyed by robot index and move index): when it
+    began (see ``StepRecord``; barrier: ``step_start``, period: its slot), ended, who moved and waited."""
+    n = plan.trace.shape[1]
+    names = AGENT_NAMES[:n]
+    step_start = step_start or {}
+    out: list[StepRecord] = []
+    prev_end = 0.0
+    for k in range(1, plan.n_steps + 1):
+        before, after = plan.trace[k - 1], plan.trace[k]
+        moved = [i for i in range(n) if tuple(after[i]) != tuple(before[i])]
+        recs = {i: next(r for (j, _), r in records.items() if j == i and r.step == k) for i in moved}
+        if execution == "barrier":
+            start = step_start.get(k, prev_end)
+        elif execution == "period":
+            start = (k - 1) * float(step_period or 0.0)
+        else:
+            released = [r.released for r in recs.values() if r.released is not None]
+            start = min(released) if released else prev_end
+        done = [r.done for r in recs.values() if r.done is not None]
+        end = step_start.get(k + 1, max(done, default=start)) if execution == "barrier" else max(done, default=start)
+        out.append(StepRecord(
+            step=k, start=start, end=max(end, start),
+            actions={names[i]: ACTION_NAMES[plan.actions[k - 1, i]] for i in range(n)},
+            cells={names[i]: after[i].tolist() for i in range(n)},
+            moved=[names[i] for i in moved],
+            blocked=[names[i] for i in plan.blocked[k - 1]],
+            followers=[[names[i], names[j]] for i in moved for j in moved
+                       if j != i and tuple(after[i]) == tuple(before[j])],
+            arrival={names[i]: (r.done - r.released if r.done is not None and r.released is not None else None)
+                     for i, r in recs.items()},
+            waits={names[i]: r.wait for i, r in recs.items() if r.wait > 1e-9 and r.waited_for},
+            late=[names[i] for i, r in recs.items() if r.late_by is not None],
+        ))
+        prev_end = max(end, start)
+    return out
+
+
+def send_steps(hooks: Hooks, plan: GridPlan, steps: Sequence[StepRecord], *,
+               target: Callable[[int, tuple[int, int]], np.ndarray]) -> None:
+    """Each grid step to ``hooks``: its cells, actions and blocked agents at its start, with each robot's
+    waypoint ``target(robot index, cell)`` (world x, y), and its end."""
+    n = plan.trace.shape[1]
+    for s in steps:
+        k = s.step
+        targets = np.array([target(i, (int(plan.trace[k, i, 0]), int(plan.trace[k, i, 1]))) for i in range(n)])
+        hooks.grid_step(t=s.start, step=k, before=[tuple(c) for c in plan.trace[k - 1].tolist()],
+                        after=[tuple(c) for c in plan.trace[k].tolist()], actions=plan.actions[k - 1],
+                        blocked=plan.blocked[k - 1], targets=targets)
+        hooks.step_done(t=s.end, record=s)
+
+
+def send_intervals(hooks: Hooks, safety: SafetyMonitor) -> None:
+    """The run's contact and clearance intervals to ``hooks``."""
+    for iv in safety.contacts.all():
+        hooks.interval(what="contact", interval=iv)
+    for iv in safety.violations.all():
+        hooks.interval(what="clearance", interval=iv)
 
 
 def run_rollout(
@@ -922,40 +985,6 @@ class _Execution:
                                         "distance": off, "time": self.t})
 
     # --- the report ---------------------------------------------------------------------------------
-    def _steps(self) -> list[StepRecord]:
-        plan, names, cfg = self.plan, self.names, self.config
-        out: list[StepRecord] = []
-        prev_end = 0.0
-        for k in range(1, plan.n_steps + 1):
-            before, after = plan.trace[k - 1], plan.trace[k]
-            moved = [i for i in range(self.n) if tuple(after[i]) != tuple(before[i])]
-            recs = {i: next(self.records[(i, m.index)] for m in self.moves[i] if m.step == k) for i in moved}
-            if cfg.execution == "barrier":
-                start = self.step_start.get(k, prev_end)
-            elif cfg.execution == "period":
-                start = (k - 1) * cfg.step_period
-            else:
-                released = [r.released for r in recs.values() if r.released is not None]
-                start = min(released) if released else prev_end
-            done = [r.done for r in recs.values() if r.done is not None]
-            end = self.step_start.get(k + 1, max(done, default=start)) if cfg.execution == "barrier" else \
-                max(done, default=start)
-            out.append(StepRecord(
-                step=k, start=start, end=max(end, start),
-                actions={names[i]: ACTION_NAMES[plan.actions[k - 1, i]] for i in range(self.n)},
-                cells={names[i]: after[i].tolist() for i in range(self.n)},
-                moved=[names[i] for i in moved],
-                blocked=[names[i] for i in plan.blocked[k - 1]],
-                followers=[[names[i], names[j]] for i in moved for j in moved
-                           if j != i and tuple(after[i]) == tuple(before[j])],
-                arrival={names[i]: (r.done - r.released if r.done is not None and r.released is not None else None)
-                         for i, r in recs.items()},
-                waits={names[i]: r.wait for i, r in recs.items() if r.wait > 1e-9 and r.waited_for},
-                late=[names[i] for i, r in recs.items() if r.late_by is not None],
-            ))
-            prev_end = max(end, start)
-        return out
-
     def report(self, *, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
         cfg, n = self.config, self.n
         if self.executor is not None:  # what the moves never released waited for
@@ -963,20 +992,11 @@ class _Execution:
                 if rec.released is None:
                     log = self.executor.logs[self.names[i]][m]
                     rec.ready, rec.waited_for = log.ready, list(log.waited_for)
-        steps = self._steps()
+        steps = step_records(self.plan, self.records, execution=cfg.execution, step_start=self.step_start,
+                             step_period=cfg.step_period)
         if self.hooks is not None:
-            for s in steps:
-                k = s.step
-                targets = np.array([self.believed_xy(i, tuple(map(int, self.plan.trace[k, i]))) for i in range(n)])
-                self.hooks.grid_step(t=s.start, step=k, before=[tuple(c) for c in self.plan.trace[k - 1].tolist()],
-                                     after=[tuple(c) for c in self.plan.trace[k].tolist()],
-                                     actions=self.plan.actions[k - 1], blocked=self.plan.blocked[k - 1],
-                                     targets=targets)
-                self.hooks.step_done(t=s.end, record=s)
-            for iv in self.safety.contacts.all():
-                self.hooks.interval(what="contact", interval=iv)
-            for iv in self.safety.violations.all():
-                self.hooks.interval(what="clearance", interval=iv)
+            send_steps(self.hooks, self.plan, steps, target=self.believed_xy)
+            send_intervals(self.hooks, self.safety)
         done = [m.done for m in self.records.values()]
         makespan = max(done) if done and all(d is not None for d in done) else None
         if not done:
