@@ -60,9 +60,11 @@ def _cell_error(fitted: MapFrame, true: MapFrame) -> float:
     return float(np.hypot(*(fitted.apply(NOMINAL) - true.apply(NOMINAL)).T).max())
 
 
-# A per-robot frame rests on 15 cells, the shared one on 60: with 2 cm noise per axis, 5000 seeds
-# gave the shared fit at most 0.26 deg and 1.8 cm, and a 15-cell fit at most 0.58 deg and 3.7 cm
-# (above 2.5 cm in 1-3.5 % of fits), so the per-robot bounds are wider so that any seed passes.
+# The lab's table: one frame (10 deg, (1.0, 0.5) m), 2 cm noise per axis on each robot's 15 cells, fitted
+# as one shared frame from all 60: 5000 seeds gave at most 0.26 deg and 1.8 cm, so 0.5 deg and 2.5 cm at
+# every cell hold for any seed. A per-robot frame rests on its 15 cells alone; its spread is what least
+# squares predicts for them (tested below: 0.15 deg, 1.2 cm mean at the worst cell), so 2.5 cm at every cell
+# fails in about 1 fit in 80 for any fitter; its bounds are about 4 standard deviations instead.
 SHARED_BOUNDS = (0.5, 0.025)
 PER_ROBOT_BOUNDS = (0.75, 0.04)
 
@@ -90,6 +92,28 @@ def test_per_robot_frames_are_recovered(seed: int, similarity: bool) -> None:
     for robot, true in truth.items():
         assert _angle_error(fit.frames[robot].rotation_deg, true.rotation_deg) < PER_ROBOT_BOUNDS[0]
         assert _cell_error(fit.frames[robot], true) < PER_ROBOT_BOUNDS[1]
+
+
+def test_a_15_cell_fits_spread_is_the_least_squares_prediction() -> None:
+    """Over 2000 noisy tables of one robot's 15 cells, the rotation's spread is sigma / sqrt(sum |r|^2) and
+    each cell's mean squared error sigma^2 (2 / N + |r_k|^2 / sum |r|^2), r from the cells' centroid: the
+    fit is as good as its data allow, and its tail above 2.5 cm is that of the noise."""
+    sigma, true = 0.02, MapFrame(10.0, (1.0, 0.5))
+    r = NOMINAL - NOMINAL.mean(axis=0)
+    spread = (r ** 2).sum()
+    rng = np.random.default_rng(11)
+    rotation, cell_sq = [], []
+    for _ in range(2000):
+        frame = fit_frame(NOMINAL, true.apply(NOMINAL) + rng.normal(0.0, sigma, NOMINAL.shape))
+        rotation.append(frame.rotation_deg - true.rotation_deg)
+        cell_sq.append(((frame.apply(NOMINAL) - true.apply(NOMINAL)) ** 2).sum(axis=1))
+    predicted_rotation = math.degrees(sigma / math.sqrt(spread))
+    assert predicted_rotation == pytest.approx(0.152, abs=0.001)
+    assert float(np.std(rotation)) == pytest.approx(predicted_rotation, rel=0.1)
+    predicted_cells = sigma ** 2 * (2 / len(NOMINAL) + (r ** 2).sum(axis=1) / spread)
+    assert np.mean(cell_sq, axis=0) == pytest.approx(predicted_cells, rel=0.12)
+    worst = np.sqrt(np.max(cell_sq, axis=1))
+    assert 0.002 < float(np.mean(worst > 0.025)) < 0.03  # the few seeds no fitter could bring under 2.5 cm
 
 
 @pytest.mark.parametrize("similarity", [False, True])
