@@ -19,15 +19,16 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linprog
 
 from gvdn.errors import GvdnError
-from gvdn.planner import MAX_STEPS, TIE_TOL, Order, Plan, _plans_by_order_cached, optimal_plan, rank_orders
+from gvdn.planner import TIE_TOL, Order, Plan, _plans_by_order_cached, optimal_plan, rank_orders
 from gvdn.relational import RelationalNetwork
-from gvdn.switch import AGENT_NAMES
+from gvdn.switch import AGENT_NAMES, DEFAULT_OPTIONS
 
 _SHORT = {name[0]: name for name in AGENT_NAMES}
 
@@ -48,10 +49,19 @@ class Design:
     runner_up: Order | None
     plan: Plan
     verified_margin: float | None
+    headroom: dict[str, float] | None = None
+    """For each agent of zero team weight, the largest weight it can be given (the others unchanged)
+    with ``order`` still the optimum (LP values)."""
 
     @property
     def team_weights(self) -> tuple[float, ...]:
         return tuple(float(x) for x in self.network.team_weights)
+
+    @property
+    def unweighted(self) -> tuple[str, ...]:
+        """Agents whose reward has zero team weight: the exact optimum holds, but G-VDN gets no
+        signal to bring them home, so trained runs may leave them where they start."""
+        return tuple(a for a, c in zip(self.network.names, self.team_weights, strict=True) if c <= 0.0)
 
 
 def parse_order(spec: str | tuple[str, ...] | list[str], *, n_agents: int | None = None) -> Order:
@@ -87,7 +97,7 @@ def order_returns(n_agents: int, *, gamma: float = 0.99) -> dict[Order, np.ndarr
     Computed once per agent count (equal team weights; any positive weights give the same
     returns, see the module docstring).
     """
-    plans = _plans_by_order_cached(tuple([1.0] * n_agents), float(gamma))
+    plans = _plans_by_order_cached(tuple([1.0] * n_agents), float(gamma), DEFAULT_OPTIONS)
     return {order: np.array(plan.returns) for order, plan in plans.items()}
 
 
@@ -101,7 +111,8 @@ def check_simultaneous_optimality(n_agents: int, *, gamma: float = 0.99) -> floa
     joint = order_returns(n_agents, gamma=gamma)
     worst = 0.0
     for j in range(n_agents):
-        alone = _plans_by_order_cached(tuple(float(i == j) for i in range(n_agents)), float(gamma))
+        alone = _plans_by_order_cached(tuple(float(i == j) for i in range(n_agents)), float(gamma),
+                                       DEFAULT_OPTIONS)
         if set(alone) != set(joint):
             raise AssertionError("feasible orders depend on the team weights")
         for order, plan in alone.items():
@@ -118,7 +129,7 @@ def weights_for(team_weights: np.ndarray, *, names: tuple[str, ...] | None = Non
     for j in range(n):
         left = float(c[j])
         for i in [j] + [i for i in range(n) if i != j]:
-            w[i, j] = min(1.0, max(0.0, left))
+            w[i, j] = round(min(1.0, max(0.0, left)), 12)  # 1.164 - 1 is 0.16400000000000015, not 0.164
             left -= w[i, j]
         if left > 1e-9:
             raise GvdnError(f"team weight {c[j]:g} of {AGENT_NAMES[j]} exceeds {n}")
@@ -144,22 +155,32 @@ def _solve_lp(gains: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[
     return (best, second.x[:n]) if second.success else (best, first.x[:n])
 
 
+def design_stages(*, verify_margin: bool = True) -> int:
+    """How many times ``design_network`` calls its ``progress`` (one per exact solve)."""
+    return 3 if verify_margin else 2
+
+
 def design_network(order: str | Order, *, n_agents: int | None = None, gamma: float = 0.99,
-                   self_loops: bool = False, verify_margin: bool = True) -> Design:
+                   self_loops: bool = False, verify_margin: bool = True,
+                   progress: Callable[[str], None] | None = None) -> Design:
     """Weights in [0, 1] that make ``order`` the exact optimum with the largest margin.
 
     ``self_loops``: keep every agent's self-loop at weight 1 (each agent cares about itself).
     ``verify_margin``: re-run the exact per-order DP on the result (4 agents: ~20 s); the
-    optimal plan is always re-checked. Raises GvdnError when no network can do it.
+    optimal plan is always re-checked. ``progress(stage)`` is called before each exact solve
+    (``design_stages`` of them; 4 agents take about a minute in all). Raises GvdnError when no
+    network can do it.
     """
+    say = progress or (lambda stage: None)
     if not (isinstance(gamma, int | float) and 0 < gamma < 1):
         raise GvdnError(f"gamma must lie in (0, 1), got {gamma}")
     target = parse_order(order, n_agents=n_agents)
     n = len(target)
+    say("every order's best plan (exact per-order DP)")
     table = order_returns(n, gamma=gamma)
     label = ", ".join(target)
     if target not in table:
-        raise GvdnError(f"no plan crosses in the order {label} within {MAX_STEPS} steps")
+        raise GvdnError(f"no plan crosses in the order {label} within {DEFAULT_OPTIONS.max_steps} steps")
     rivals = [o for o in table if o != target]
     gains = np.array([table[target] - table[o] for o in rivals])
     lower = np.ones(n) if self_loops else np.zeros(n)
@@ -180,14 +201,22 @@ def design_network(order: str | Order, *, n_agents: int | None = None, gamma: fl
     values = {o: float(table[o] @ network.team_weights) for o in table}
     runner_up = max(rivals, key=lambda o: values[o]) if rivals else None
     margin = values[target] - values[runner_up] if runner_up else math.inf
+    say("the designed network's optimal plan (exact DP)")
     plan = optimal_plan(network, gamma=gamma)
     if plan.order != target or abs(plan.value - values[target]) > 1e-7:
         raise AssertionError(f"exact planner disagrees with the LP: optimum {plan.order} value {plan.value}, "
                              f"LP predicts {target} value {values[target]}")
     verified = None
     if verify_margin:
+        say("re-checking the margin over every order (exact per-order DP)")
         ranking = rank_orders(network, gamma=gamma)
         verified = ranking.margin
         if ranking.best.order != target or abs(verified - margin) > 1e-7:
             raise AssertionError(f"exact per-order DP disagrees with the LP: {ranking.best.order}, margin {verified}")
-    return Design(target, network, margin, runner_up, plan, verified)
+    headroom = {}
+    for j in np.flatnonzero(network.team_weights <= 0.0):
+        slope = np.array([table[target][j] - table[o][j] for o in rivals])  # d(gap)/d(c_j), per rival
+        gaps = gains @ network.team_weights
+        falling = slope < 0
+        headroom[AGENT_NAMES[j]] = float(min(gaps[falling] / -slope[falling], default=float(n)))
+    return Design(target, network, margin, runner_up, plan, verified, headroom)

@@ -10,7 +10,14 @@ import pytest
 
 from gvdn import RelationalNetwork
 from gvdn.cli.design_network import main
-from gvdn.design import check_simultaneous_optimality, design_network, order_returns, parse_order, weights_for
+from gvdn.design import (
+    check_simultaneous_optimality,
+    design_network,
+    design_stages,
+    order_returns,
+    parse_order,
+    weights_for,
+)
 from gvdn.errors import GvdnError
 from gvdn.planner import best_plans_by_order, optimal_plan, rank_orders
 
@@ -106,6 +113,34 @@ def test_cli_prints_a_network_that_parses_back(capsys):
         net = RelationalNetwork.parse(line.split(":", 1)[1].strip(), n_agents=3)
     assert optimal_plan(net).order == ("green", "blue", "red")
     assert "margin:" in out and "red 3.20, blue 3.80, green 4.40" in out
+    assert "G->B:0.164," in line  # rounded as designed, not 0.16400000000000015
+
+
+def test_cli_warns_of_a_zero_weight_agent_with_the_self_loop_that_keeps_the_order(capsys):
+    import json
+
+    assert main(["--agents", "3", "--order", "G,B,R"]) == 0
+    err = capsys.readouterr().err
+    warning = next(line for line in err.splitlines() if line.startswith("warning: "))
+    room = float(warning.rsplit("up to ", 1)[1].split()[0])
+    assert "red has zero team weight" in warning and room == pytest.approx(0.217, abs=5e-4)
+    assert main(["--agents", "3", "--order", "G,B,R", "--quick", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["unweighted"] == ["red"] and record["headroom"]["red"] == pytest.approx(room, abs=5e-4)
+    # the headroom is exact: just under it the order holds, just over it green, red, blue wins
+    designed = record["network"]
+    for w, order in ((room - 0.002, ("green", "blue", "red")), (room + 0.002, ("green", "red", "blue"))):
+        assert optimal_plan(RelationalNetwork.parse(f"R->R:{w}, {designed}")).order == order
+    assert main(["--order", "B,R", "--self-loops"]) == 0 and "warning" not in capsys.readouterr().err
+
+
+def test_design_reports_each_exact_solve_to_its_progress_callback():
+    stages: list[str] = []
+    design_network("B,R", progress=stages.append)
+    assert len(stages) == design_stages() == 3 and "re-checking" in stages[-1]
+    stages.clear()
+    design_network("B,R", verify_margin=False, progress=stages.append)
+    assert len(stages) == design_stages(verify_margin=False) == 2
 
 
 def test_cli_json_and_errors(capsys):

@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+
+from tqdm import tqdm
 
 from gvdn.cli.common import ArgumentParser, run_cli
-from gvdn.design import design_network
+from gvdn.design import design_network, design_stages
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,14 +34,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    design = design_network(args.order, n_agents=args.agents, gamma=args.gamma, self_loops=args.self_loops,
-                            verify_margin=not args.quick)
+    with tqdm(total=design_stages(verify_margin=not args.quick), desc="design-network", unit="solve",
+              file=sys.stderr, leave=False, disable=args.json or None) as bar:
+        started = [False]
+
+        def stage(text: str) -> None:
+            """The previous solve is done; the next one begins."""
+            if started[0]:
+                bar.update()
+            started[0] = True
+            bar.set_description(text)
+
+        design = design_network(args.order, n_agents=args.agents, gamma=args.gamma, self_loops=args.self_loops,
+                                verify_margin=not args.quick, progress=stage)
     net, plan = design.network, design.plan
+    for agent in design.unweighted:
+        room = (design.headroom or {}).get(agent, 0.0)
+        print(f"warning: {agent} has zero team weight: the order is the exact optimum, but G-VDN gets no signal "
+              f"to bring {agent} home; a self-loop of {agent} up to {room:.3f} keeps the order", file=sys.stderr)
     if args.json:
         print(json.dumps({
             "order": list(design.order), "network": net.to_string(), "weights": net.weights.tolist(),
             "team_weights": list(design.team_weights), "margin": design.margin,
-            "verified_margin": design.verified_margin,
+            "verified_margin": design.verified_margin, "unweighted": list(design.unweighted),
+            "headroom": design.headroom,
             "runner_up": list(design.runner_up) if design.runner_up else None,
             "rewards": dict(zip(net.names, plan.rewards, strict=True)), "value": plan.value, "gamma": args.gamma,
         }, indent=2))
