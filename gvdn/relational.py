@@ -24,6 +24,8 @@ _SHORT = {name[0]: name for name in AGENT_NAMES}
 
 # The paper's Fig. 2, reconstructed from its text (the figure is missing from the
 # source); an exact planner confirms each makes the described crossing order optimal.
+# fig2g's red self-loop of 0.18 was chosen by training (docs/fig2g-red.md): without it red's
+# reward has zero team weight and red stays home; above about 0.2 green, red, blue is optimal.
 PRESETS: dict[str, tuple[int, str, str]] = {
     "fig2a": (2, "R->R, B->B", "VDN, 2 agents (self-interest)"),
     "fig2b": (2, "R->R, R->B, B->B", "red cares about blue: blue crosses first"),
@@ -31,7 +33,7 @@ PRESETS: dict[str, tuple[int, str, str]] = {
     "fig2d": (3, "R->R, B->B, G->G", "VDN, 3 agents (self-interest)"),
     "fig2e": (3, "R->R, B->B, G->G, B->R, G->R", "red first, then green, then blue"),
     "fig2f": (3, "R->R, B->B, G->G, R->B, G->B", "blue first, then red and green"),
-    "fig2g": (3, "R->B, R->G, B->B, B->G, G->G", "green, blue, red: red sacrifices"),
+    "fig2g": (3, "R->R:0.18, R->B, R->G, B->B, B->G, G->G", "green, blue, red: red waits its turn"),
     "fig2h": (4, "R->R, B->B, G->G, Y->Y", "VDN, 4 agents (self-interest)"),
     "fig2i": (4, "R->R, B->B, G->G, Y->Y, R->Y, B->Y, G->Y", "yellow first, then blue"),
 }
@@ -193,7 +195,7 @@ class RelationalNetwork:
             raise GvdnError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
         n, spec, _ = PRESETS[key]
         net = cls.from_string(spec, n_agents=n, warn=False)
-        return cls(net.weights, label=key)  # fig2g warns: red's reward has zero weight
+        return cls(net.weights, label=key)
 
     @classmethod
     def vdn(cls, n_agents: int) -> RelationalNetwork:

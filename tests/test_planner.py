@@ -85,8 +85,9 @@ def test_best_plan_per_order_is_consistent(preset):
 
 
 def test_zero_weight_agent_still_goes_as_fast_as_allowed():
-    # fig2g gives red no weight at all; the tie rule (plain sum of returns) still sends red across.
-    net = RelationalNetwork.preset("fig2g")
+    # fig2g without red's self-loop gives red no weight at all; the tie rule (plain sum of returns)
+    # still sends red across.
+    net = RelationalNetwork.from_string("R->B, R->G, B->B, B->G, G->G", warn=False)
     assert net.team_weights[0] == 0
     plan = optimal_plan(net)
     assert plan.arrival_steps[0] is not None and plan.rewards[0] == pytest.approx(3.2)

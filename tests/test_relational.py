@@ -17,7 +17,7 @@ TEAM_WEIGHTS = {
     "fig2d": [1, 1, 1],
     "fig2e": [3, 1, 1],
     "fig2f": [1, 3, 1],
-    "fig2g": [0, 2, 3],
+    "fig2g": [0.18, 2, 3],
     "fig2h": [1, 1, 1, 1],
     "fig2i": [1, 1, 1, 4],
 }
@@ -26,9 +26,10 @@ TEAM_WEIGHTS = {
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_preset_team_weights(name):
     net = RelationalNetwork.preset(name)
-    np.testing.assert_array_equal(net.team_weights, TEAM_WEIGHTS[name])
+    np.testing.assert_allclose(net.team_weights, TEAM_WEIGHTS[name], rtol=0, atol=1e-12)
     assert net.label == name and net.n_agents == len(TEAM_WEIGHTS[name])
-    assert ((net.weights == 0) | (net.weights == 1)).all()
+    fractional = [(0, 0)] if name == "fig2g" else []  # red's self-loop, chosen by training
+    assert all(w in (0, 1) or (i, j) in fractional for (i, j), w in np.ndenumerate(net.weights))
 
 
 def test_vdn_presets_are_self_interest():
@@ -38,9 +39,9 @@ def test_vdn_presets_are_self_interest():
     assert RelationalNetwork.vdn(3) == RelationalNetwork.preset("fig2d")
 
 
-def test_fig2g_has_no_red_self_loop_and_fig2i_points_at_yellow():
+def test_fig2g_has_a_small_red_self_loop_and_fig2i_points_at_yellow():
     g = RelationalNetwork.preset("fig2g").weights
-    assert g[0, 0] == 0 and g[0, 1] == 1 and g[0, 2] == 1 and g[1, 2] == 1
+    assert g[0, 0] == 0.18 and g[0, 1] == 1 and g[0, 2] == 1 and g[1, 2] == 1
     i = RelationalNetwork.preset("fig2i").weights
     assert i[:3, 3].tolist() == [1, 1, 1] and np.diag(i).tolist() == [1, 1, 1, 1]
 
@@ -123,12 +124,11 @@ def test_zero_weight_agent_warns_presets_included():
     with pytest.warns(UserWarning, match="red's reward has zero weight"):
         RelationalNetwork.from_string("R->B, B->B")
     with pytest.warns(UserWarning, match="red's reward has zero weight"):
-        RelationalNetwork.preset("fig2g")  # the paper's network as reconstructed: red sacrifices
+        RelationalNetwork.from_string("R->B, R->G, B->B, B->G, G->G")  # fig2g without red's self-loop
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for name in PRESETS:
-            if name != "fig2g":
-                RelationalNetwork.preset(name)
+            RelationalNetwork.preset(name)
 
 
 def test_names_label_rows_and_columns_and_are_put_in_switch_order():

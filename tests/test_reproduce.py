@@ -63,7 +63,7 @@ def test_a_corrupted_group_checkpoint_is_one_error_line(tmp_path, capsys):
     assert run_cli(main, [*args, "--resume"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    lines = [line for line in err.splitlines() if not line.startswith("warning: ")]  # fig2g: red's zero weight
+    lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "corrupted" in lines[0]
 
 

@@ -61,7 +61,7 @@ BASE = TrainConfig(episodes=12, hidden=8, batch_size=4, buffer_size=300, updates
 
 def network(spec: str) -> RelationalNetwork:
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # zero-weight warnings of fig2g-like networks
+        warnings.simplefilter("ignore")  # the zero-weight warnings of the networks that test them
         return RelationalNetwork.preset(spec) if spec.startswith("fig2") else RelationalNetwork.parse(spec)
 
 
@@ -292,7 +292,7 @@ def test_relational_weights_zero_and_fractional_with_target_table():
     cfg = dataclasses.replace(BASE, full_observable=False, batch_size=32, updates_per_episode=2, target_period=6,
                               max_steps=15, episodes=12)
     assert 21 * (cfg.max_steps + 1) < cfg.target_period * cfg.updates_per_episode * cfg.batch_size
-    nets = ["fig2g", "R->B:0.5, B->B, G->G"]
+    nets = ["R->B, R->G, B->B, B->G, G->G", "R->B:0.5, B->B, G->G"]  # red of zero weight in both
     assert [list(network(s).team_weights) for s in nets] == [[0.0, 2.0, 3.0], [0.0, 1.5, 1.0]]
     seen = check_every_update(cfg, nets, [4, 5])
     assert seen["table"] and seen["copies"] == 2 and seen["argmax_differ"] > 0
