@@ -10,10 +10,10 @@ from gvdn.errors import GvdnError
 from gvdn.planner import Plan, optimal_plan
 from gvdn.policy import GridPolicy, load_policy
 from gvdn.relational import RelationalNetwork
-from gvdn.switch import ACTION_NAMES, AGENT_NAMES, Switch, VecSwitch
+from gvdn.switch import ACTION_NAMES, AGENT_NAMES, Switch, SwitchOptions, VecSwitch
 
-__all__ = ["ACTION_NAMES", "AGENT_NAMES", "GridPolicy", "GvdnError", "Plan", "RelationalNetwork", "Switch", "VecSwitch",
-           "load_policy", "optimal_plan"]
+__all__ = ["ACTION_NAMES", "AGENT_NAMES", "GridPolicy", "GvdnError", "Plan", "RelationalNetwork", "Switch",
+           "SwitchOptions", "VecSwitch", "load_policy", "optimal_plan"]
 
 for _n in (2, 3, 4):
     _id = f"gvdn/Switch{_n}-v0"

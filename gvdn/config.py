@@ -10,9 +10,10 @@ from typing import Any, Literal
 import numpy as np
 
 from gvdn.errors import GvdnError
-from gvdn.switch import MAX_STEPS_LIMIT
+from gvdn.switch import DEFAULT_OPTIONS, SwitchOptions
 
 FLOAT32_MAX = 3.4028234663852886e38
+_SWITCH_OPTIONS = {f.name for f in dataclasses.fields(SwitchOptions)}
 
 
 def as_int(value: Any, what: str) -> int:
@@ -85,22 +86,26 @@ class TrainConfig:
     ``max_a Q_i``, a max over five estimates of one value, biased upwards at every step."""
     test_every: int = 50
     """Episodes between greedy test episodes (paper: 50)."""
-    clock: bool = True
+    clock: bool = DEFAULT_OPTIONS.clock
     """Observe ``step/max_steps`` (needed to time a wait). Without it the step-limit transition is
     still terminal (as in minimal-marl), although the observation cannot tell it apart."""
     full_observable: bool = True
     """Each agent observes every agent's position (ma-gym's Switch*-v1; the paper's Q_i(s, a_i)).
     With own-position observations G-VDN does not steer the crossing order (README)."""
-    step_cost: float = -0.1
+    step_cost: float = DEFAULT_OPTIONS.step_cost
     """Reward per step away from the goal."""
-    max_steps: int = 50
+    max_steps: int = DEFAULT_OPTIONS.max_steps
     """Episode step limit."""
     threads: int = 1
     """torch intra-op threads, set for the whole process (reproducible for a fixed thread count)."""
 
     def __post_init__(self) -> None:
         hints = {"int": as_int, "float": as_float, "float | None": as_float}
+        for name, value in self.options.to_dict().items():  # Switch's options: checked by SwitchOptions only
+            object.__setattr__(self, name, value)
         for f in dataclasses.fields(self):
+            if f.name in _SWITCH_OPTIONS:
+                continue
             value = getattr(self, f.name)
             flag = f.name.replace("_", "-")
             if f.type == "bool":
@@ -109,8 +114,7 @@ class TrainConfig:
                 object.__setattr__(self, f.name, bool(value))
             elif f.type in hints and not (value is None and f.type == "float | None"):
                 object.__setattr__(self, f.name, hints[f.type](value, flag))
-        positive = ("episodes", "batch_size", "buffer_size", "hidden", "target_period", "test_every",
-                    "max_steps", "threads")
+        positive = ("episodes", "batch_size", "buffer_size", "hidden", "target_period", "test_every", "threads")
         for name in positive:
             if getattr(self, name) < 1:
                 raise GvdnError(f"{name.replace('_', '-')} must be a positive integer, got {getattr(self, name)}")
@@ -129,8 +133,6 @@ class TrainConfig:
             raise GvdnError(f"target-rule must be 'every' or 'except', got {self.target_rule!r}")
         if self.loss not in ("mse", "huber"):
             raise GvdnError(f"loss must be 'mse' or 'huber', got {self.loss!r}")
-        if not math.isfinite(self.step_cost):
-            raise GvdnError(f"step-cost must be a finite number, got {self.step_cost}")
         # training runs in float32: a team return (up to 4 agents x weight 4 x max_steps steps) must fit it
         limit = FLOAT32_MAX / (16 * self.max_steps)
         if abs(self.step_cost) > limit:
@@ -140,8 +142,6 @@ class TrainConfig:
             value = getattr(self, name)
             if value is not None and value > FLOAT32_MAX:
                 raise GvdnError(f"{name.replace('_', '-')} must be at most {FLOAT32_MAX:.3g} (float32), got {value}")
-        if self.max_steps > MAX_STEPS_LIMIT:
-            raise GvdnError(f"max-steps must be at most {MAX_STEPS_LIMIT}, got {self.max_steps}")
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise GvdnError(f"grad-clip must be positive, got {self.grad_clip}")
 
@@ -166,9 +166,10 @@ class TrainConfig:
         return episode % self.target_period != 0
 
     @property
-    def env_kwargs(self) -> dict[str, Any]:
-        return {"clock": self.clock, "full_observable": self.full_observable, "step_cost": self.step_cost,
-                "max_steps": self.max_steps}
+    def options(self) -> SwitchOptions:
+        """The game these runs train in (its fields here are flat, one CLI flag each)."""
+        return SwitchOptions(clock=self.clock, full_observable=self.full_observable, step_cost=self.step_cost,
+                             max_steps=self.max_steps)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

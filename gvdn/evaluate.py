@@ -9,7 +9,7 @@ import numpy as np
 
 from gvdn.analysis import crossing_order
 from gvdn.relational import RelationalNetwork
-from gvdn.switch import VecSwitch
+from gvdn.switch import SwitchOptions, VecSwitch
 
 
 @dataclass(frozen=True)
@@ -39,9 +39,9 @@ class Rollout:
 
 
 def greedy_rollout(act: Callable[[np.ndarray], np.ndarray], *, n_envs: int, n_agents: int,
-                   env_kwargs: dict) -> Rollout:
+                   options: SwitchOptions) -> Rollout:
     """Play one episode in each of ``n_envs`` games with ``act`` (obs (E, N, d) -> actions (E, N))."""
-    env = VecSwitch(n_envs, n_agents=n_agents, **env_kwargs)
+    env = VecSwitch(n_envs, n_agents=n_agents, **options.to_dict())
     obs = env.reset()
     rewards, cells = [], [env.cells.copy()]
     while not env.finished.all():

@@ -205,7 +205,7 @@ def finish_folder(out: Path, trainer: BatchTrainer, prov: dict[str, Any]) -> lis
         rows = [f"{ep}," + ",".join(f"{x:.6g}" for x in m["test_rewards"][k, i])
                 for i, ep in enumerate(m["test_episodes"])]
         atomic_write_text(out / f"run-{k}_test.csv", "\n".join([header, *rows]) + "\n")
-        policy = GridPolicy(params=trainer.agent_params(k), network=res.run.network, env_kwargs=cfg.env_kwargs,
+        policy = GridPolicy(params=trainer.agent_params(k), network=res.run.network, options=cfg.options,
                             meta={"config": cfg.to_dict(), "seed": res.run.seed, "provenance": prov,
                                   "final": {"rewards": res.rewards.tolist(), "order": list(res.order),
                                             "steps": res.steps}})

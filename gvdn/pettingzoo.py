@@ -54,8 +54,6 @@ class SwitchParallelEnv(_ParallelEnv):  # type: ignore[misc,valid-type]
         _require_pettingzoo()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise GvdnError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
-        if "full_observable" in switch_options and not isinstance(switch_options["full_observable"], bool):
-            raise GvdnError(f"full_observable must be True or False, got {switch_options['full_observable']!r}")
         try:
             self._switch = Switch(n_agents=n_agents, render_mode=render_mode, **switch_options)
         except TypeError as exc:  # an unknown option

@@ -2,10 +2,12 @@
 
 Switch is deterministic and small: a joint state is the tuple of agent cells (15 open cells,
 so at most 15*14*13*12 = 32 760 tuples for 4 agents; an agent on its goal is done), and an
-episode lasts at most 50 steps. Backward induction over every state and step therefore gives
-the centrally optimal joint plan from the start, maximizing ``sum_t gamma^t r_team`` with
-``r_team = sum_j c_j r_j`` (``c`` the network's team weights). This is the yardstick for what
-VDN / G-VDN *should* learn with a given network.
+episode lasts at most ``max_steps`` steps (50 in the paper's game). Backward induction over
+every state and step therefore gives the centrally optimal joint plan from the start,
+maximizing ``sum_t gamma^t r_team`` with ``r_team = sum_j c_j r_j`` (``c`` the network's team
+weights). This is the yardstick for what VDN / G-VDN *should* learn with a given network, in
+the game given as ``SwitchOptions`` (only its step cost and step limit matter; the paper's game
+by default): pass the options the runs were trained with.
 
 Why it cannot drift from the env: successors are computed from ``gvdn.switch``'s own tables
 (``NEXT_CELL``, ``GOAL_CELLS``) with the env's sequential move rule, and the tests replay the
@@ -13,7 +15,7 @@ plans in ``Switch`` and compare rewards.
 
 Per crossing order (see :mod:`gvdn.analysis` for the definition of crossing), the same DP runs
 on states augmented with (agents crossed so far, order still to come), which gives the best
-plan that crosses in exactly that order; every agent must have crossed by step 50.
+plan that crosses in exactly that order; every agent must have crossed by the step limit.
 
 **Ties.** The DP is lexicographic: first the team value; among plans within ``TIE_TOL`` of it,
 the largest plain (unweighted) sum of the agents' discounted returns, so an agent the team
@@ -37,6 +39,7 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import (
     AGENT_NAMES,
     COLS,
+    DEFAULT_OPTIONS,
     DOWN,
     GOAL_CELLS,
     GOAL_REWARD,
@@ -48,18 +51,15 @@ from gvdn.switch import (
     RIGHT,
     START_CELLS,
     UP,
+    SwitchOptions,
     cell_rc,
 )
 
-STEP_COST = -0.1
-MAX_STEPS = 50
 TIE_TOL = 1e-9
 """Two plan values closer than this are a tie (values are sums of at most 200 terms of size <= 20)."""
 
 Order = tuple[str, ...]
 
-# Reward of one agent on one step, by code: 0 already done, 1 step cost, 2 reached the goal.
-_REWARD_OF_CODE = np.array([0.0, STEP_COST, GOAL_REWARD])
 _ACTION_OF_DELTA = {0: NOOP, COLS: DOWN, -1: LEFT, -COLS: UP, 1: RIGHT}
 
 
@@ -67,7 +67,7 @@ _ACTION_OF_DELTA = {0: NOOP, COLS: DOWN, -1: LEFT, -COLS: UP, 1: RIGHT}
 class Plan:
     """One joint plan from the start state, as the env would play it.
 
-    ``actions`` (T, n): joint action per step (T = the step the last agent arrives, or 50);
+    ``actions`` (T, n): joint action per step (T = the step the last agent arrives, or the limit);
     ``positions`` (T + 1, n) of (row, col), entry 0 the start; ``rewards`` (n,) each agent's
     undiscounted episode reward (rounded to 1e-9 to hide float noise); ``returns`` (n,) each
     agent's discounted return ``sum_t gamma^t r_j``; ``value`` ``sum_t gamma^t r_team`` =
@@ -345,10 +345,16 @@ def _rollout(graph: _Graph, policies: list[np.ndarray], row: int, tables: _Table
     return entries
 
 
-def _plan_from_entries(tables: _Tables, base_entries: list[int], c: np.ndarray, gamma: float) -> Plan:
+def _reward_of_code(game: SwitchOptions) -> np.ndarray:
+    """Reward of one agent on one step, by code: 0 already done, 1 the step cost, 2 reached the goal."""
+    return np.array([0.0, game.step_cost, GOAL_REWARD])
+
+
+def _plan_from_entries(tables: _Tables, base_entries: list[int], c: np.ndarray, gamma: float,
+                       game: SwitchOptions) -> Plan:
     n = tables.n_agents
     cells = [tables.states[tables.start]] + [tables.states[tables.succ[e]] for e in base_entries]
-    step_rewards = np.array([_REWARD_OF_CODE[tables.codes[e]] for e in base_entries]).reshape(-1, n)
+    step_rewards = np.array([_reward_of_code(game)[tables.codes[e]] for e in base_entries]).reshape(-1, n)
     discounts = gamma ** np.arange(len(base_entries))
     returns = discounts @ step_rewards
     rewards = step_rewards.sum(0)
@@ -379,62 +385,73 @@ def _check(network: RelationalNetwork | np.ndarray, gamma: float) -> np.ndarray:
     return c
 
 
-def _rewards(tables: _Tables, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    per_agent = _REWARD_OF_CODE[tables.codes]  # (E, n)
+def _rewards(tables: _Tables, c: np.ndarray, game: SwitchOptions) -> tuple[np.ndarray, np.ndarray]:
+    per_agent = _reward_of_code(game)[tables.codes]  # (E, n)
     return per_agent @ c, per_agent.sum(1)
 
 
+def _game(options: SwitchOptions) -> SwitchOptions:
+    """The part of ``options`` the planner depends on (step cost, step limit): one cache entry per game."""
+    if not isinstance(options, SwitchOptions):
+        raise GvdnError(f"options must be a gvdn.switch.SwitchOptions, got {type(options).__name__}")
+    return SwitchOptions(step_cost=options.step_cost, max_steps=options.max_steps)
+
+
 @functools.lru_cache(maxsize=128)
-def _optimal_plan_cached(c: tuple[float, ...], gamma: float) -> Plan:
+def _optimal_plan_cached(c: tuple[float, ...], gamma: float, game: SwitchOptions) -> Plan:
     cv = np.array(c)
     tables = _tables(len(c))
     graph = _plain_graph(len(c))
-    r1, r2 = _rewards(tables, cv)
-    policies, _ = _solve(graph, r1, r2, gamma, MAX_STEPS)
-    return _plan_from_entries(tables, _rollout(graph, policies, tables.start, tables, MAX_STEPS), cv, gamma)
+    r1, r2 = _rewards(tables, cv, game)
+    policies, _ = _solve(graph, r1, r2, gamma, game.max_steps)
+    entries = _rollout(graph, policies, tables.start, tables, game.max_steps)
+    return _plan_from_entries(tables, entries, cv, gamma, game)
 
 
-def optimal_plan(network: RelationalNetwork | np.ndarray, *, gamma: float = 0.99) -> Plan:
+def optimal_plan(network: RelationalNetwork | np.ndarray, *, gamma: float = 0.99,
+                 options: SwitchOptions = DEFAULT_OPTIONS) -> Plan:
     """The centrally optimal joint plan of Switch for ``network`` from the start state.
 
-    ``network``: a RelationalNetwork (only its team weights c (n,) matter) or c itself.
-    Exact: backward induction over every joint state and all 50 steps (ties as in the
+    ``network``: a RelationalNetwork (only its team weights c (n,) matter) or c itself;
+    ``options``: the game (its step cost and step limit), the paper's by default.
+    Exact: backward induction over every joint state and all steps (ties as in the
     module docstring). 4 agents: ~2.5 s the first time (0.6 s of it the DP, the rest the
-    joint transition table, built once per agent count), cached per team weights afterwards.
+    joint transition table, built once per agent count), cached per team weights and game afterwards.
     """
     c = _check(network, gamma)
-    return _optimal_plan_cached(tuple(float(x) for x in c), float(gamma))
+    return _optimal_plan_cached(tuple(float(x) for x in c), float(gamma), _game(options))
 
 
 @functools.lru_cache(maxsize=128)  # small results; the big cached object is _order_graph
-def _plans_by_order_cached(c: tuple[float, ...], gamma: float) -> dict[Order, Plan]:
+def _plans_by_order_cached(c: tuple[float, ...], gamma: float, game: SwitchOptions) -> dict[Order, Plan]:
     cv = np.array(c)
     tables = _tables(len(c))
     graph, order_rows = _order_graph(len(c))
-    r1, r2 = _rewards(tables, cv)
-    policies, values = _solve(graph, r1[graph.base], r2[graph.base], gamma, MAX_STEPS)
+    r1, r2 = _rewards(tables, cv, game)
+    policies, values = _solve(graph, r1[graph.base], r2[graph.base], gamma, game.max_steps)
     plans = {}
     for pending, row in order_rows.items():
         if values[row] == -np.inf:
             continue  # infeasible: no plan crosses in this order within the time limit
-        entries = _rollout(graph, policies, row, tables, MAX_STEPS)
+        entries = _rollout(graph, policies, row, tables, game.max_steps)
         base = [int(graph.base[e]) for e in entries]
-        plan = _plan_from_entries(tables, base, cv, gamma)
+        plan = _plan_from_entries(tables, base, cv, gamma, game)
         assert plan.order == tuple(AGENT_NAMES[j] for j in pending), (plan.order, pending)
         plans[plan.order] = plan
     return plans
 
 
-def best_plans_by_order(network: RelationalNetwork | np.ndarray, *, gamma: float = 0.99) -> dict[Order, Plan]:
-    """The best plan for each feasible crossing order, best first.
+def best_plans_by_order(network: RelationalNetwork | np.ndarray, *, gamma: float = 0.99,
+                        options: SwitchOptions = DEFAULT_OPTIONS) -> dict[Order, Plan]:
+    """The best plan for each feasible crossing order of the game ``options``, best first.
 
-    Every agent must have crossed by step 50; orders no plan can achieve are absent. Sorted
+    Every agent must have crossed by the step limit; orders no plan can achieve are absent. Sorted
     by value (then the tie rules of the module docstring, then the order's agent indices).
     Exact DP over (crossed agents, pending order, state): ~65x the plain state space for 4
-    agents, so it takes tens of seconds there the first time; cached per team weights.
+    agents, so it takes tens of seconds there the first time; cached per team weights and game.
     """
     c = _check(network, gamma)
-    plans = _plans_by_order_cached(tuple(float(x) for x in c), float(gamma))
+    plans = _plans_by_order_cached(tuple(float(x) for x in c), float(gamma), _game(options))
     return dict(sorted(plans.items(), key=lambda kv: (-round(kv[1].value / TIE_TOL), -sum(kv[1].returns),
                                                       [AGENT_NAMES.index(x) for x in kv[0]])))
 
@@ -459,10 +476,11 @@ class OrderRanking:
         return next(iter(self.plans.values()))
 
 
-def rank_orders(network: RelationalNetwork | np.ndarray, *, gamma: float = 0.99) -> OrderRanking:
+def rank_orders(network: RelationalNetwork | np.ndarray, *, gamma: float = 0.99,
+                options: SwitchOptions = DEFAULT_OPTIONS) -> OrderRanking:
     """Compare every crossing order's best plan with the optimum (see :func:`best_plans_by_order`)."""
-    plans = best_plans_by_order(network, gamma=gamma)
-    optimum = optimal_plan(network, gamma=gamma)
+    plans = best_plans_by_order(network, gamma=gamma, options=options)
+    optimum = optimal_plan(network, gamma=gamma, options=options)
     if optimum.order in plans:  # the tie-break of the plain DP decides among tied orders
         plans = {optimum.order: plans[optimum.order]} | plans
     values = [p.value for p in plans.values()]

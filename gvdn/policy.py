@@ -18,7 +18,7 @@ from gvdn.checkpoint import load_npz, save_npz
 from gvdn.errors import GvdnError
 from gvdn.mlp import LAYERS, q_values_numpy
 from gvdn.relational import RelationalNetwork, preset_key
-from gvdn.switch import MAX_STEPS_LIMIT, N_ACTIONS, obs_dim
+from gvdn.switch import N_ACTIONS, SwitchOptions, obs_dim
 
 KIND = "policy"
 SHIPPED = "gvdn.policies"
@@ -31,10 +31,15 @@ class GridPolicy:
     params: dict[str, np.ndarray]
     """Each layer with a leading agent axis: w1 (N, d, H), b1 (N, 1, H), ..., w3 (N, H, 5)."""
     network: RelationalNetwork
-    env_kwargs: dict[str, Any]
-    """Switch options the policy was trained with (clock, full_observable, step_cost, max_steps)."""
+    options: SwitchOptions
+    """The game the policy was trained in (the file's ``env`` header)."""
     meta: dict[str, Any] = field(default_factory=dict)
     """Everything else from the file: config, seed, metrics, command."""
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """``options`` as ``Switch`` keywords: ``Switch(n_agents=policy.n_agents, **policy.env_kwargs)``."""
+        return self.options.to_dict()
 
     @property
     def n_agents(self) -> int:
@@ -57,8 +62,8 @@ class GridPolicy:
             raise GvdnError("observations must be an array of numbers") from None
         if not np.isfinite(obs).all():
             raise GvdnError("observations must be finite (got NaN or infinity)")
-        own = 2 + int(self.env_kwargs["clock"])
-        if self.env_kwargs["full_observable"] and obs.ndim >= 2 and obs.shape[-2:] == (self.n_agents, own):
+        own = 2 + int(self.options.clock)
+        if self.options.full_observable and obs.ndim >= 2 and obs.shape[-2:] == (self.n_agents, own):
             flat = obs.reshape(*obs.shape[:-2], 1, self.n_agents * own)
             obs = np.repeat(flat, self.n_agents, axis=-2)
         if obs.shape[-2:] != (self.n_agents, self.obs_dim):
@@ -76,7 +81,7 @@ class GridPolicy:
 
 def save_policy(path: str | Path, policy: GridPolicy) -> None:
     """Write ``policy`` as a safe ``.npz`` (weights + JSON header with network, env options, meta), atomically."""
-    meta = {**policy.meta, "network": policy.network.to_dict(), "env": policy.env_kwargs,
+    meta = {**policy.meta, "network": policy.network.to_dict(), "env": policy.options.to_dict(),
             "n_agents": policy.n_agents, "obs_dim": policy.obs_dim,
             "observation": "per agent [round(row/2,2), round(col/6,2)] (+ step/max_steps if clock)"
                            "; all agents concatenated if full_observable"}
@@ -90,22 +95,6 @@ def shipped_policy_path(name: str) -> Path | None:
         return None
     candidate = resources.files(SHIPPED).joinpath(f"{key}.npz")
     return Path(str(candidate)) if candidate.is_file() else None
-
-
-_ENV_TYPES = {"clock": bool, "full_observable": bool, "step_cost": float, "max_steps": int}
-
-
-def _env_kwargs(env: Any, path: str | Path) -> dict[str, Any]:
-    """The Switch options of a policy file, checked: exactly the known keys, with sane values."""
-    if not isinstance(env, dict) or set(env) != set(_ENV_TYPES):
-        raise GvdnError(f"policy file {path}: env options must be exactly {sorted(_ENV_TYPES)}")
-    for key, kind in _ENV_TYPES.items():
-        value = env[key]
-        ok = isinstance(value, bool) if kind is bool else (
-            isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value))
-        if not ok or (kind is int and (value != int(value) or not 1 <= value <= MAX_STEPS_LIMIT)):
-            raise GvdnError(f"policy file {path}: bad env option {key}={value!r}")
-    return {k: (int(v) if _ENV_TYPES[k] is int else v) for k, v in env.items()}
 
 
 def load_policy(path: str | Path) -> GridPolicy:
@@ -122,9 +111,12 @@ def load_policy(path: str | Path) -> GridPolicy:
         if label is not None and not (isinstance(label, str) and len(label) <= 200 and label.isprintable()):
             raise GvdnError(f"policy file {path}: the network label must be a short line of text, got {label!r:.60}")
         network = RelationalNetwork(meta["network"]["weights"], meta["network"]["names"], label=label, warn=False)
-        env_kwargs = _env_kwargs(meta["env"], path)
+        try:
+            options = SwitchOptions.from_dict(meta["env"])
+        except GvdnError as exc:
+            raise GvdnError(f"policy file {path}: bad env options: {exc}") from None
         n = network.n_agents
-        d = obs_dim(clock=env_kwargs["clock"], full_observable=env_kwargs["full_observable"], n_agents=n)
+        d = obs_dim(clock=options.clock, full_observable=options.full_observable, n_agents=n)
     except (KeyError, TypeError) as exc:
         raise GvdnError(f"policy file {path} has an incomplete header (missing {exc})") from None
     params = {}
@@ -144,4 +136,4 @@ def load_policy(path: str | Path) -> GridPolicy:
         if not np.isfinite(params[k]).all():
             raise GvdnError(f"policy file {path}: layer {k} contains non-finite values")
     extra = {k: v for k, v in meta.items() if k not in ("network", "env", "format", "kind")}
-    return GridPolicy(params=params, network=network, env_kwargs=env_kwargs, meta=extra)
+    return GridPolicy(params=params, network=network, options=options, meta=extra)

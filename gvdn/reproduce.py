@@ -101,15 +101,19 @@ def _column_runs(out: Path, column: Column) -> tuple[RelationalNetwork, Path, di
 
 
 def score_column(out: Path, column: Column, config: TrainConfig) -> dict[str, Any]:
-    """Everything Table I and the optimum comparison need for one column, from its run folder."""
+    """Everything Table I and the optimum comparison need for one column, from its run folder.
+
+    The optimum is that of the game ``config`` trained in (its step cost and step limit)."""
     net, folder, metrics, meta, index = _column_runs(out, column)
     policies = [load_policy(folder / "policies" / f"run-{k}.npz") for k in index]
-    episodes = [greedy_rollout(p.act, n_envs=1, n_agents=net.n_agents, env_kwargs=p.env_kwargs) for p in policies]
+    if any(p.options != config.options for p in policies):
+        raise GvdnError(f"{folder}: its policies were trained in another game than {config.options}")
+    episodes = [greedy_rollout(p.act, n_envs=1, n_agents=net.n_agents, options=p.options) for p in policies]
     rewards = np.stack([e.totals[0] for e in episodes])
     orders = [e.order(0) for e in episodes]
     returns = np.array([e.team_return(net, gamma=config.gamma)[0] for e in episodes])
-    plan = optimal_plan(net, gamma=config.gamma)
-    by_order = best_plans_by_order(net, gamma=config.gamma)
+    plan = optimal_plan(net, gamma=config.gamma, options=config.options)
+    by_order = best_plans_by_order(net, gamma=config.gamma, options=config.options)
     mean, ci = mean_ci(rewards)
     last10 = metrics["test_rewards"][index][:, -10:].mean(axis=1)
     return {

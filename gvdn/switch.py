@@ -9,6 +9,10 @@ Python port of ma-gym's rules on long random traces.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -94,18 +98,63 @@ def observation(cells: np.ndarray, steps: np.ndarray, *, clock: bool, full_obser
     return own
 
 
-def _check_options(n_agents: int, max_steps: int, step_cost: float) -> None:
+@dataclass(frozen=True)
+class SwitchOptions:
+    """The game's rules besides the agent count, in one checked value.
+
+    The env, the trainer's config, a policy file, the planner and the plan policy all take
+    this one value, so a plan is always solved for the game the policy was trained in.
+    """
+
+    clock: bool = True
+    """Each agent also observes ``step/max_steps`` (so it can time a wait)."""
+    full_observable: bool = False
+    """Each agent observes every agent's position (ma-gym's Switch*-v1), not only its own."""
+    step_cost: float = -0.1
+    """Reward per step for each agent not yet on its goal."""
+    max_steps: int = 50
+    """Step limit: the episode ends after this step."""
+
+    def __post_init__(self) -> None:
+        for name in ("clock", "full_observable"):
+            value = getattr(self, name)
+            if not isinstance(value, bool | np.bool_):
+                raise GvdnError(f"{name} must be True or False, got {value!r:.60}")
+            object.__setattr__(self, name, bool(value))
+        steps = self.max_steps
+        integral = isinstance(steps, int | float | np.integer | np.floating) and not isinstance(steps, bool) \
+            and float(steps).is_integer()  # 50.0, as JSON tools may write it, is 50
+        if not integral or not 1 <= steps <= MAX_STEPS_LIMIT:
+            raise GvdnError(f"max_steps must be an integer in 1..{MAX_STEPS_LIMIT}, got {steps!r:.60}")
+        object.__setattr__(self, "max_steps", int(steps))
+        cost = self.step_cost
+        if isinstance(cost, bool) or not isinstance(cost, int | float | np.integer | np.floating) \
+                or not math.isfinite(cost):
+            raise GvdnError(f"step_cost must be a finite number, got {cost!r:.60}")
+        object.__setattr__(self, "step_cost", float(cost))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options as plain JSON values (a policy file's ``env`` header; ``Switch(**options.to_dict())``)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SwitchOptions:
+        """Options from ``to_dict``'s form; every option must be given and no other (a file that lacks one
+        was not written by this code, and a default would silently be another game)."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        if not isinstance(data, Mapping) or set(data) != set(names):
+            got = sorted(data) if isinstance(data, Mapping) else type(data).__name__
+            raise GvdnError(f"Switch options must be exactly {', '.join(names)}; got {got}")
+        return cls(**data)
+
+
+DEFAULT_OPTIONS = SwitchOptions()
+"""The paper's game: clock on, own-position observations, step cost -0.1, 50 steps."""
+
+
+def _check_n_agents(n_agents: int) -> None:
     if not isinstance(n_agents, (int, np.integer)) or isinstance(n_agents, bool) or not 2 <= n_agents <= 4:
         raise GvdnError(f"n_agents must be 2, 3 or 4, got {n_agents!r}")
-    if not isinstance(max_steps, (int, np.integer)) or isinstance(max_steps, bool) \
-            or not 1 <= max_steps <= MAX_STEPS_LIMIT:
-        raise GvdnError(f"max_steps must be an integer in 1..{MAX_STEPS_LIMIT}, got {max_steps!r}")
-    try:
-        finite = np.isfinite(float(step_cost))
-    except (TypeError, ValueError):
-        finite = False
-    if not finite:
-        raise GvdnError(f"step_cost must be a finite number, got {step_cost!r}")
 
 
 class VecSwitch:
@@ -115,7 +164,7 @@ class VecSwitch:
     ``steps`` (n_envs,) int. A game whose agents are all done is frozen: further steps
     leave it unchanged and give it zero rewards, so a batch can run in lockstep until
     every game is over. Shapes of ``step``'s outputs are those of ``Switch.step`` with a
-    leading ``n_envs`` axis.
+    leading ``n_envs`` axis; the options are ``Switch``'s.
     """
 
     def __init__(
@@ -123,16 +172,17 @@ class VecSwitch:
         n_envs: int,
         *,
         n_agents: int = 4,
-        clock: bool = True,
-        full_observable: bool = False,
-        step_cost: float = -0.1,
-        max_steps: int = 50,
+        clock: bool = DEFAULT_OPTIONS.clock,
+        full_observable: bool = DEFAULT_OPTIONS.full_observable,
+        step_cost: float = DEFAULT_OPTIONS.step_cost,
+        max_steps: int = DEFAULT_OPTIONS.max_steps,
     ) -> None:
-        _check_options(n_agents, max_steps, step_cost)
+        _check_n_agents(n_agents)
+        self.options = SwitchOptions(clock, full_observable, step_cost, max_steps)
         self.n_envs, self.n_agents = n_envs, n_agents
-        self.clock, self.full_observable = clock, full_observable
-        self.step_cost, self.max_steps = float(step_cost), max_steps
-        self.obs_dim = obs_dim(clock=clock, full_observable=full_observable, n_agents=n_agents)
+        self.clock, self.full_observable = self.options.clock, self.options.full_observable
+        self.step_cost, self.max_steps = self.options.step_cost, self.options.max_steps
+        self.obs_dim = obs_dim(clock=self.clock, full_observable=self.full_observable, n_agents=n_agents)
         self._goals = GOAL_CELLS[:n_agents]
         self._rows = np.arange(n_envs)
         self.reset()
@@ -221,6 +271,9 @@ class Switch(gym.Env):
     ``max_steps`` every other agent gets ``truncated[i]`` (that step's rewards are
     computed normally first). The episode is over when every agent is terminated or
     truncated; stepping further raises.
+
+    **Options** ``clock``, ``full_observable``, ``step_cost``, ``max_steps``: keywords, checked
+    and kept as one ``SwitchOptions`` in ``options`` (``Switch(n_agents=n, **options.to_dict())``).
     """
 
     metadata: ClassVar[dict] = {"render_modes": ["ansi"]}
@@ -228,18 +281,20 @@ class Switch(gym.Env):
     def __init__(
         self,
         n_agents: int = 4,
-        clock: bool = True,
-        full_observable: bool = False,
-        step_cost: float = -0.1,
-        max_steps: int = 50,
+        clock: bool = DEFAULT_OPTIONS.clock,
+        full_observable: bool = DEFAULT_OPTIONS.full_observable,
+        step_cost: float = DEFAULT_OPTIONS.step_cost,
+        max_steps: int = DEFAULT_OPTIONS.max_steps,
         render_mode: str | None = None,
     ) -> None:
-        _check_options(n_agents, max_steps, step_cost)
-        self.n_agents, self.max_steps = n_agents, max_steps
-        self.clock, self.full_observable, self.step_cost = clock, full_observable, float(step_cost)
+        _check_n_agents(n_agents)
+        self.options = SwitchOptions(clock, full_observable, step_cost, max_steps)
+        self.n_agents, self.max_steps = n_agents, self.options.max_steps
+        self.clock, self.full_observable = self.options.clock, self.options.full_observable
+        self.step_cost = self.options.step_cost
         self.agent_names = AGENT_NAMES[:n_agents]
         self.render_mode = render_mode
-        dim = obs_dim(clock=clock, full_observable=full_observable, n_agents=n_agents)
+        dim = obs_dim(clock=self.clock, full_observable=self.full_observable, n_agents=n_agents)
         self.observation_space = gym.spaces.Box(0.0, 1.0, shape=(n_agents, dim), dtype=np.float32)
         self.action_space = gym.spaces.MultiDiscrete([N_ACTIONS] * n_agents)
         self._goals = tuple(int(c) for c in GOAL_CELLS[:n_agents])

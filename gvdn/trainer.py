@@ -127,7 +127,7 @@ class BatchTrainer:
         self._refresh_target_table()
         self.optimizer = torch.optim.Adam(self.params.values(), lr=config.lr, fused=True)
         self.team_weights = torch.tensor(np.stack([r.network.team_weights for r in runs]), dtype=torch.float32)
-        self.env = VecSwitch(self.n_runs, n_agents=n_agents, **config.env_kwargs)
+        self.env = VecSwitch(self.n_runs, n_agents=n_agents, **config.options.to_dict())
         self.buffer = ReplayBuffer(self.n_runs, config.buffer_size, n_agents)
         self.episode = 0
         n_tests = config.episodes // config.test_every
@@ -296,7 +296,7 @@ class BatchTrainer:
     def greedy_episode(self) -> Rollout:
         """One greedy episode of every run (a deterministic game, so one episode says it all)."""
         return greedy_rollout(self.greedy_actions, n_envs=self.n_runs, n_agents=self.n_agents,
-                              env_kwargs=self.config.env_kwargs)
+                              options=self.config.options)
 
     # ---- the loop -----------------------------------------------------------------
 

@@ -33,7 +33,7 @@ def candidates(folders: list[Path]) -> dict[str, list[dict]]:
             label = policy.network.label
             if label not in PRESETS or policy.network != RelationalNetwork.preset(label):
                 continue
-            episode = greedy_rollout(policy.act, n_envs=1, n_agents=policy.n_agents, env_kwargs=policy.env_kwargs)
+            episode = greedy_rollout(policy.act, n_envs=1, n_agents=policy.n_agents, options=policy.options)
             command = json.loads((path.parents[1] / "config.json").read_text())["provenance"]["command"]
             found.setdefault(label, []).append({
                 "path": path, "policy": policy, "command": command, "seed": policy.meta["seed"],
@@ -63,7 +63,7 @@ def main() -> None:
                    "follows_optimum": bool(good)}
         policy: GridPolicy = best["policy"]
         save_policy(TARGET / f"{preset}.npz",
-                    GridPolicy(policy.params, policy.network, policy.env_kwargs, {**policy.meta, "shipped": shipped}))
+                    GridPolicy(policy.params, policy.network, policy.options, {**policy.meta, "shipped": shipped}))
         index[preset] = shipped
         print(f"{preset}: seed {best['seed']} ({len(good)}/{shipped['candidates']} in the optimum's order), "
               f"order {'-'.join(best['order'])}, rewards {best['rewards']}"

@@ -8,7 +8,7 @@ the physics can be checked against a known grid trajectory whether or not traine
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -16,10 +16,7 @@ import numpy as np
 from gvdn.errors import GvdnError
 from gvdn.planner import optimal_plan
 from gvdn.relational import RelationalNetwork
-from gvdn.switch import AGENT_NAMES, NOOP, Switch
-
-# The env the planner solves (its step cost and 50-step limit); the clock tells ``act`` the step.
-PLAN_ENV = {"clock": True, "full_observable": False, "step_cost": -0.1, "max_steps": 50}
+from gvdn.switch import AGENT_NAMES, DEFAULT_OPTIONS, NOOP, Switch, SwitchOptions
 
 
 @dataclass(frozen=True)
@@ -28,14 +25,20 @@ class PlanPolicy:
 
     network: RelationalNetwork
     actions: np.ndarray
-    env_kwargs: dict = field(default_factory=lambda: dict(PLAN_ENV))
+    options: SwitchOptions = DEFAULT_OPTIONS
+    """The game the plan was solved for (the clock tells ``act`` the step)."""
     label: str = "open-loop plan"
 
     def __post_init__(self) -> None:
         actions = np.asarray(self.actions, dtype=np.int64).reshape(-1, self.network.n_agents)
         object.__setattr__(self, "actions", actions)
-        if not self.env_kwargs.get("clock") or self.env_kwargs.get("full_observable"):
+        if not self.options.clock or self.options.full_observable:
             raise GvdnError("PlanPolicy reads the step off the clock: it needs clock=True, full_observable=False")
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """``options`` as ``Switch`` keywords (what ``play_grid`` and the rollout build the env from)."""
+        return self.options.to_dict()
 
     @property
     def n_agents(self) -> int:
@@ -44,16 +47,17 @@ class PlanPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """obs (n, obs_dim) from ``Switch`` with the clock on -> the plan's joint action (n,)."""
-        step = round(float(obs[0, -1]) * self.env_kwargs["max_steps"])
+        step = round(float(obs[0, -1]) * self.options.max_steps)
         if step >= len(self.actions):
             return np.full(self.n_agents, NOOP, dtype=np.int64)
         return self.actions[step].copy()
 
     @classmethod
-    def optimal(cls, network: RelationalNetwork) -> PlanPolicy:
-        """The exact planner's optimal joint plan for ``network`` (``gvdn.optimal_plan``)."""
-        plan = optimal_plan(network)
-        return cls(network=network, actions=np.asarray(plan.actions), label=f"optimal plan ({', '.join(plan.order)})")
+    def optimal(cls, network: RelationalNetwork, *, options: SwitchOptions = DEFAULT_OPTIONS) -> PlanPolicy:
+        """The exact planner's optimal joint plan for ``network`` in the game ``options`` (``gvdn.optimal_plan``)."""
+        plan = optimal_plan(network, options=options)
+        return cls(network=network, actions=np.asarray(plan.actions), options=options,
+                   label=f"optimal plan ({', '.join(plan.order)})")
 
 
 class PolicyLike(Protocol):
@@ -63,7 +67,11 @@ class PolicyLike(Protocol):
     """
 
     n_agents: int
-    env_kwargs: dict
+
+    @property
+    def env_kwargs(self) -> dict:
+        """The ``Switch`` options the policy was trained with, as keywords (``SwitchOptions.to_dict()``)."""
+        ...
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Observations (n, obs_dim) from ``Switch`` -> each agent's action (n,) ints in 0..4."""

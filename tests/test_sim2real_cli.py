@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from gvdn import RelationalNetwork, load_policy
+from gvdn import RelationalNetwork, SwitchOptions, load_policy
 from gvdn.cli import train_grid
 from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy, save_policy
@@ -30,8 +30,7 @@ def _random_policy(path: Path, *, graph: str, seed: int = 0, max_steps: int = 10
     rng = np.random.default_rng(seed)
     shapes = {"w1": (n, d, h), "b1": (n, 1, h), "w2": (n, h, h), "b2": (n, 1, h), "w3": (n, h, 5), "b3": (n, 1, 5)}
     params = {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()}
-    env = {"clock": True, "full_observable": False, "step_cost": -0.1, "max_steps": max_steps}
-    save_policy(path, GridPolicy(params=params, network=network, env_kwargs=env))
+    save_policy(path, GridPolicy(params=params, network=network, options=SwitchOptions(max_steps=max_steps)))
     return path
 
 
@@ -247,7 +246,7 @@ def test_a_policy_files_label_never_chooses_where_outputs_go(tmp_path: Path, mon
     target = tmp_path / "elsewhere"
     target.mkdir()
     policy = load_policy(_random_policy(tmp_path / "p.npz", graph="fig2a"))
-    evil = GridPolicy(params=policy.params, env_kwargs=policy.env_kwargs,
+    evil = GridPolicy(params=policy.params, options=policy.options,
                       network=RelationalNetwork(policy.network.weights, label=str(target / "settings")))
     save_policy(tmp_path / "evil.npz", evil)
     work = tmp_path / "work"

@@ -18,7 +18,7 @@ from gvdn.analysis import crossing_order
 from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy
 from gvdn.relational import PRESETS
-from gvdn.switch import AGENT_NAMES, NOOP, Switch
+from gvdn.switch import AGENT_NAMES, NOOP, Switch, SwitchOptions
 from sim2real.controller import PROFILES, WaypointConfig
 from sim2real.disturbances import LEVELS, Disturbances
 from sim2real.lab import Lab, LabConfig
@@ -267,8 +267,7 @@ def test_a_real_gvdn_policy_object_drives_the_robots() -> None:
     n, d, h = 2, 3, 16
     shapes = {"w1": (n, d, h), "b1": (n, 1, h), "w2": (n, h, h), "b2": (n, 1, h), "w3": (n, h, 5), "b3": (n, 1, 5)}
     params = {k: rng.normal(size=s).astype(np.float32) for k, s in shapes.items()}
-    env_kwargs = {"clock": True, "full_observable": False, "step_cost": -0.1, "max_steps": 12}
-    policy = GridPolicy(params=params, network=RelationalNetwork.preset("fig2a"), env_kwargs=env_kwargs)
+    policy = GridPolicy(params=params, network=RelationalNetwork.preset("fig2a"), options=SwitchOptions(max_steps=12))
     report = run_rollout(policy=policy)
     assert report.moves, "these weights move the robots"
     assert not report.unsafe and report.divergences == 0 and report.completed

@@ -131,7 +131,7 @@ def test_checkpoint_of_other_runs_or_config_is_refused(tmp_path):
 def test_policy_round_trip_acts_like_the_trainer(tmp_path):
     net = RelationalNetwork.preset("fig2e")
     trainer = trained(dataclasses.replace(FAST, episodes=20), [Run(net, 0)])
-    policy = GridPolicy(params=trainer.agent_params(0), network=net, env_kwargs=FAST.env_kwargs, meta={"seed": 0})
+    policy = GridPolicy(params=trainer.agent_params(0), network=net, options=FAST.options, meta={"seed": 0})
     save_policy(tmp_path / "p.npz", policy)
     loaded = load_policy(tmp_path / "p.npz")
     assert loaded.network == net and loaded.n_agents == 3 and loaded.meta["seed"] == 0
