@@ -68,7 +68,7 @@ def main() -> None:
         config = dataclasses.replace(TrainConfig(), **overrides)
         for graph in args.graph:
             net = RelationalNetwork.preset(graph)
-            plan = optimal_plan(net, gamma=config.gamma)
+            plan = optimal_plan(net, gamma=config.gamma, options=config.options)  # the game this variant trains in
             best = team_return(np.array(plan.rewards), net)
             start = time.perf_counter()
             trainer = BatchTrainer(config, [Run(net, s) for s in range(args.seeds)])
