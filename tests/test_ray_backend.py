@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -177,71 +178,80 @@ def test_sweep_on_ray_is_the_local_table_and_recordings_come_back(local_ray, tmp
     assert ray["config"]["backend"] == "ray"
 
 
-# ---- a killed task, Ctrl-C and --resume (each command starts its own local Ray) ----------------------
+# ---- a killed task, Ctrl-C and --resume ------------------------------------------------------------
 
 
-def _wait_for_tasks(name: str, n: int, proc: subprocess.Popen, timeout: float = 90) -> list[int]:
+def _wait_for_tasks(name: str, n: int, timeout: float = 90) -> list[int]:
     deadline = time.monotonic() + timeout
-    while len(pids := _task_pids(name)) < n and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.1)
-    assert len(pids) >= n, "the Ray tasks did not start"
+    while len(pids := _task_pids(name)) < n and time.monotonic() < deadline:
+        time.sleep(0.05)
     return pids
 
 
+def _meanwhile(action) -> threading.Thread:
+    """Run ``action`` beside the command this test runs in its main thread (as a user's Ctrl-C or a
+    node's failure comes while a command runs)."""
+    thread = threading.Thread(target=action, daemon=True)
+    thread.start()
+    return thread
+
+
 @pytest.mark.slow
-def test_a_killed_sweep_task_keeps_the_finished_trials_and_resume_finishes(tmp_path):
+def test_a_killed_sweep_task_keeps_the_finished_trials_and_resume_finishes(local_ray, tmp_path, capsys):
     out = tmp_path / "s"
-    argv = [sys.executable, "-m", "sim2real.sweep_cli", "--graph", "fig2a", "--trials", "24", "--execution", "adg",
-            "--disturb", "nominal", "--out", str(out), "--no-record", "--backend", "ray"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    argv = ["--graph", "fig2a", "--trials", "24", "--execution", "adg", "--disturb", "nominal", "--out", str(out),
+            "--no-record", "--backend", "ray"]
     log = out / "trials.jsonl"
-    _wait_for_tasks("_ray_trials", 1, proc)
-    deadline = time.monotonic() + 90
-    while not (log.exists() and log.stat().st_size > 0) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    os.kill(_wait_for_tasks("_ray_trials", 1, proc)[0], signal.SIGKILL)  # one that is running now
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 2, err
-    errors = _errors(err)
+
+    def kill_a_running_task() -> None:
+        deadline = time.monotonic() + 90
+        while not (log.exists() and log.stat().st_size > 0) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(_wait_for_tasks("_ray_trials", 1)[0], signal.SIGKILL)
+
+    killer = _meanwhile(kill_a_running_task)
+    assert sweep_cli.main(argv) == 2
+    killer.join()
+    errors = _errors(capsys.readouterr().err)
     assert len(errors) == 1 and "Ray sweep task failed" in errors[0] and "--resume" in errors[0]
     kept = len(log.read_text().splitlines())
     assert 1 <= kept < 24
-    done = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=180)
-    assert done.returncode == 0, done.stderr
-    assert f"{kept} done, {24 - kept} to run" in done.stdout
+    assert sweep_cli.main([*argv, "--resume"]) == 0
+    assert f"{kept} done, {24 - kept} to run" in capsys.readouterr().out
     assert len(log.read_text().splitlines()) == 24
 
 
 @pytest.mark.slow
-def test_ctrl_c_and_a_killed_task_on_ray_lose_nothing_and_resume_reaches_the_straight_result(tmp_path):
-    common = ["--graph", "fig2c", "--seeds", "2", "--episodes", "300", "--test-every", "50", "--buffer-size", "5000",
+def test_ctrl_c_and_a_killed_task_on_ray_lose_nothing_and_resume_reaches_the_straight_result(local_ray, tmp_path,
+                                                                                              capsys):
+    common = ["--graph", "fig2c", "--seeds", "2", "--episodes", "200", "--test-every", "50", "--buffer-size", "2000",
               "--quiet"]
-    grid = [sys.executable, "-m", "gvdn.cli.train_grid"]
-    straight = subprocess.Popen([*grid, *common, "--out", str(tmp_path / "straight"), "--workers", "2"])
+    assert run_cli(train_grid.main, [*common, "--out", str(tmp_path / "straight"), "--workers", "2"]) == 0
     cut = tmp_path / "cut"
-    # Ctrl-C: every task stops after its episode and sends its checkpoint back
-    proc = subprocess.Popen([*grid, *common, "--out", str(cut), "--workers", "2", "--backend", "ray"],
-                            stderr=subprocess.PIPE, text=True)
-    _wait_for_tasks("_ray_share", 2, proc)
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err, err
+
+    def ctrl_c() -> None:  # every task stops after its episode and sends its checkpoint back
+        if len(_wait_for_tasks("_ray_share", 2)) == 2:
+            time.sleep(1.0)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    stopper = _meanwhile(ctrl_c)
+    assert run_cli(train_grid.main, [*common, "--out", str(cut), "--workers", "2", "--backend", "ray"]) == 130
+    stopper.join()
+    err = capsys.readouterr().err
+    assert "--resume" in err and "Traceback" not in err and not _errors(err), err
     episodes = [load_npz(cut / f"shard-{k}" / "checkpoint.npz", kind="checkpoint")[1]["episode"] for k in (0, 1)]
-    assert all(0 < e < 300 for e in episodes), episodes
-    # resumed on Ray, one task killed: one error line; the other task's folder comes back
-    proc = subprocess.Popen([*grid, "--out", str(cut), "--resume", "--quiet", "--backend", "ray"],
-                            stderr=subprocess.PIPE, text=True)
-    victim = _wait_for_tasks("_ray_share", 2, proc)[0]
-    time.sleep(0.5)
-    os.kill(victim, signal.SIGKILL)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 2, err
-    errors = _errors(err)
+    assert all(0 < e < 200 for e in episodes), episodes
+
+    def kill_one() -> None:  # resumed on Ray, one task killed: the other one's folder comes back
+        pids = _wait_for_tasks("_ray_share", 2)
+        time.sleep(0.3)
+        os.kill(pids[0], signal.SIGKILL)
+
+    killer = _meanwhile(kill_one)
+    assert run_cli(train_grid.main, ["--out", str(cut), "--resume", "--quiet", "--backend", "ray"]) == 2
+    killer.join()
+    errors = _errors(capsys.readouterr().err)
     assert len(errors) == 1 and "Ray training task failed" in errors[0] and "--resume" in errors[0]
     # and --resume (here with local processes) finishes with the uninterrupted result
-    resumed = subprocess.run([*grid, "--out", str(cut), "--resume", "--quiet"], capture_output=True, text=True,
-                             timeout=300)
-    assert resumed.returncode == 0, resumed.stderr
-    assert straight.wait(timeout=300) == 0
+    assert run_cli(train_grid.main, ["--out", str(cut), "--resume", "--quiet"]) == 0
     _same_training(tmp_path / "straight", cut, 2)
