@@ -56,7 +56,7 @@ from gvdn.switch import (
 )
 
 TIE_TOL = 1e-9
-"""Two plan values closer than this are a tie (values are sums of at most 200 terms of size <= 20)."""
+"""Two plan values closer than this are a tie (in the paper's game, sums of at most 200 terms of size <= 20)."""
 
 Order = tuple[str, ...]
 

@@ -178,7 +178,8 @@ class VecSwitch:
         max_steps: int = DEFAULT_OPTIONS.max_steps,
     ) -> None:
         _check_n_agents(n_agents)
-        self.options = SwitchOptions(clock, full_observable, step_cost, max_steps)
+        self.options = SwitchOptions(clock=clock, full_observable=full_observable, step_cost=step_cost,
+                                     max_steps=max_steps)
         self.n_envs, self.n_agents = n_envs, n_agents
         self.clock, self.full_observable = self.options.clock, self.options.full_observable
         self.step_cost, self.max_steps = self.options.step_cost, self.options.max_steps
@@ -288,7 +289,8 @@ class Switch(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         _check_n_agents(n_agents)
-        self.options = SwitchOptions(clock, full_observable, step_cost, max_steps)
+        self.options = SwitchOptions(clock=clock, full_observable=full_observable, step_cost=step_cost,
+                                     max_steps=max_steps)
         self.n_agents, self.max_steps = n_agents, self.options.max_steps
         self.clock, self.full_observable = self.options.clock, self.options.full_observable
         self.step_cost = self.options.step_cost
