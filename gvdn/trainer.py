@@ -194,7 +194,17 @@ class BatchTrainer:
         return torch.from_numpy(per_net).float()
 
     def _update(self) -> np.ndarray:
-        """``updates_per_episode`` gradient steps; returns each run's mean loss (R,)."""
+        """``updates_per_episode`` gradient steps of G-VDN; returns each run's mean loss (R,).
+
+        Per run, on a minibatch of transitions (s, a, r, s'), with ``live`` masking done agents:
+
+            r_team = team_reward(r)                                   sum_j c_j r_j
+            y      = td_target(r_team, s')                            r_team + gamma (1 - end) Q_tot^target(s')
+            Q_tot  = mix(Q_i(o_i, a_i), live(s))                      the VDN mixer: sum_i live_i Q_i
+            loss   = mean (Q_tot - y)^2                               (or Huber)
+
+        The gradient of the loss goes back through the mixer to each agent's taken action (``backward``).
+        """
         cfg, R, N = self.config, self.n_runs, self.n_agents
         m, B = cfg.updates_per_episode, cfg.batch_size
         batch = self.buffer.gather(self.buffer.sample_indices([r["sample"] for r in self.rngs], (m * B,)))
@@ -207,26 +217,21 @@ class BatchTrainer:
         x_next = (self._stacked_obs(batch["next_cells"], batch["next_steps"])
                   if cfg.double_q or self._target_table is None else None)
         q_next_all = self._target_q(batch["next_cells"], batch["next_steps"], x_next)  # (P, m*B, A): fixed here
-        if not cfg.double_q:
-            q_next = (q_next_all.amax(dim=-1) * live_next).reshape(R, N, m * B).sum(dim=1)
+        if not cfg.double_q:  # the target's own argmax: the same for every update of this episode
+            q_target_tot = self._mix(q_next_all.amax(dim=-1), live_next)
         losses = torch.zeros(R)
         for u in range(m):
             sl = slice(u * B, (u + 1) * B)
-            if cfg.double_q:
+            if cfg.double_q:  # the online net picks the action, the target values it
                 best = q_values(self.params, x_next[:, sl]).argmax(dim=-1, keepdim=True)
-                q_next_u = (q_next_all[:, sl].gather(-1, best).squeeze(-1) * live_next[:, sl]).reshape(R, N, B).sum(1)
+                q_target_u = self._mix(q_next_all[:, sl].gather(-1, best).squeeze(-1), live_next[:, sl])
             else:
-                q_next_u = q_next[:, sl]
-            y = r_team[:, sl] + cfg.gamma * not_end[:, sl] * q_next_u
+                q_target_u = q_target_tot[:, sl]
+            y = self._td_target(r_team[:, sl], not_end[:, sl], q_target_u)
             act = forward(self.params, x[:, sl])
-            q_tot = (act.q.gather(-1, actions[:, sl]).squeeze(-1) * live[:, sl]).reshape(R, N, B).sum(dim=1)
-            err = q_tot - y  # (R, B)
-            if cfg.loss == "mse":
-                per_run, d_q_tot = err.square().mean(dim=1), err * (2.0 / B)
-            else:  # Huber with delta 1
-                per_run = torch.nn.functional.huber_loss(q_tot, y, reduction="none", delta=1.0).mean(dim=1)
-                d_q_tot = err.clamp(-1.0, 1.0) / B
-            # runs share no parameter, so each agent net gets its own run's gradient
+            q_tot = self._mix(act.q.gather(-1, actions[:, sl]).squeeze(-1), live[:, sl])
+            per_run, d_q_tot = self._loss(q_tot, y)
+            # runs share no parameter, so each agent net gets its own run's gradient, through the mixer
             d_q_taken = d_q_tot.repeat_interleave(N, dim=0) * live[:, sl]  # (P, B)
             dq = torch.zeros_like(act.q).scatter_(-1, actions[:, sl], d_q_taken.unsqueeze(-1))
             for k, grad in backward(self.params, act, dq).items():
@@ -236,6 +241,22 @@ class BatchTrainer:
             self.optimizer.step()
             losses += per_run
         return (losses / max(m, 1)).numpy()
+
+    def _mix(self, q: torch.Tensor, live: torch.Tensor) -> torch.Tensor:
+        """The VDN mixer: per run, the sum over its live agents. q, live (P, K) per agent net -> (R, K)."""
+        return (q * live).reshape(self.n_runs, self.n_agents, -1).sum(dim=1)
+
+    def _td_target(self, r_team: torch.Tensor, not_end: torch.Tensor, q_target_tot: torch.Tensor) -> torch.Tensor:
+        """y = r_team + gamma (1 - end) Q_tot^target(s'), each (R, B)."""
+        return r_team + self.config.gamma * not_end * q_target_tot
+
+    def _loss(self, q_tot: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each run's mean loss (R,) and its gradient with respect to q_tot (R, B): MSE, or Huber (delta 1)."""
+        err, B = q_tot - y, q_tot.shape[1]
+        if self.config.loss == "mse":
+            return err.square().mean(dim=1), err * (2.0 / B)
+        per_run = torch.nn.functional.huber_loss(q_tot, y, reduction="none", delta=1.0).mean(dim=1)
+        return per_run, err.clamp(-1.0, 1.0) / B
 
     def _team_rewards(self, rewards: torch.Tensor) -> torch.Tensor:
         """``sum_j c_j r_j`` per transition: rewards (R, K, N) -> (R, K).
