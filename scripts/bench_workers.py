@@ -3,7 +3,7 @@ trained in one process, against the same R runs split over K processes running a
 one process with K threads, and (``--ray``) against K Ray tasks on a local Ray: all measured in
 the same run (the machine is shared), as ratios to the one process.
 
-    python scripts/bench_workers.py [--runs 30] [--workers 2] [--episodes 20] [--busy] [--ray]
+    python scripts/bench_workers.py [--runs 30] [--workers 2] [--episodes 20] [--busy] [--ray] [--repeat N]
 
 ``--busy`` keeps one core spinning in another process meanwhile, as another program would.
 
@@ -18,6 +18,7 @@ import asyncio
 import dataclasses
 import logging
 import multiprocessing as mp
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -93,23 +94,25 @@ def _measure_on_ray(n_runs: int, episodes: int, barrier: object, scripts: str) -
     return batched_rate(_config(1), RelationalNetwork.preset("fig2i"), n_runs, episodes)
 
 
-def on_ray(n_runs: int, workers: int, episodes: int) -> tuple[float, float]:
-    """(total run-episodes/s of ``n_runs`` split over ``workers`` Ray tasks on a local Ray started here,
-    seconds from starting Ray until ``workers`` tasks have imported the trainer)."""
+def start_ray(workers: int) -> float:
+    """Start a local Ray with ``workers`` CPUs (Ray's defaults otherwise, so its workers run at its
+    niceness, 15); returns the seconds until ``workers`` tasks have imported the trainer."""
     import ray
 
     start = time.perf_counter()
     ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
-    try:
-        ray.get([ray.remote(num_cpus=1)(_ready).remote(k) for k in range(workers)])
-        started = time.perf_counter() - start
-        barrier = ray.remote(num_cpus=0)(_Barrier).remote(workers)
-        task = ray.remote(num_cpus=1)(_measure_on_ray)
-        parts = [len(p) for p in split_runs(list(range(n_runs)), workers)]
-        rates = ray.get([task.remote(r, episodes, barrier, str(Path(__file__).parent)) for r in parts])
-    finally:
-        ray.shutdown()
-    return sum(rates), started
+    ray.get([ray.remote(num_cpus=1)(_ready).remote(k) for k in range(workers)])
+    return time.perf_counter() - start
+
+
+def on_ray(n_runs: int, workers: int, episodes: int) -> float:
+    """Total run-episodes/s of ``n_runs`` split over ``workers`` Ray tasks training at once (``start_ray`` first)."""
+    import ray
+
+    barrier = ray.remote(num_cpus=0)(_Barrier).remote(workers)
+    task = ray.remote(num_cpus=1)(_measure_on_ray)
+    parts = [len(p) for p in split_runs(list(range(n_runs)), workers)]
+    return sum(ray.get([task.remote(r, episodes, barrier, str(Path(__file__).parent)) for r in parts]))
 
 
 def main() -> None:
@@ -119,25 +122,41 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=20, help="timed episodes per measurement")
     p.add_argument("--busy", action="store_true", help="keep one core busy with another process meanwhile")
     p.add_argument("--ray", action="store_true", help="also K Ray tasks on a local Ray (pip install 'gvdn[ray]')")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="rounds of every measurement, one after the other; the medians are shown (a shared "
+                        "machine's load drifts)")
     args = p.parse_args()
     network = RelationalNetwork.preset("fig2i")
     spinner = mp.get_context("spawn").Process(target=_spin, daemon=True)
     if args.busy:
         spinner.start()
-    one = in_processes(args.runs, 1, args.episodes)
-    threads = batched_rate(_config(args.workers), network, args.runs, args.episodes)
-    split = in_processes(args.runs, args.workers, args.episodes)
     if args.ray:
-        ray_rate, ray_start = on_ray(args.runs, args.workers, args.episodes)
-        proc_start = process_start(args.workers)
+        import ray
+
+        proc_start, ray_start = process_start(args.workers), start_ray(args.workers)
+    rounds: dict[str, list[float]] = {"one": [], "threads": [], "split": [], "ray": []}
+    try:
+        for _ in range(args.repeat):
+            rounds["one"].append(in_processes(args.runs, 1, args.episodes))
+            rounds["threads"].append(batched_rate(_config(args.workers), network, args.runs, args.episodes))
+            rounds["split"].append(in_processes(args.runs, args.workers, args.episodes))
+            if args.ray:
+                rounds["ray"].append(on_ray(args.runs, args.workers, args.episodes))
+    finally:
+        if args.ray:
+            ray.shutdown()
     if args.busy:
         spinner.terminate()
-    print(f"| R = {args.runs} runs{', one core busy' if args.busy else ''} | run-episodes/s | x one process |")
+    one, threads, split = (statistics.median(rounds[k]) for k in ("one", "threads", "split"))
+    medians = f", medians of {args.repeat}" if args.repeat > 1 else ""
+    print(f"| R = {args.runs} runs{', one core busy' if args.busy else ''}{medians} | run-episodes/s | "
+          "x one process |")
     print("|---|---:|---:|")
     print(f"| one process, one thread | {one:.0f} | 1.00 |")
     print(f"| one process, {args.workers} threads | {threads:.0f} | {threads / one:.2f} |")
     print(f"| {args.workers} processes (--workers {args.workers}) | {split:.0f} | {split / one:.2f} |")
     if args.ray:
+        ray_rate = statistics.median(rounds["ray"])
         print(f"| {args.workers} Ray tasks, local Ray (--backend ray) | {ray_rate:.0f} | {ray_rate / one:.2f} |")
         print(f"\nstart-up until {args.workers} workers have imported the trainer: {args.workers} processes "
               f"{proc_start:.1f} s, local Ray {ray_start:.1f} s (starting Ray included)")
