@@ -38,14 +38,14 @@ class TrainConfig:
     """Hyper-parameters shared by every run of a batch (one run = one network and one seed)."""
 
     episodes: int = 6000
-    """Training episodes per run (the paper does not say; see the README's evidence)."""
+    """Training episodes per run (the paper does not say; docs/trainer-defaults.md)."""
     lr: float = 1e-3
     """Adam learning rate (paper: 0.001)."""
     lr_end: float | None = 1e-5
     """Learning rate reached at the last episode by linear decay from ``lr``; None = constant (the
     paper). A deviation, on by default: with a constant rate the final greedy policy still
     oscillates (fig2c: a seed's follower fails in the last test although its last ten average 3.0),
-    and at 1e-4 a fig2i seed still collapsed in its last 200 episodes (README)."""
+    and at 1e-4 a fig2i seed still collapsed in its last 200 episodes (docs/trainer-defaults.md)."""
     gamma: float = 0.99
     """Discount factor (paper: 0.99)."""
     batch_size: int = 32
@@ -79,7 +79,7 @@ class TrainConfig:
     double_q: bool = True
     """Double Q-learning targets: the online nets pick ``a'``, the targets value it. Not in the
     paper (a deviation, on by default): without it the followers of 3- and 4-agent teams wait too
-    long or never arrive (README)."""
+    long or never arrive (docs/trainer-defaults.md)."""
     mask_done: bool = True
     """Leave agents already on their goal out of ``Q_tot`` and of the target. Not in the paper (a
     deviation, on by default): a done agent's future reward is exactly 0, yet plain VDN adds its
@@ -91,7 +91,7 @@ class TrainConfig:
     still terminal (as in minimal-marl), although the observation cannot tell it apart."""
     full_observable: bool = True
     """Each agent observes every agent's position (ma-gym's Switch*-v1; the paper's Q_i(s, a_i)).
-    With own-position observations G-VDN does not steer the crossing order (README)."""
+    With own-position observations G-VDN does not steer the crossing order (docs/trainer-defaults.md)."""
     step_cost: float = DEFAULT_OPTIONS.step_cost
     """Reward per step away from the goal."""
     max_steps: int = DEFAULT_OPTIONS.max_steps

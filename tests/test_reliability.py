@@ -214,3 +214,21 @@ def test_two_identical_runs_have_bit_identical_arrays(tmp_path, capsys):
     other = subprocess.run([sys.executable, str(script), str(tmp_path / "a"), str(tmp_path / "c")],
                            capture_output=True, text=True, check=False)
     assert other.returncode == 1 and "DIFFERS" in other.stdout
+
+
+HELP_PARSERS = ["gvdn.cli.train_grid:build_parser", "gvdn.cli.reproduce_paper:build_parser",
+                "gvdn.cli.design_network:build_parser", "sim2real.cli:_parser", "sim2real.sweep_cli:_parser",
+                "sim2real.fit_layout:_parser", "sim2real.schedule_cli:_parser", "sim2real.compare:_parser"]
+
+
+@pytest.mark.parametrize("where", HELP_PARSERS)
+def test_help_shows_each_default_once_and_no_markup(where: str) -> None:
+    import importlib
+    import re
+
+    module, name = where.split(":")
+    text = getattr(importlib.import_module(module), name)().format_help()
+    assert "``" not in text and "(default: None)" not in text and "(README)" not in text
+    for entry in re.split(r"\n  (?=-)", text):  # one flag's help at a time
+        flat = " ".join(entry.split())
+        assert len(re.findall(r"[[(]default\b", flat)) <= 1, flat

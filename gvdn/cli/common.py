@@ -19,7 +19,11 @@ from gvdn.errors import GvdnError
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse, but a bad argument is one ``error:`` line (with a pointer to ``--help``), not the usage block."""
+    """argparse, but a bad argument is one ``error:`` line (with a pointer to ``--help``), not the usage block,
+    and a description taken from a docstring is shown without its markup."""
+
+    def __init__(self, *args: Any, description: str | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, description=description.replace("``", "") if description else description, **kwargs)
 
     def error(self, message: str) -> typing.NoReturn:
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
@@ -35,7 +39,7 @@ def field_docs(cls: type) -> dict[str, str]:
     for node, nxt in itertools.pairwise(body):
         if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr)
                 and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
+            docs[node.target.id] = " ".join(nxt.value.value.replace("``", "").split())  # help has no markup
     return docs
 
 

@@ -36,16 +36,16 @@ from gvdn.trainer import BatchTrainer, Run, check_memory
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = ArgumentParser(prog="train-grid", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = ArgumentParser(prog="train-grid", description=__doc__.split("\n\n")[0])
     p.add_argument("--graph", nargs="+", metavar="NET",
-                   help="relational network(s): a preset (fig2a..fig2i), a .toml/.json file, or edges like "
-                        "'R->B, R->R:0.5, B->B'; several networks must have the same agent count")
+                   help="required (unless --resume): relational network(s): a preset (fig2a..fig2i), a .toml/.json "
+                        "file, or edges like 'R->B, R->R:0.5, B->B'; several networks must have the same agent count")
     p.add_argument("--seeds", type=int, help="seeds per network (default 10)")
     p.add_argument("--seed-base", type=int, help="first seed (default 0)")
     p.add_argument("--out", type=Path, help="run folder (default: runs/<first graph>)")
     p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
-    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S", help="seconds between checkpoints")
+    p.add_argument("--checkpoint-every", type=float, default=60.0, metavar="S",
+                   help="seconds between checkpoints (default 60)")
     p.add_argument("--workers", type=int, metavar="K",
                    help="processes, one per core (default 1): the runs are split into K shard-k folders trained "
                         "side by side and merged into --out at the end, with the same results as one process")
