@@ -36,6 +36,10 @@ from gvdn.relational import RelationalNetwork
 from gvdn.trainer import BatchTrainer, Run, TrainingDiverged
 
 CHECKPOINT_KIND = "checkpoint"
+MIN_SEEDS_FOR_CI = 5
+"""Fewer seeds than this get their range in a summary instead of a t interval (2 seeds: +-12.7 SEM)."""
+
+
 def mean_ci(values: np.ndarray, *, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Mean and half-width of the t-distribution confidence interval over axis 0."""
     values = np.asarray(values, dtype=np.float64)
@@ -246,10 +250,17 @@ def format_summary(summary: dict[str, Any]) -> str:
     """The summary as Markdown tables (also readable in a terminal)."""
     lines = []
     for label, s in summary.items():
-        lines += [f"### {label}  ({s['network']})", "", "| agent | final greedy reward (mean ± 95% CI) |",
-                  "|---|---|"]
-        lines += [f"| {a} | {m:.2f} ± {c:.2f} |" if len(s["seeds"]) > 1 else f"| {a} | {m:.2f} (one seed: no CI) |"
-                  for a, m, c in zip(s["agents"], s["mean"], s["ci95"], strict=True)]
+        n = len(s["seeds"])
+        spread = "mean ± 95% CI" if n >= MIN_SEEDS_FOR_CI else "mean, the seeds' range"
+        lines += [f"### {label}  ({s['network']})", "", f"| agent | final greedy reward ({spread}) |", "|---|---|"]
+        per_agent = np.array([d["rewards"] for d in s["seeds"]], dtype=float).reshape(n, -1)
+        for i, (a, m, c) in enumerate(zip(s["agents"], s["mean"], s["ci95"], strict=True)):
+            if n >= MIN_SEEDS_FOR_CI:
+                lines.append(f"| {a} | {m:.2f} ± {c:.2f} |")
+            else:  # a t interval over 2-4 seeds is wider than the reward's whole range
+                lo, hi = per_agent[:, i].min(), per_agent[:, i].max()
+                lines.append(f"| {a} | {m:.2f} (seeds range {lo:.2f} to {hi:.2f}; a CI needs {MIN_SEEDS_FOR_CI} "
+                             "or more seeds) |")
         lines += [f"| collective | {s['collective_mean']:.2f} |", "", "| seed | rewards | crossing order |",
                   "|---|---|---|"]
         lines += [f"| {d['seed']} | {', '.join(f'{x:.2f}' for x in d['rewards'])} | "

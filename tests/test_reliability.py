@@ -232,3 +232,20 @@ def test_help_shows_each_default_once_and_no_markup(where: str) -> None:
     for entry in re.split(r"\n  (?=-)", text):  # one flag's help at a time
         flat = " ".join(entry.split())
         assert len(re.findall(r"[[(]default\b", flat)) <= 1, flat
+
+
+def test_a_summary_of_few_seeds_gives_their_range_not_a_meaningless_interval() -> None:
+    from gvdn.experiment import MIN_SEEDS_FOR_CI, format_summary, mean_ci
+
+    def summary(rewards: list[list[float]]) -> dict:
+        mean, ci = mean_ci(np.array(rewards))
+        return {"fig2b": {"network": "R->R, R->B, B->B", "agents": ["red", "blue"], "mean": mean.tolist(),
+                          "ci95": ci.tolist(), "collective_mean": float(np.sum(rewards, axis=1).mean()),
+                          "seeds": [{"seed": k, "rewards": r, "order": ["blue", "red"]} for k, r in enumerate(rewards)]}}
+
+    two = format_summary(summary([[-5.0, 4.4], [0.6, 4.4]]))
+    assert "±" not in two and "| red | -2.20 (seeds range -5.00 to 0.60; a CI needs 5 or more seeds) |" in two
+    many = [[3.9 + 0.1 * (k % 2), 4.4] for k in range(MIN_SEEDS_FOR_CI)]
+    table = format_summary(summary(many))
+    half = float(table.split("| red | ")[1].split(" ± ")[1].split(" |")[0])
+    assert 0 < half < 0.1  # a real interval, narrower than the seeds' spread
