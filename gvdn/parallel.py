@@ -257,17 +257,15 @@ def _ray_share(share: list[tuple[int, str, list[Run], dict[str, bytes]]], config
                 return
             folder = Path(tmp) / str(index)
             ray_backend.write_files(folder=folder, files=files)
-            tests = [0]
+            tests: list[Any] = [0, None]  # tests done, the latest one's means
 
-            def report(trainer: BatchTrainer, index: int = index, tests: list[int] = tests) -> None:
+            def report(trainer: BatchTrainer, index: int = index, tests: list[Any] = tests) -> None:
                 e, every = trainer.episode, trainer.config.test_every
-                test = None
                 if e % every == 0:
-                    tests[0] += 1
-                    test = trainer.metrics["test_rewards"][:, e // every - 1].mean(axis=0).tolist()
-                sync(index, len(trainer.runs) * e, tests[0], test)
+                    tests[:] = [tests[0] + 1, trainer.metrics["test_rewards"][:, e // every - 1].mean(axis=0).tolist()]
+                sync(index, len(trainer.runs) * e, tests[0], tests[1])
 
-            try:  # checkpoints stay in memory until the folder goes back: the worker's disk is not kept
+            try:  # no periodic checkpoints (the worker's disk is not kept): the one saved on stopping goes back
                 result = train_folder(folder, config, runs, resume=bool(files), argv=argv, on_episode=report,
                                       checkpoint_every_s=math.inf, should_stop=lambda: stop[0])
             except GvdnError as exc:
