@@ -45,9 +45,9 @@ from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from sim2real.executor import layout_of, load_schedule
-from sim2real.lab import Lab, robot_outline
+from sim2real.lab import robot_outline
 from sim2real.layout import GridLayout
-from sim2real.recording import SIM_TIME, Recorder, rgb
+from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb
 from sim2real.rollout import RolloutConfig, RolloutReport, run_schedule
 from sim2real.schedule import TYPESTORE
 
@@ -212,21 +212,16 @@ class CompareRecorder(Recorder):
     def __init__(self, path: str | Path | None, *, layout: GridLayout, n_agents: int, name: str = "compare-run",
                  network: RelationalNetwork | None = None) -> None:
         super().__init__(path or "compare.rrd", layout=layout, n_agents=n_agents, name=name, network=network)
-        self.sim_t: list[float] = []
-        self.sim_poses: list[np.ndarray] = []
         self.real: dict[str, Track] = {}
         self.result: dict[str, Any] = {}
 
-    def sample(self, *, t: float, step: int, lab: Lab) -> None:
-        """The recorder's sample, and the true poses (n, 3) for the arrival detection."""
-        super().sample(t=t, step=step, lab=lab)
-        self.sim_t.append(t)
-        self.sim_poses.append(lab.poses().copy())
-
     def sim_tracks(self) -> dict[str, Track]:
-        """The simulated robots' true world poses as tracks."""
-        t, p = np.array(self.sim_t, dtype=float), np.stack(self.sim_poses)
-        return {name: Track(t=t, xy=p[:, i, :2].copy(), yaw=p[:, i, 2].copy()) for i, name in enumerate(self.names)}
+        """The simulated robots' true world poses, as recorded, as tracks (for the arrival detection)."""
+        st = self.samples()
+        if st is None:
+            raise GvdnError("the simulation of the schedule recorded no samples")
+        return {name: Track(t=st["t"], xy=st["position"][:, i, :2].copy(), yaw=st["yaw"][:, i].copy())
+                for i, name in enumerate(self.names)}
 
     def extra_layers(self, rec: rr.RecordingStream) -> None:
         """The real robots, their step durations and position errors, and the comparison's blueprint."""
@@ -240,8 +235,7 @@ class CompareRecorder(Recorder):
             rec.log(f"{entity}/body", rr.Cylinders3D(lengths=[height], radii=[radius], centers=[[0, 0, height / 2]],
                                                      colors=[rgb(name, 0.35)], fill_mode="solid",
                                                      labels=[f"{name} (real)"]), static=True)
-            half = track.yaw / 2
-            quat = np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)])
+            quat = planar_quat(track.yaw)
             rec.send_columns(entity, indexes=[rr.TimeColumn(SIM_TIME, duration=track.t)],
                              columns=rr.Transform3D.columns(
                                  translation=np.column_stack([track.xy, np.zeros(len(track.t))]), quaternion=quat))

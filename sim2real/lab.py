@@ -86,6 +86,16 @@ def robot_outline() -> tuple[float, float]:
     return float(model.geom("base_shell").size[0]), float(hull.pos[2] + hull.size[1])
 
 
+def quat_yaw(*, w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Heading (rad) of quaternions given by their components (any shape): a robot's yaw on the floor."""
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def forward_speed(*, velocity: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Speed along the heading ``yaw`` (...,) of world velocities ``velocity`` (..., >= 2): vx, vy first."""
+    return velocity[..., 0] * np.cos(yaw) + velocity[..., 1] * np.sin(yaw)
+
+
 def _yaw_quat(yaw: float) -> list[float]:
     return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]  # MuJoCo order: w, x, y, z
 
@@ -186,6 +196,9 @@ class Lab:
         self._wheel_qvel = np.array(
             [[model.joint(f"{n}/{side}_wheel").dofadr[0] for side in ("left", "right")] for n in self.names]
         )
+        # one gather each for a recording sample: x y z qx qy qz qw, and vx vy yaw-rate left right
+        self._state_qpos = self._qpos_idx[:, [0, 1, 2, 4, 5, 6, 3]]
+        self._state_qvel = np.column_stack([self._qvel_idx[:, [0, 1, 5]], self._wheel_qvel])
         # geom names, and geom id -> is a wall, for classifying contacts
         self.geom_names = [model.geom(g).name for g in range(model.ngeom)]
         self.geom_is_wall = np.array([name.startswith("wall_") for name in self.geom_names])
@@ -214,15 +227,10 @@ class Lab:
     def poses(self) -> np.ndarray:
         """(n, 3) x, y, yaw of each robot's base."""
         q = self.data.qpos[self._qpos_idx]
-        w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
         out = np.empty((len(q), 3))
         out[:, :2] = q[:, :2]
-        out[:, 2] = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        out[:, 2] = quat_yaw(w=q[:, 3], x=q[:, 4], y=q[:, 5], z=q[:, 6])
         return out
-
-    def quats_wxyz(self) -> np.ndarray:
-        """(n, 4) MuJoCo base quaternions, w x y z."""
-        return self.data.qpos[self._qpos_idx[:, 3:]]
 
     def positions3(self) -> np.ndarray:
         """(n, 3) base positions x, y, z."""
@@ -232,28 +240,20 @@ class Lab:
         """(n, 2) forward speed and yaw rate, given the current yaws (n,)."""
         qv = self.data.qvel[self._qvel_idx]
         out = np.empty((len(qv), 2))
-        out[:, 0] = qv[:, 0] * np.cos(yaw) + qv[:, 1] * np.sin(yaw)
+        out[:, 0] = forward_speed(velocity=qv, yaw=yaw)
         out[:, 1] = qv[:, 5]  # free joint: linear velocity in the world frame, angular in the body frame
         return out
 
-    def states(self, qpos: np.ndarray, qvel: np.ndarray) -> dict[str, np.ndarray]:
-        """Per-robot quantities from stacked raw states qpos (T, nq) and qvel (T, nv).
+    def robot_state(self) -> dict[str, np.ndarray]:
+        """The robots' state now as fresh plain arrays, ``Recorder.sample``'s keywords: ``position`` (n, 3),
+        ``quat`` (n, 4) x, y, z, w, ``velocity`` (n, 2) world vx, vy, ``yaw_rate`` (n,), ``wheels`` (n, 2) rad/s.
 
-        Returns ``position`` (T, n, 3), ``quat_wxyz`` (T, n, 4), ``yaw`` (T, n), ``forward`` and
-        ``yaw_rate`` (T, n), ``wheels`` (T, n, 2) left/right wheel speeds (rad/s).
+        Two gathers and no arithmetic (a few microseconds at the record rate); the recorder derives
+        the forward speeds of all samples at once.
         """
-        q = qpos[:, self._qpos_idx]  # (T, n, 7)
-        v = qvel[:, self._qvel_idx]  # (T, n, 6)
-        w, x, y, z = q[..., 3], q[..., 4], q[..., 5], q[..., 6]
-        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        return {
-            "position": q[..., :3],
-            "quat_wxyz": q[..., 3:],
-            "yaw": yaw,
-            "forward": v[..., 0] * np.cos(yaw) + v[..., 1] * np.sin(yaw),
-            "yaw_rate": v[..., 5],
-            "wheels": qvel[:, self._wheel_qvel],
-        }
+        q = self.data.qpos[self._state_qpos]
+        v = self.data.qvel[self._state_qvel]
+        return {"position": q[:, :3], "quat": q[:, 3:], "velocity": v[:, :2], "yaw_rate": v[:, 2], "wheels": v[:, 3:]}
 
     def wheel_speeds(self) -> np.ndarray:
         """(n, 2) measured left, right wheel speeds (rad/s)."""

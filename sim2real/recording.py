@@ -5,12 +5,13 @@ default blueprint opens on ``sim_time``. The "Safety" tab plots each robot pair'
 robot's wall clearance (true poses, real shell) against the ``min_clearance`` line, and
 ``safety/*`` holds the labelled contact and clearance intervals and each robot's waits (whom it
 waited for). ``network`` is the relational network itself, as a graph and as text.
-Everything is buffered in memory during the rollout (physics samples at ``record_rate`` as raw
-states, grid steps and events as small records) and written once at the end as columns
-(``send_columns``): no Rerun stream or writer thread competes with the simulation while it runs.
-A run on real robots (``sim2real.lab_run``) feeds reported poses (``sample_poses``) instead of
-physics states: the same layers, less the wheel and velocity plots it cannot know.
-Rerun quaternions are x, y, z, w; MuJoCo's are w, x, y, z (converted here).
+Everything is buffered in memory during the rollout (physics samples at ``record_rate`` as the
+plain arrays ``Lab.robot_state`` gives, grid steps and events as small records) and written once
+at the end as columns (``send_columns``): no Rerun stream or writer thread competes with the
+simulation while it runs, and what is derived (forward speeds, clearances) is computed for all
+samples at once. A run on real robots (``sim2real.lab_run``) feeds reported poses
+(``sample_poses``) instead: the same layers, less the wheel and velocity plots it cannot know.
+Quaternions are x, y, z, w (Rerun's order).
 """
 
 from __future__ import annotations
@@ -26,19 +27,28 @@ import rerun.blueprint as rrb
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import ACTION_DELTAS, AGENT_NAMES, COLS, GOALS, ROWS, is_open
-from sim2real.lab import COLOURS, Lab, robot_outline
+from sim2real.lab import COLOURS, forward_speed, quat_yaw, robot_outline
 from sim2real.layout import GridLayout
 from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor, wall_rects
 
 APP_ID = "gvdn_sim2real"
 TRAIL_EVERY = 3
 SIM_TIME, GRID_STEP = "sim_time", "grid_step"
+SAMPLE_ARRAYS = ("position", "quat", "velocity", "yaw_rate", "wheels")
+"""The arrays of a recording sample (``Recorder.sample``'s keywords, ``Lab.robot_state``'s keys)."""
 
 
 def rgb(name: str, alpha: float = 1.0) -> list[int]:
     """A robot's colour as 8-bit RGBA."""
     r, g, b, _ = COLOURS[name]
     return [round(255 * r), round(255 * g), round(255 * b), round(255 * alpha)]
+
+
+def planar_quat(yaw: np.ndarray) -> np.ndarray:
+    """x, y, z, w quaternions (..., 4) of headings ``yaw`` (...) about the vertical."""
+    half = np.asarray(yaw, dtype=float) / 2
+    zeros = np.zeros_like(half)
+    return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
 
 
 def default_blueprint() -> rrb.Blueprint:
@@ -78,23 +88,25 @@ def default_blueprint() -> rrb.Blueprint:
 
 
 class Recorder:
-    """Buffers one rollout and writes it as one ``.rrd`` in ``close``; implements the rollout's ``Hooks``."""
+    """Buffers one rollout and writes it as one ``.rrd`` in ``close``; implements the rollout's ``Hooks``.
+
+    ``radius`` (m): the robots' shell for the clearance plots (None: ``robot_outline``'s, the lab's hull).
+    """
 
     def __init__(self, path: str | Path, *, layout: GridLayout, n_agents: int, name: str = "rollout",
-                 network: RelationalNetwork | None = None, min_clearance: float = DEFAULT_MIN_CLEARANCE) -> None:
+                 network: RelationalNetwork | None = None, min_clearance: float = DEFAULT_MIN_CLEARANCE,
+                 radius: float | None = None) -> None:
         self.path = Path(path)
         self.network, self.min_clearance = network, min_clearance
+        self.radius = robot_outline()[0] if radius is None else radius
         self.names = AGENT_NAMES[:n_agents]
         self.layout = layout
         self.name = name
         self._colours = np.array([rgb(n) for n in self.names], dtype=np.uint8)
-        self._lab: Lab | None = None
-        # physics samples
+        # samples: time, grid step, and ``sample``'s arrays in the order of SAMPLE_ARRAYS
         self._t: list[float] = []
         self._k: list[int] = []
-        self._qpos: list[np.ndarray] = []
-        self._qvel: list[np.ndarray] = []
-        self._poses: list[np.ndarray] = []  # reported world x, y, yaw (n, 3), when there is no physics
+        self._rows: list[tuple[np.ndarray | None, ...]] = []
         # grid steps (logged at the step's start) and step ends
         self._grid: list[dict] = []
         self._ends: list[dict] = []
@@ -105,22 +117,23 @@ class Recorder:
         self._safety: list[tuple[float, int, str, str]] = []  # (t, step, text, level)
 
     # --- hooks called by the rollout (cheap: appends only) ------------------------------------------
-    def sample(self, *, t: float, step: int, lab: Lab) -> None:
-        """Keep the raw state (two array copies); everything derived is computed once in ``close``."""
-        if self._lab is None:
-            self._lab = lab
+    def sample(self, *, t: float, step: int, position: np.ndarray, quat: np.ndarray,
+               velocity: np.ndarray | None = None, yaw_rate: np.ndarray | None = None,
+               wheels: np.ndarray | None = None) -> None:
+        """Keep one sample of the robots (arrays kept as given: pass fresh ones): ``position`` (n, 3) world m,
+        ``quat`` (n, 4) x, y, z, w, and when simulated the world ``velocity`` (n, 2) vx, vy (m/s), ``yaw_rate``
+        (n,) (rad/s) and ``wheels`` (n, 2) left, right (rad/s). Appends only: ``close`` derives the rest."""
+        if self._rows and (velocity is None) != (self._rows[0][2] is None):
+            raise GvdnError("a recording holds simulated samples (with velocities) or reported poses, not both")
         self._t.append(t)
         self._k.append(step)
-        self._qpos.append(lab.data.qpos.copy())
-        self._qvel.append(lab.data.qvel.copy())
+        self._rows.append((position, quat, velocity, yaw_rate, wheels))
 
     def sample_poses(self, *, t: float, step: int, poses: np.ndarray) -> None:
         """Keep reported world poses (n, 3) x, y (m), yaw (rad) of robots that have no physics (a lab run)."""
-        if self._lab is not None:
-            raise GvdnError("a recording holds physics states or reported poses, not both")
-        self._t.append(t)
-        self._k.append(step)
-        self._poses.append(np.asarray(poses, dtype=float).copy())
+        poses = np.asarray(poses, dtype=float)
+        self.sample(t=t, step=step, position=np.column_stack([poses[:, :2], np.zeros(len(poses))]),
+                    quat=planar_quat(poses[:, 2]))
 
     def grid_step(self, *, t: float, step: int, before: list, after: list, actions: np.ndarray,
                   blocked: list[int], targets: np.ndarray) -> None:
@@ -175,8 +188,9 @@ class Recorder:
             self._log_static(rec)
             self._log_network(rec)
             self._send_grid(rec)
-            self._send_physics(rec)
-            self._send_safety(rec)
+            st = self.samples()
+            self._send_physics(rec, st)
+            self._send_safety(rec, st)
             self._send_events(rec)
             self.extra_layers(rec)
             rec.flush()
@@ -220,29 +234,26 @@ class Recorder:
                 + "\n\nc = " + ", ".join(f"{n} {c[i]:g}" for i, n in enumerate(names)))
         rec.log("network_table", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
-    def _states(self) -> dict[str, np.ndarray] | None:
-        """Every sample's robot positions (T, n, 3) and Rerun x, y, z, w quaternions (T, n, 4), plus the
-        physics states (``Lab.states``) when the run was simulated; None without samples."""
+    def samples(self) -> dict[str, np.ndarray] | None:
+        """Every sample stacked: ``t`` (T,), ``step`` (T,), ``sample``'s arrays (T, n, ...) and the derived
+        ``yaw`` (T, n), plus ``forward`` speed (T, n) when velocities were given; None without samples."""
         if not self._t:
             return None
-        if self._lab is not None:
-            st = self._lab.states(np.stack(self._qpos), np.stack(self._qvel))
-            return {**st, "quat": st["quat_wxyz"][..., [1, 2, 3, 0]]}  # MuJoCo w,x,y,z -> Rerun x,y,z,w
-        poses = np.stack(self._poses)  # (T, n, 3)
-        half = poses[..., 2] / 2
-        zeros = np.zeros_like(half)
-        return {"position": np.concatenate([poses[..., :2], zeros[..., None]], axis=-1),
-                "quat": np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)}
+        st = {key: np.stack(column) for key, column in zip(SAMPLE_ARRAYS, zip(*self._rows, strict=True), strict=True)
+              if column[0] is not None}
+        q = st["quat"]
+        st["yaw"] = quat_yaw(w=q[..., 3], x=q[..., 0], y=q[..., 1], z=q[..., 2])
+        if "velocity" in st:
+            st["forward"] = forward_speed(velocity=st["velocity"], yaw=st["yaw"])
+        return {"t": np.asarray(self._t, dtype=float), "step": np.asarray(self._k, dtype=np.int64), **st}
 
-    def _send_safety(self, rec: rr.RecordingStream) -> None:
+    def _send_safety(self, rec: rr.RecordingStream, st: dict[str, np.ndarray] | None) -> None:
         """Clearance per robot pair and per robot to the walls (true poses, real shell) with the threshold
         line, and the safety event log (contact and clearance intervals, waits)."""
-        st = self._states()
         if st is not None:
-            index = self._index(self._t, self._k)
+            index = self._index(st["t"], st["step"])
             xy = st["position"][..., :2]  # (T, n, 2)
-            radius = self._lab.hull_radius if self._lab is not None else robot_outline()[0]
-            monitor = SafetyMonitor(n=len(self.names), radius=radius, rects=wall_rects(self.layout),
+            monitor = SafetyMonitor(n=len(self.names), radius=self.radius, rects=wall_rects(self.layout),
                                     min_clearance=self.min_clearance)
             pairs = list(zip(monitor.pi, monitor.pj, strict=True))
             clear = [monitor.clearances(p) for p in xy]
@@ -259,7 +270,7 @@ class Recorder:
                         static=True)
                 rec.send_columns(f"plots/clearance/walls/{name}", indexes=index,
                                  columns=rr.Scalars.columns(scalars=wall[:, i]))
-            ends = self._index([self._t[0], self._t[-1]], [self._k[0], self._k[-1]])
+            ends = self._index(st["t"][[0, -1]], st["step"][[0, -1]])
             for group in ("robots", "walls"):
                 path = f"plots/clearance/{group}/threshold"
                 rec.log(path, rr.SeriesLines(names=[f"min clearance {self.min_clearance:g} m"], colors=[[255, 0, 0]],
@@ -355,11 +366,10 @@ class Recorder:
         rec.send_columns("world/targets", indexes=index, columns=rr.Points3D.columns(
             positions=targets, colors=np.tile(self._colours, (len(rows), 1))).partition([n] * len(rows)))
 
-    def _send_physics(self, rec: rr.RecordingStream) -> None:
-        """Robot transforms, trails and the time series, from the raw states (or the reported poses)."""
-        st = self._states()
+    def _send_physics(self, rec: rr.RecordingStream, st: dict[str, np.ndarray] | None) -> None:
+        """Robot transforms, trails and the time series (less the velocity plots for reported poses)."""
         if st is not None:
-            index = self._index(self._t, self._k)
+            index = self._index(st["t"], st["step"])
             pos, quat = st["position"], st["quat"]
             for i, name in enumerate(self.names):
                 rec.send_columns(f"world/robots/{name}", indexes=index, columns=rr.Transform3D.columns(

@@ -357,8 +357,10 @@ def _config_dict(config: RolloutConfig, layout: GridLayout, env_kwargs: Mapping 
 class Hooks(Protocol):
     """Recording callbacks (``sim2real.recording.Recorder`` implements them)."""
 
-    def sample(self, *, t: float, step: int, lab: Lab) -> None:
-        """A physics sample at ``record_rate``: the lab's current state at sim time ``t``."""
+    def sample(self, *, t: float, step: int, position: np.ndarray, quat: np.ndarray, velocity: np.ndarray,
+               yaw_rate: np.ndarray, wheels: np.ndarray) -> None:
+        """A physics sample at ``record_rate``: the robots' state at sim time ``t`` as plain arrays
+        (``Lab.robot_state``: positions, x y z w quaternions, world velocities, yaw rates, wheel speeds)."""
 
     def grid_step(self, *, t: float, step: int, before: list, after: list, actions: np.ndarray,
                   blocked: list[int], targets: np.ndarray) -> None:
@@ -923,7 +925,7 @@ class _Execution:
                 self._contacts(self.t + (done + (k + 1 if near else chunk)) * cfg.timestep)
             done += chunk
             if self.hooks is not None and self.t + done * cfg.timestep >= self.next_sample - 1e-9:
-                self.hooks.sample(t=self.t + done * cfg.timestep, step=max(self.step_of), lab=lab)
+                self.hooks.sample(t=self.t + done * cfg.timestep, step=max(self.step_of), **lab.robot_state())
                 self.next_sample += 1.0 / cfg.record_rate
         self.t += cfg.control_dt
         self.safety.tick(self.t)

@@ -17,6 +17,7 @@ from rosbags.rosbag2 import Writer
 from gvdn.policy import load_policy
 from sim2real.compare import AMCL_TYPE, TF_TYPE, main
 from sim2real.executor import layout_of
+from sim2real.lab import quat_yaw
 from sim2real.layout import GridLayout
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, run_schedule
@@ -34,9 +35,10 @@ class _Poses:
         self.t: list[float] = []
         self.poses: list[np.ndarray] = []
 
-    def sample(self, *, t: float, step: int, lab: Any) -> None:
+    def sample(self, *, t: float, step: int, position: np.ndarray, quat: np.ndarray, **_: Any) -> None:
         self.t.append(t)
-        self.poses.append(lab.poses().copy())
+        yaw = quat_yaw(w=quat[:, 3], x=quat[:, 0], y=quat[:, 1], z=quat[:, 2])
+        self.poses.append(np.column_stack([position[:, :2], yaw]))
 
     def grid_step(self, **_: Any) -> None: ...
     def step_done(self, **_: Any) -> None: ...
