@@ -3,6 +3,7 @@
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -149,22 +150,36 @@ def _train_grid(*args: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
+def _trained(stderr: str) -> int:
+    """The most run-episodes the progress bar has shown so far (0 before any)."""
+    return max((int(n) for n in re.findall(r"(\d+)/\d+ \[", stderr)), default=0)
+
+
+def _wait_until_trained(proc: subprocess.Popen, *, at_least: int, timeout: float = 120.0) -> str:
+    """Read ``proc``'s stderr until its progress bar shows ``at_least`` run-episodes; returns what was read."""
+    seen, deadline = "", time.time() + timeout
+    while _trained(seen) < at_least:
+        chunk = os.read(proc.stderr.fileno(), 4096).decode()
+        if not chunk or time.time() > deadline:
+            raise AssertionError(f"training never reached {at_least} run-episodes: {seen[-300:]!r}")
+        seen += chunk
+    return seen
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path, workers):
     common = ["--graph", "fig2c", "--seeds", "2", "--episodes", "400", "--test-every", "50",
               "--buffer-size", "5000", "--target-rule", "except", "--quiet"]
     straight = _train_grid(*common, "--out", str(tmp_path / "straight"))  # one process
-    interrupted = _train_grid(*common, "--out", str(tmp_path / "cut"), "--checkpoint-every", "1000",
-                              "--workers", workers)
+    interrupted = _train_grid(*[a for a in common if a != "--quiet"], "--out", str(tmp_path / "cut"),
+                              "--checkpoint-every", "1000", "--workers", workers)  # its progress bar is watched
     # the folders that hold checkpoints: the run folder itself, or one per worker
     folders = [tmp_path / "cut"] if workers == "1" else [tmp_path / "cut" / f"shard-{k}" for k in range(2)]
-    deadline = time.time() + 120
-    while not all((f / "config.json").exists() for f in folders) and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(2.0)  # let it train for a while
+    seen = _wait_until_trained(interrupted, at_least=100)  # of 2 x 400: well inside the run
     interrupted.send_signal(signal.SIGINT)
     _, err = interrupted.communicate(timeout=120)
+    err = seen + err
     assert interrupted.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
     assert straight.wait(timeout=300) == 0
@@ -239,13 +254,18 @@ def test_ctrl_c_while_workers_start_is_not_lost(tmp_path):
     out = tmp_path / "early"
     args = ["--graph", "fig2b", "--seeds", "2", "--episodes", "300", "--test-every", "50", "--buffer-size", "2000",
             "--quiet"]
-    proc = _train_grid(*args, "--out", str(out), "--workers", "2")
-    deadline = time.time() + 120
-    while not (out / "config.json").exists() and time.time() < deadline:
-        time.sleep(0.01)
-    time.sleep(0.05)  # the parent is now starting its workers
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    for _ in range(3):  # the window is between the run folder's record and the workers' first episode
+        shutil.rmtree(out, ignore_errors=True)
+        proc = _train_grid(*[a for a in args if a != "--quiet"], "--out", str(out), "--workers", "2")
+        deadline = time.time() + 120
+        while not (out / "config.json").exists() and time.time() < deadline:
+            time.sleep(0.001)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        if _trained(err) == 0:  # interrupted before any worker trained an episode: the case under test
+            break
+    else:
+        pytest.fail("three tries could not interrupt train-grid before its workers trained")
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert not (out / "summary.json").exists()
     resumed = subprocess.run([sys.executable, "-m", "gvdn.cli.train_grid", "--out", str(out), "--resume", "--quiet"],
