@@ -3,6 +3,7 @@
 Floor with one tile per open cell, a block on every wall cell, a fence round the grid, a
 coloured pad on each goal, and one TurtleBot4-like robot per agent attached from a fresh
 robot spec with the name prefix ``<colour>/`` (``red/left_wheel``, ``blue/root``, ...).
+``scenery`` describes every box but the robots once, for the spec, the recordings and the clearances.
 ``Lab`` wraps the compiled model with name-based handles and vectorised pose/velocity access.
 """
 
@@ -100,10 +101,68 @@ def _yaw_quat(yaw: float) -> list[float]:
     return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]  # MuJoCo order: w, x, y, z
 
 
+WALL_RGBA = (0.45, 0.33, 0.22, 1.0)
+FENCE_THICKNESS = 0.05
+
+
+@dataclass(frozen=True)
+class Block:
+    """One box of the lab's scenery: ``pos`` its centre and ``size`` its half sizes (m), as in MuJoCo.
+
+    ``kind``: tile (one per open cell), wall (one per wall cell), fence (round the grid) or goal (a
+    robot's pad); walls and fences are solid to the robots' hulls, tiles and pads only drawn.
+    """
+
+    name: str
+    kind: str
+    pos: tuple[float, float, float]
+    size: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
+
+    @property
+    def solid(self) -> bool:
+        """Whether a robot's hull collides with it."""
+        return self.kind in ("wall", "fence")
+
+
+def scenery(config: LabConfig) -> list[Block]:
+    """Every box of the lab but the robots, in the spec's order: the one description of the lab's geometry
+    that the MuJoCo spec, the recordings and the clearances (``sim2real.safety.wall_rects``) are built from."""
+    layout, cell, half_height = config.layout, config.cell_size, config.wall_height / 2
+    blocks = []
+    for row in range(ROWS):
+        for col in range(COLS):
+            x, y = (float(v) for v in layout.nominal(row, col))
+            if is_open(row, col):
+                blocks.append(Block(f"tile_{row}_{col}", "tile", (x, y, 0.0005),
+                                    (cell / 2 - 0.015, cell / 2 - 0.015, 0.0005), (0.78, 0.78, 0.74, 1.0)))
+            else:
+                blocks.append(Block(f"wall_{row}_{col}", "wall", (x, y, half_height),
+                                    (cell / 2, cell / 2, half_height), WALL_RGBA))
+    lo, hi = layout.extent()
+    centre = (lo + hi) / 2
+    thick = FENCE_THICKNESS
+    width, height = hi - lo
+    fences = {
+        "north": ((centre[0], hi[1] + thick / 2), (width / 2 + thick, thick / 2)),
+        "south": ((centre[0], lo[1] - thick / 2), (width / 2 + thick, thick / 2)),
+        "east": ((hi[0] + thick / 2, centre[1]), (thick / 2, height / 2)),
+        "west": ((lo[0] - thick / 2, centre[1]), (thick / 2, height / 2)),
+    }
+    for side, (xy, half) in fences.items():
+        blocks.append(Block(f"wall_fence_{side}", "fence", (float(xy[0]), float(xy[1]), half_height),
+                            (float(half[0]), float(half[1]), half_height), WALL_RGBA))
+    for agent in range(config.n_robots):
+        name = AGENT_NAMES[agent]
+        x, y = (float(v) for v in layout.nominal(*GOALS[agent]))
+        blocks.append(Block(f"goal_{name}", "goal", (x, y, 0.0015), (cell * 0.32, cell * 0.32, 0.0005),
+                            (*COLOURS[name][:3], 0.8)))
+    return blocks
+
+
 def build_lab_spec(config: LabConfig) -> mujoco.MjSpec:
     """The whole lab as an uncompiled spec (export it with ``spec.to_xml()``)."""
     layout = config.layout
-    cell = config.cell_size
     spec = mujoco.MjSpec()
     spec.modelname = "switch_lab"
     spec.compiler.degree = False
@@ -125,42 +184,11 @@ def build_lab_spec(config: LabConfig) -> mujoco.MjSpec:
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], pos=[centre[0], centre[1], 0],
         rgba=[0.25, 0.25, 0.28, 1], contype=FLOOR_BIT, conaffinity=FLOOR_BIT,
     )
+    solid = {"contype": HULL_BIT, "conaffinity": HULL_BIT, "group": 0}
     visual = {"contype": 0, "conaffinity": 0, "group": 2}
-    for row in range(ROWS):
-        for col in range(COLS):
-            x, y = layout.nominal(row, col)
-            if is_open(row, col):
-                world.add_geom(
-                    name=f"tile_{row}_{col}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[x, y, 0.0005],
-                    size=[cell / 2 - 0.015, cell / 2 - 0.015, 0.0005], rgba=[0.78, 0.78, 0.74, 1], **visual,
-                )
-            else:
-                world.add_geom(
-                    name=f"wall_{row}_{col}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                    pos=[x, y, config.wall_height / 2], size=[cell / 2, cell / 2, config.wall_height / 2],
-                    rgba=[0.45, 0.33, 0.22, 1], contype=HULL_BIT, conaffinity=HULL_BIT, group=0,
-                )
-    thick = 0.05
-    width, height = hi - lo
-    fences = {
-        "north": ([centre[0], hi[1] + thick / 2], [width / 2 + thick, thick / 2]),
-        "south": ([centre[0], lo[1] - thick / 2], [width / 2 + thick, thick / 2]),
-        "east": ([hi[0] + thick / 2, centre[1]], [thick / 2, height / 2]),
-        "west": ([lo[0] - thick / 2, centre[1]], [thick / 2, height / 2]),
-    }
-    for side, (xy, half) in fences.items():
-        world.add_geom(
-            name=f"wall_fence_{side}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[*xy, config.wall_height / 2],
-            size=[*half, config.wall_height / 2], rgba=[0.45, 0.33, 0.22, 1],
-            contype=HULL_BIT, conaffinity=HULL_BIT, group=0,
-        )
-    for agent in range(config.n_robots):
-        name = AGENT_NAMES[agent]
-        x, y = layout.nominal(*GOALS[agent])
-        world.add_geom(
-            name=f"goal_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[x, y, 0.0015],
-            size=[cell * 0.32, cell * 0.32, 0.0005], rgba=[*COLOURS[name][:3], 0.8], **visual,
-        )
+    for block in scenery(config):
+        world.add_geom(name=block.name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(block.pos), size=list(block.size),
+                       rgba=list(block.rgba), **(solid if block.solid else visual))
     for agent in range(config.n_robots):
         name = AGENT_NAMES[agent]
         x, y = layout.nominal(*STARTS[agent])

@@ -27,7 +27,7 @@ import rerun.blueprint as rrb
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import ACTION_DELTAS, AGENT_NAMES, COLS, GOALS, ROWS, is_open
-from sim2real.lab import COLOURS, forward_speed, quat_yaw, robot_outline
+from sim2real.lab import COLOURS, LabConfig, forward_speed, quat_yaw, robot_outline, scenery
 from sim2real.layout import GridLayout
 from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor, wall_rects
 
@@ -295,23 +295,21 @@ class Recorder:
         rec.log("grid/goals", rr.Boxes2D(centers=goals, half_sizes=[[0.4, 0.4]] * len(goals),
                                          colors=[rgb(n, 0.6) for n in self.names],
                                          labels=[f"{n} goal" for n in self.names]), static=True)
-        half = layout.cell_size / 2
         lo, hi = layout.extent()
         mid = (lo + hi) / 2
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("world/floor", rr.Boxes3D(centers=[[mid[0], mid[1], -0.005]],
                                           half_sizes=[[(hi - lo)[0] / 2, (hi - lo)[1] / 2, 0.005]],
                                           colors=[[70, 70, 75]], fill_mode="solid"), static=True)
-        tiles = [[*layout.nominal(r, c), 0.001] for r, c in cells if is_open(r, c)]
-        rec.log("world/cells", rr.Boxes3D(centers=tiles, half_sizes=[[half - 0.015, half - 0.015, 0.001]],
-                                          colors=[[200, 200, 190]], fill_mode="solid"), static=True)
-        wall_centres = [[*layout.nominal(r, c), 0.15] for r, c in cells if not is_open(r, c)]
-        rec.log("world/walls", rr.Boxes3D(centers=wall_centres, half_sizes=[[half, half, 0.15]],
-                                          colors=[[115, 84, 56]], fill_mode="solid"), static=True)
-        pads = [[*layout.nominal(*GOALS[i]), 0.003] for i in range(len(self.names))]
-        rec.log("world/goals", rr.Boxes3D(centers=pads, half_sizes=[[0.32 * layout.cell_size] * 2 + [0.002]],
-                                          colors=[rgb(n) for n in self.names], fill_mode="solid",
-                                          labels=[f"{n} goal" for n in self.names]), static=True)
+        blocks = scenery(LabConfig(n_robots=len(self.names), cell_size=layout.cell_size, origin=layout.origin))
+        for entity, kinds, extra in (
+                ("world/cells", ("tile",), {"colors": [[200, 200, 190]]}),
+                ("world/walls", ("wall", "fence"), {"colors": [[115, 84, 56]]}),
+                ("world/goals", ("goal",), {"colors": [rgb(n) for n in self.names],
+                                            "labels": [f"{n} goal" for n in self.names]})):
+            drawn = [b for b in blocks if b.kind in kinds]
+            rec.log(entity, rr.Boxes3D(centers=[b.pos for b in drawn], half_sizes=[b.size for b in drawn],
+                                       fill_mode="solid", **extra), static=True)
         radius, height = robot_outline()
         for name in self.names:
             rec.log(f"world/robots/{name}/body",

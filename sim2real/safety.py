@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
+from gvdn.switch import AGENT_NAMES
+from sim2real.lab import LabConfig, scenery
 from sim2real.layout import GridLayout
 
 DEFAULT_MIN_CLEARANCE = 0.05
@@ -48,9 +49,11 @@ class Interval:
 
 
 def wall_rects(layout: GridLayout) -> np.ndarray:
-    """(W, 4) wall rectangles cx, cy, half x, half y: wall cells, and the fence round the grid."""
-    half = layout.cell_size / 2
-    rects = [[*layout.nominal(r, c), half, half] for r in range(ROWS) for c in range(COLS) if not is_open(r, c)]
+    """(W, 4) wall rectangles cx, cy, half x, half y: the lab's wall blocks (``sim2real.lab.scenery``), and
+    the fence round the grid as large squares beyond its inner faces, the same distance from inside the grid
+    (tests/test_models.py checks these clearances against MuJoCo's own on the compiled lab)."""
+    blocks = scenery(LabConfig(n_robots=1, cell_size=layout.cell_size, origin=layout.origin))
+    rects = [[*b.pos[:2], *b.size[:2]] for b in blocks if b.kind == "wall"]
     lo, hi = layout.extent()
     mid = (lo + hi) / 2
     big = 10.0

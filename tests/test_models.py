@@ -11,6 +11,7 @@ import pytest
 
 from sim2real.controller import DriveLimits, WaypointController
 from sim2real.lab import MODELS_DIR, ROBOT_XML, Lab, LabConfig, build_lab_spec, build_robot_spec
+from sim2real.safety import wall_clearance, wall_rects
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 SCENE = MODELS / "turtlebot4" / "scene.xml"
@@ -153,6 +154,27 @@ def test_lab_compiles_with_prefixed_robots_and_steps(n_robots: int, cell_size: f
         lab.step(10)
     assert not lab.warnings()
     assert np.abs(lab.positions3()[:, 2]).max() < 0.005
+
+
+@pytest.mark.parametrize(("cell_size", "origin"), [(0.8, (0.0, 0.0)), (0.9, (1.5, -2.0))])
+def test_wall_clearance_is_the_compiled_models_distance(cell_size: float, origin: tuple[float, float]) -> None:
+    """The clearances a run is judged on (``safety.wall_rects``) are MuJoCo's own hull-to-wall distances."""
+    lab = Lab(LabConfig(n_robots=1, cell_size=cell_size, origin=origin))
+    model, data, layout = lab.model, lab.data, lab.config.layout
+    hull = model.geom("red/hull").id
+    walls = np.flatnonzero(lab.geom_is_wall)
+    rects = wall_rects(layout)
+    _, centres = layout.cell_centres()
+    offsets = 0.3 * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [-1, -1], [0.5, -1]])
+    signs = set()
+    for xy in (centres[:, None, :] + offsets[None]).reshape(-1, 2):  # every cell, centre and out towards its sides
+        lab.reset(np.array([[*xy, 0.7]]))
+        compiled = min(mujoco.mj_geomDistance(model, data, hull, int(g), 10.0, None) for g in walls)
+        # exact when clear; MuJoCo finds a penetration's depth iteratively, to about 1e-7 m
+        tolerance = 1e-9 if compiled >= 0 else 1e-6
+        assert wall_clearance(xy[None], rects, lab.hull_radius)[0] == pytest.approx(compiled, abs=tolerance), xy
+        signs.add(compiled >= 0)
+    assert signs == {True, False}  # shells clear of every wall, and shells into a wall block or the fence
 
 
 def test_robot_spec_is_fresh_each_time() -> None:

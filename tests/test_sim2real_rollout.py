@@ -117,10 +117,15 @@ def test_recording_has_layers_timelines_safety_and_the_network(fig2i_run) -> Non
         assert f"timeline:{timeline}" in schema
     rows: dict[str, int] = {}
     quats = None
+    boxes: dict[str, np.ndarray] = {}
     for chunk in reader.store().stream():
         rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
         if chunk.entity_path == "/world/robots/blue" and quats is None:
             quats = chunk.to_record_batch().column("Transform3D:quaternion")
+        if chunk.entity_path in ("/world/walls", "/world/goals"):
+            batch = chunk.to_record_batch()
+            boxes[chunk.entity_path] = np.hstack([np.array(batch.column(f"Boxes3D:{c}").to_pylist()[0])
+                                                  for c in ("centers", "half_sizes")])
     expected = ["/grid/walls", "/grid/cells", "/grid/goals", "/grid/agents", "/grid/moves", "/grid/blocked",
                 "/world/floor", "/world/walls", "/world/goals", "/world/targets", "/world/trails", "/events",
                 "/plots/min_distance", "/plots/step_duration", "/network", "/network_table", "/safety",
@@ -140,6 +145,11 @@ def test_recording_has_layers_timelines_safety_and_the_network(fig2i_run) -> Non
     # blue starts facing west: yaw pi, so Rerun's x, y, z, w quaternion is about (0, 0, +-1, 0)
     _, _, z, w = quats[0].as_py()[0]
     assert abs(z) > 0.99 and abs(w) < 0.1
+    # the 3D lab is drawn where the compiled model has its boxes: every wall block, the fence and the goal pads
+    model = Lab(LabConfig()).model
+    for entity, prefix in (("/world/walls", "wall_"), ("/world/goals", "goal_")):
+        geoms = [model.geom(g) for g in range(model.ngeom) if model.geom(g).name.startswith(prefix)]
+        assert np.allclose(boxes[entity], [[*g.pos, *g.size] for g in geoms], atol=1e-6), entity
     verify = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, check=False)
     assert verify.returncode == 0, verify.stderr
 
