@@ -47,7 +47,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=sorted(PROFILES), default="create3", help="controller profile")
     p.add_argument("--min-clearance", type=float, default=DEFAULT_MIN_CLEARANCE,
                    help=f"clearance (m) below which a trial is unsafe (default {DEFAULT_MIN_CLEARANCE:g})")
-    p.add_argument("--workers", type=int, default=_cores(), help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=int, default=_cores(),
+                   help="worker processes (default: all cores); with --backend ray the trials go in four Ray "
+                        "tasks per CPU of the cluster instead")
     p.add_argument("--seed", type=int, default=0, help="base seed: trial t uses seed S + t (default 0)")
     p.add_argument("--resume", action="store_true", help="finish the interrupted sweep in --out")
     p.add_argument("--no-record", action="store_true", help="skip the worst-trial Rerun recordings")

@@ -226,7 +226,7 @@ def test_ctrl_c_and_a_killed_task_on_ray_lose_nothing_and_resume_reaches_the_str
                                                                                               capsys):
     common = ["--graph", "fig2c", "--seeds", "2", "--episodes", "200", "--test-every", "50", "--buffer-size", "2000",
               "--quiet"]
-    assert run_cli(train_grid.main, [*common, "--out", str(tmp_path / "straight"), "--workers", "2"]) == 0
+    assert run_cli(train_grid.main, [*common, "--out", str(tmp_path / "straight")]) == 0  # one process
     cut = tmp_path / "cut"
 
     def ctrl_c() -> None:  # every task stops after its episode and sends its checkpoint back
