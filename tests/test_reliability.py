@@ -241,7 +241,8 @@ def test_a_summary_of_few_seeds_gives_their_range_not_a_meaningless_interval() -
         mean, ci = mean_ci(np.array(rewards))
         return {"fig2b": {"network": "R->R, R->B, B->B", "agents": ["red", "blue"], "mean": mean.tolist(),
                           "ci95": ci.tolist(), "collective_mean": float(np.sum(rewards, axis=1).mean()),
-                          "seeds": [{"seed": k, "rewards": r, "order": ["blue", "red"]} for k, r in enumerate(rewards)]}}
+                          "seeds": [{"seed": k, "rewards": r, "order": ["blue", "red"]}
+                                    for k, r in enumerate(rewards)]}}
 
     two = format_summary(summary([[-5.0, 4.4], [0.6, 4.4]]))
     assert "±" not in two and "| red | -2.20 (seeds range -5.00 to 0.60; a CI needs 5 or more seeds) |" in two
