@@ -10,7 +10,6 @@ ignored. Prints one line per file and exits 0 when all are equal, 1 otherwise, 2
 
 from __future__ import annotations
 
-import sys
 import zipfile
 from pathlib import Path
 
@@ -64,5 +63,9 @@ def run(argv: list[str] | None = None) -> int:
     return 1 if bad else 0
 
 
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(run, argv)
+
+
 if __name__ == "__main__":
-    sys.exit(run_cli(run))
+    raise SystemExit(main())

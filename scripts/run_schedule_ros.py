@@ -15,7 +15,6 @@ Rerun layout, written even after an abort or Ctrl-C.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from typing import Any
 
@@ -116,5 +115,9 @@ def run(argv: list[str] | None = None) -> int:
     return 0 if finished else 1
 
 
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(run, argv)
+
+
 if __name__ == "__main__":
-    sys.exit(run_cli(run))
+    raise SystemExit(main())

@@ -66,7 +66,7 @@ def add_plan_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cell-size", type=float, help="grid cell size in metres (default 0.8, or the layout file's)")
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(
         prog="rollout-physics",
         description="Drive MuJoCo TurtleBot4-like robots through the Switch grid with a trained G-VDN policy; "
@@ -256,7 +256,7 @@ def run(argv: list[str] | None = None) -> int:
 
     Bad input raises ``GvdnError`` (or ``OSError``); ``main`` turns those into one line and 2.
     """
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     schedule = None
     if args.schedule is not None:
         clash = [f for f, v in (("--graph", args.graph), ("--policy", args.policy), ("--layout", args.layout),
@@ -333,4 +333,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

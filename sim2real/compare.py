@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -383,7 +382,7 @@ def _network(schedule: Mapping[str, Any]) -> RelationalNetwork | None:
         return None
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="compare-run", description="Compare a lab run (a ROS 2 bag of the robots' poses) with "
                        "the MuJoCo simulation of the same exported schedule: arrivals, step durations, end-of-step "
                        "errors and crossing order, in one Rerun recording and a JSON report.")
@@ -401,7 +400,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def run(argv: list[str] | None = None) -> int:
     """``compare-run`` itself; bad input raises ``GvdnError``."""
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     if not (math.isfinite(args.tolerance) and 0 < args.tolerance < 1):
         raise GvdnError(f"--tolerance must be in (0, 1) m, got {args.tolerance}")
     if args.out and args.report and Path(args.out).resolve() == Path(args.report).resolve():
@@ -436,4 +435,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -216,7 +216,7 @@ def _origin(text: str) -> tuple[float, float]:
     return x, y
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(
         prog="fit-layout",
         description="Fit the grid -> map transform to cell centres measured on the robots' maps and write a layout "
@@ -240,7 +240,7 @@ def _printable(text: str) -> str:
 
 def run(argv: list[str] | None = None) -> int:
     """``fit-layout`` itself; bad input raises ``GvdnError``, which ``main`` turns into one line and 2."""
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     if not (math.isfinite(args.threshold) and args.threshold > 0):
         raise GvdnError(f"--threshold must be a positive number of metres, got {args.threshold}")
     if not args.out.strip():
@@ -269,4 +269,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

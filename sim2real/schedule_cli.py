@@ -13,7 +13,6 @@ and the schedule on ``/schedule``. Bad input: one ``error:`` line and exit statu
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,7 +30,7 @@ from sim2real.safety import DEFAULT_MIN_CLEARANCE
 from sim2real.schedule import build_schedule, check_out, rosbags_version, write_schedule
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(
         prog="export-schedule",
         description="Export a G-VDN grid policy's plan for the real lab: per-robot waypoints in each robot's map "
@@ -82,7 +81,7 @@ def summary_lines(schedule: Mapping[str, Any], written: Sequence[Path]) -> list[
 
 def run(argv: list[str] | None = None) -> int:
     """``export-schedule`` itself; bad input raises ``GvdnError`` (``main`` makes it one line and exit 2)."""
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     out = Path(args.out)
     check_out(out, force=args.force)  # fail before the work
     namespaces = parse_namespaces(args.namespace)
@@ -113,4 +112,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

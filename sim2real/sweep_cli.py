@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 from gvdn.backend import add_backend_flags
 from gvdn.cli.common import ArgumentParser, run_cli
@@ -31,7 +30,7 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(
         prog="sweep-physics",
         description="Run a grid policy many times in the MuJoCo lab for each execution mode and disturbance level "
@@ -59,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def run(argv: list[str] | None = None) -> int:
     """``sweep-physics`` itself; bad input raises ``GvdnError``, which ``main`` turns into one line and 2."""
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     modes = tuple(parse_mode(m) for m in split_list(args.execution, "--execution"))
     levels = tuple(parse_level(s) for s in split_list(args.disturb, "--disturb"))
     if args.out is None:
@@ -81,4 +80,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

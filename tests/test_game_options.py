@@ -15,7 +15,6 @@ from magym_reference import ReferenceSwitch
 
 from gvdn import GvdnError, RelationalNetwork, Switch, SwitchOptions, load_policy
 from gvdn.checkpoint import load_npz, save_npz
-from gvdn.cli.common import run_cli
 from gvdn.cli.train_grid import main as train_grid
 from gvdn.config import TrainConfig
 from gvdn.planner import best_plans_by_order, optimal_plan
@@ -172,8 +171,8 @@ def test_a_reproduction_column_is_compared_with_the_optimum_of_its_own_game(tmp_
     """``reproduce-paper --step-cost -0.2 --max-steps 20``: the optimum and the gap are that game's."""
     flags = ["--episodes", "20", "--test-every", "10", "--buffer-size", "500", "--step-cost", "-0.2",
              "--max-steps", "20"]
-    assert run_cli(train_grid, ["--graph", "fig2b", "--seeds", "1", "--out", str(tmp_path / "agents-2"), "--quiet",
-                                *flags]) == 0
+    assert train_grid(["--graph", "fig2b", "--seeds", "1", "--out", str(tmp_path / "agents-2"), "--quiet",
+                       *flags]) == 0
     config = TrainConfig(episodes=20, test_every=10, buffer_size=500, step_cost=-0.2, max_steps=20)
     column = next(c for c in COLUMNS if c.preset == "fig2b")
     score = score_column(tmp_path, column, config)

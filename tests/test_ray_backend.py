@@ -24,7 +24,6 @@ from gvdn import load_policy
 from gvdn.backend import folder_files, write_files
 from gvdn.checkpoint import load_npz
 from gvdn.cli import reproduce_paper, train_grid
-from gvdn.cli.common import run_cli
 from gvdn.errors import GvdnError
 from sim2real import sweep_cli
 
@@ -80,8 +79,7 @@ def _same_training(a: Path, b: Path, n_runs: int) -> None:
 @pytest.mark.parametrize("module", ["gvdn.cli.train_grid", "gvdn.cli.reproduce_paper", "sim2real.sweep_cli"])
 def test_backend_ray_without_ray_installed_is_one_error_line(module, tmp_path):
     code = ("import sys; sys.modules['ray'] = None\n"  # a Python where `import ray` fails
-            f"from {module} import main\nfrom gvdn.cli.common import run_cli\n"
-            f"sys.exit(run_cli(main, sys.argv[1:]))")
+            f"from {module} import main\nsys.exit(main(sys.argv[1:]))")
     argv = ["--graph", "fig2a", "--workers", "2", *QUICK] if module.endswith("train_grid") else \
         ["--seeds", "1", "--quiet"] if module.endswith("reproduce_paper") else ["--graph", "fig2a", "--trials", "1"]
     done = subprocess.run([sys.executable, "-c", code, *argv, "--out", str(tmp_path / "o"), "--backend", "ray"],
@@ -94,13 +92,13 @@ def test_backend_ray_without_ray_installed_is_one_error_line(module, tmp_path):
 
 def test_bad_backend_flags_are_one_error_line(tmp_path, capsys):
     out = str(tmp_path / "o")
-    assert run_cli(train_grid.main, ["--graph", "fig2a", "--out", out, "--ray-address", "auto", *QUICK]) == 2
+    assert train_grid.main(["--graph", "fig2a", "--out", out, "--ray-address", "auto", *QUICK]) == 2
     assert capsys.readouterr().err == "error: --ray-address needs --backend ray\n"
     with pytest.raises(SystemExit):
         train_grid.main(["--graph", "fig2a", "--out", out, "--backend", "slurm", *QUICK])
     assert capsys.readouterr().err.startswith("error: argument --backend: invalid choice")
     if _ray_installed():
-        assert run_cli(train_grid.main, ["--graph", "fig2a", "--out", out, "--backend", "ray", *QUICK]) == 2
+        assert train_grid.main(["--graph", "fig2a", "--out", out, "--backend", "ray", *QUICK]) == 2
         assert capsys.readouterr().err == ("error: --backend ray runs the --workers K shard folders as Ray tasks: "
                                            "give --workers 2 or more\n")
     assert not (tmp_path / "o").exists()
@@ -133,8 +131,8 @@ def test_files_travel_as_bytes_and_stay_in_their_folder(tmp_path):
 @pytest.mark.slow
 def test_train_grid_on_ray_is_the_two_process_result(local_ray, tmp_path, capsys):
     args = ["--graph", "fig2b", "--seeds", "3", "--workers", "2", *QUICK]
-    assert run_cli(train_grid.main, [*args, "--out", str(tmp_path / "local")]) == 0
-    assert run_cli(train_grid.main, [*args, "--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0
+    assert train_grid.main([*args, "--out", str(tmp_path / "local")]) == 0
+    assert train_grid.main([*args, "--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0
     assert "in 2 Ray task(s)" in capsys.readouterr().out
     _same_training(tmp_path / "local", tmp_path / "ray", 3)
     for k in (0, 1):  # each task's own folder came back whole, checkpoint included
@@ -145,8 +143,8 @@ def test_train_grid_on_ray_is_the_two_process_result(local_ray, tmp_path, capsys
 @pytest.mark.slow
 def test_reproduce_paper_on_ray_gives_the_process_table(local_ray, tmp_path):
     args = ["--seeds", "1", "--episodes", "20", "--test-every", "10", "--buffer-size", "2000", "--quiet"]
-    assert run_cli(reproduce_paper.main, [*args, "--out", str(tmp_path / "local")]) == 0
-    assert run_cli(reproduce_paper.main, [*args, "--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0
+    assert reproduce_paper.main([*args, "--out", str(tmp_path / "local")]) == 0
+    assert reproduce_paper.main([*args, "--out", str(tmp_path / "ray"), "--backend", "ray"]) == 0
     a, b = (json.loads((tmp_path / d / "table1.json").read_text()) for d in ("local", "ray"))
     assert a.pop("seconds") > 0 and b.pop("seconds") > 0
     assert a == b
@@ -226,7 +224,7 @@ def test_ctrl_c_and_a_killed_task_on_ray_lose_nothing_and_resume_reaches_the_str
                                                                                               capsys):
     common = ["--graph", "fig2c", "--seeds", "2", "--episodes", "200", "--test-every", "50", "--buffer-size", "2000",
               "--quiet"]
-    assert run_cli(train_grid.main, [*common, "--out", str(tmp_path / "straight")]) == 0  # one process
+    assert train_grid.main([*common, "--out", str(tmp_path / "straight")]) == 0  # one process
     cut = tmp_path / "cut"
 
     def ctrl_c() -> None:  # every task stops after its episode and sends its checkpoint back
@@ -235,7 +233,7 @@ def test_ctrl_c_and_a_killed_task_on_ray_lose_nothing_and_resume_reaches_the_str
         os.kill(os.getpid(), signal.SIGINT)
 
     stopper = _meanwhile(ctrl_c)
-    assert run_cli(train_grid.main, [*common, "--out", str(cut), "--workers", "2", "--backend", "ray"]) == 130
+    assert train_grid.main([*common, "--out", str(cut), "--workers", "2", "--backend", "ray"]) == 130
     stopper.join()
     err = capsys.readouterr().err
     assert "--resume" in err and "Traceback" not in err and not _errors(err), err
@@ -248,10 +246,10 @@ def test_ctrl_c_and_a_killed_task_on_ray_lose_nothing_and_resume_reaches_the_str
         os.kill(pids[0], signal.SIGKILL)
 
     killer = _meanwhile(kill_one)
-    assert run_cli(train_grid.main, ["--out", str(cut), "--resume", "--quiet", "--backend", "ray"]) == 2
+    assert train_grid.main(["--out", str(cut), "--resume", "--quiet", "--backend", "ray"]) == 2
     killer.join()
     errors = _errors(capsys.readouterr().err)
     assert len(errors) == 1 and "Ray training task failed" in errors[0] and "--resume" in errors[0]
     # and --resume (here with local processes) finishes with the uninterrupted result
-    assert run_cli(train_grid.main, ["--out", str(cut), "--resume", "--quiet"]) == 0
+    assert train_grid.main(["--out", str(cut), "--resume", "--quiet"]) == 0
     _same_training(tmp_path / "straight", cut, 2)

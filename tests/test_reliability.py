@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from gvdn.checkpoint import folder_lock
-from gvdn.cli.common import run_cli
 from gvdn.cli.train_grid import main as train_grid
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
@@ -21,7 +20,7 @@ TINY = ["--episodes", "20", "--test-every", "10", "--buffer-size", "500", "--hid
 
 
 def cli(main, argv, capsys):
-    code = run_cli(main, argv)
+    code = main(argv)
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -108,8 +107,8 @@ def _parse_in_subprocess(spec: str, tmp_path) -> subprocess.CompletedProcess:
     """``train-grid --graph spec`` in a child with a memory cap and a timeout, so a regression
     (reading /dev/zero, blocking on a FIFO) fails the test instead of hanging or exhausting the machine."""
     code = ("import resource, sys; resource.setrlimit(resource.RLIMIT_DATA, (2 * 2**30, 2 * 2**30)); "
-            "from gvdn.cli.common import run_cli; from gvdn.cli.train_grid import main; "
-            f"sys.exit(run_cli(main, ['--graph', sys.argv[1], '--out', sys.argv[2], *{TINY!r}]))")
+            "from gvdn.cli.train_grid import main; "
+            f"sys.exit(main(['--graph', sys.argv[1], '--out', sys.argv[2], *{TINY!r}]))")
     return subprocess.run([sys.executable, "-c", code, spec, str(tmp_path / "out")], capture_output=True, text=True,
                           timeout=60)
 
@@ -205,20 +204,21 @@ def test_a_killed_writers_temporary_files_are_removed_with_the_next_lock(tmp_pat
 
 def test_two_identical_runs_have_bit_identical_arrays(tmp_path, capsys):
     for name in ("a", "b"):
-        assert run_cli(train_grid, ["--graph", "fig2a", *TINY, "--out", str(tmp_path / name)]) == 0
+        assert train_grid(["--graph", "fig2a", *TINY, "--out", str(tmp_path / name)]) == 0
     script = Path(__file__).resolve().parents[1] / "scripts" / "compare_runs.py"
     same = subprocess.run([sys.executable, str(script), str(tmp_path / "a"), str(tmp_path / "b")],
                           capture_output=True, text=True, check=False)
     assert same.returncode == 0 and "bit-identical" in same.stdout and "DIFFERS" not in same.stdout
-    assert run_cli(train_grid, ["--graph", "fig2a", *TINY, "--seed-base", "1", "--out", str(tmp_path / "c")]) == 0
+    assert train_grid(["--graph", "fig2a", *TINY, "--seed-base", "1", "--out", str(tmp_path / "c")]) == 0
     other = subprocess.run([sys.executable, str(script), str(tmp_path / "a"), str(tmp_path / "c")],
                            capture_output=True, text=True, check=False)
     assert other.returncode == 1 and "DIFFERS" in other.stdout
 
 
 HELP_PARSERS = ["gvdn.cli.train_grid:build_parser", "gvdn.cli.reproduce_paper:build_parser",
-                "gvdn.cli.design_network:build_parser", "sim2real.cli:_parser", "sim2real.sweep_cli:_parser",
-                "sim2real.fit_layout:_parser", "sim2real.schedule_cli:_parser", "sim2real.compare:_parser"]
+                "gvdn.cli.design_network:build_parser", "sim2real.cli:build_parser", "sim2real.sweep_cli:build_parser",
+                "sim2real.fit_layout:build_parser", "sim2real.schedule_cli:build_parser",
+                "sim2real.compare:build_parser"]
 
 
 @pytest.mark.parametrize("where", HELP_PARSERS)

@@ -7,7 +7,6 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import pytest
 
-from gvdn.cli.common import run_cli
 from gvdn.cli.reproduce_paper import main
 from gvdn.reproduce import COLUMNS
 
@@ -15,8 +14,8 @@ from gvdn.reproduce import COLUMNS
 @pytest.fixture(scope="module")
 def reproduction(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    code = run_cli(main, ["--out", str(out), "--seeds", "2", "--episodes", "150", "--test-every", "50",
-                          "--buffer-size", "5000", "--quiet"])
+    code = main(["--out", str(out), "--seeds", "2", "--episodes", "150", "--test-every", "50",
+                 "--buffer-size", "5000", "--quiet"])
     assert code == 0
     return out
 
@@ -48,19 +47,19 @@ def test_figures_are_images(reproduction):
 
 @pytest.mark.slow
 def test_report_only_rebuilds_and_a_second_run_needs_resume(reproduction, capsys):
-    assert run_cli(main, ["--out", str(reproduction), "--seeds", "2", "--episodes", "150", "--test-every", "50",
-                          "--buffer-size", "5000", "--report-only", "--quiet"]) == 0
-    assert run_cli(main, ["--out", str(reproduction), "--seeds", "2", "--episodes", "150", "--quiet"]) == 2
+    assert main(["--out", str(reproduction), "--seeds", "2", "--episodes", "150", "--test-every", "50",
+                   "--buffer-size", "5000", "--report-only", "--quiet"]) == 0
+    assert main(["--out", str(reproduction), "--seeds", "2", "--episodes", "150", "--quiet"]) == 2
     assert "--resume" in capsys.readouterr().err
 
 
 @pytest.mark.slow
 def test_a_corrupted_group_checkpoint_is_one_error_line(tmp_path, capsys):
     args = ["--out", str(tmp_path), "--seeds", "1", "--episodes", "20", "--test-every", "10", "--quiet"]
-    assert run_cli(main, args) == 0
+    assert main(args) == 0
     (tmp_path / "agents-2" / "summary.json").unlink()
     (tmp_path / "agents-2" / "checkpoint.npz").write_bytes(b"garbage")
-    assert run_cli(main, [*args, "--resume"]) == 2
+    assert main([*args, "--resume"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     lines = err.splitlines()
@@ -69,7 +68,7 @@ def test_a_corrupted_group_checkpoint_is_one_error_line(tmp_path, capsys):
 
 def test_resume_of_a_missing_reproduction_is_refused(tmp_path, capsys):
     typo = tmp_path / "no-such-folder"
-    assert run_cli(main, ["--out", str(typo), "--resume", "--seeds", "1", "--episodes", "20", "--quiet"]) == 2
+    assert main(["--out", str(typo), "--resume", "--seeds", "1", "--episodes", "20", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: nothing to resume in")
     assert not typo.exists()
@@ -80,5 +79,5 @@ def test_the_default_output_is_not_the_committed_reproduction(tmp_path, monkeypa
 
     assert build_parser().parse_args([]).out == Path("runs/paper")
     monkeypatch.chdir(tmp_path)  # a fresh checkout: nothing to report or resume under runs/paper
-    assert run_cli(main, ["--report-only"]) == 2
+    assert main(["--report-only"]) == 2
     assert capsys.readouterr().err == "error: nothing to report in runs/paper (no such folder)\n"

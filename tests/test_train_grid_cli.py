@@ -15,14 +15,13 @@ import pytest
 
 from gvdn import load_policy
 from gvdn.checkpoint import load_npz
-from gvdn.cli.common import run_cli
 from gvdn.cli.train_grid import main
 
 QUICK = ["--episodes", "60", "--test-every", "20", "--buffer-size", "2000", "--quiet"]
 
 
 def cli(argv, capsys):
-    code = run_cli(main, argv)
+    code = main(argv)
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -276,8 +275,8 @@ def test_ctrl_c_while_workers_start_is_not_lost(tmp_path):
 
 def test_the_closing_lines_name_the_policies_and_the_command_that_drives_the_robots(tmp_path, capsys):
     out = tmp_path / "r"
-    assert run_cli(main, ["--graph", "fig2a", "--seeds", "1", "--episodes", "20", "--test-every", "10",
-                          "--hidden", "8", "--out", str(out), "--quiet"]) == 0
+    assert main(["--graph", "fig2a", "--seeds", "1", "--episodes", "20", "--test-every", "10",
+                 "--hidden", "8", "--out", str(out), "--quiet"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last == f"  rollout-physics --policy {out}/policies/run-0.npz --graph fig2a"
     assert (out / "policies" / "run-0.npz").is_file()

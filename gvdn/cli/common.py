@@ -82,13 +82,13 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     print(f"warning: {message}", file=sys.stderr if file is None else file)
 
 
-def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
-    """Run ``main``; a ``GvdnError`` or an OS error becomes ``error: ...`` on stderr and exit 2,
+def run_cli(run: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
+    """A CLI's ``main``: call its ``run``; a ``GvdnError`` or an OS error becomes ``error: ...`` on stderr and exit 2,
     warnings print as ``warning: ...`` lines, and an abort by Ctrl-C exits 130 without a traceback."""
     previous = warnings.showwarning
     warnings.showwarning = _one_line_warning
     try:
-        return main(argv)
+        return run(argv)
     except KeyboardInterrupt:
         print("error: aborted by Ctrl-C", file=sys.stderr)
         return 130

@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _main(argv: list[str] | None) -> int:
+def run(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     with tqdm(total=design_stages(verify_margin=not args.quick), desc="design-network", unit="solve",
               file=sys.stderr, leave=False, disable=args.json or None) as bar:
@@ -75,8 +75,8 @@ def _main(argv: list[str] | None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point; returns the exit status."""
-    return run_cli(_main, argv)
+    """Console entry point: ``run`` with bad input reported as one ``error:`` line and exit status 2."""
+    return run_cli(run, argv)
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def run(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.seeds < 1:
         raise GvdnError(f"--seeds must be at least 1, got {args.seeds}")
@@ -105,9 +105,10 @@ def _reproduce(args: argparse.Namespace, argv: list[str] | None, config: TrainCo
     return 0
 
 
-def cli() -> None:
-    sys.exit(run_cli(main))
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: ``run`` with bad input reported as one ``error:`` line and exit status 2."""
+    return run_cli(run, argv)
 
 
 if __name__ == "__main__":
-    cli()
+    raise SystemExit(main())

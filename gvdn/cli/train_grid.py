@@ -59,7 +59,7 @@ def _safe_name(spec: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in Path(spec).stem)[:40] or "run"
 
 
-def main(argv: list[str] | None = None) -> int:
+def run(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     overrides = dataclass_overrides(args, TrainConfig)
     if not (args.checkpoint_every > 0):
@@ -224,9 +224,10 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
     return 0
 
 
-def cli() -> None:
-    sys.exit(run_cli(main))
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: ``run`` with bad input reported as one ``error:`` line and exit status 2."""
+    return run_cli(run, argv)
 
 
 if __name__ == "__main__":
-    cli()
+    raise SystemExit(main())
