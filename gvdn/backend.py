@@ -91,7 +91,7 @@ def folder_files(*, folder: Path) -> dict[str, bytes]:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def write_files(*, folder: Path, files: Mapping[str, bytes], last: str = "summary.json") -> None:
+def write_files(*, folder: Path, files: Mapping[str, bytes], last: str | None = None) -> None:
     """Write files a task sent into ``folder``, each atomically, with ``last`` (the mark of a finished
     run folder) after all the others, so an interruption never leaves a folder that looks finished."""
     for name in sorted(files, key=lambda n: n == last):

@@ -11,7 +11,7 @@ Layout of a run folder::
     summary.json/.md   the final table
 
 ``gvdn.parallel`` trains a batch split over processes as ``shard-K`` run folders inside one,
-and merges them into this layout.
+and merges them into this layout. ``RunFolder`` is the one place that spells it and reads config.json.
 """
 
 from __future__ import annotations
@@ -58,6 +58,78 @@ def runs_to_json(runs: Sequence[Run]) -> list[dict[str, Any]]:
 def runs_from_json(data: list[dict[str, Any]]) -> list[Run]:
     return [Run(RelationalNetwork(d["network"]["weights"], d["network"]["names"], label=d["network"]["label"],
                                   warn=False), as_int(d["seed"], "seed")) for d in data]
+
+
+# ---- the layout ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What a run folder's config.json records."""
+
+    config: TrainConfig
+    runs: list[Run]
+    shards: int
+    """How many ``shard-K`` folders train the runs (1: this folder itself)."""
+    provenance: Any
+    """How the folder was last started or resumed (``gvdn.provenance``), as stored."""
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """A run folder: the path of each of its files, and the reading of its record (config.json)."""
+
+    path: Path
+
+    @property
+    def config(self) -> Path:
+        return self.path / "config.json"
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.path / "checkpoint.npz"
+
+    @property
+    def metrics(self) -> Path:
+        return self.path / "metrics.npz"
+
+    @property
+    def summary(self) -> Path:
+        """Written last: a folder that has it is finished."""
+        return self.path / "summary.json"
+
+    @property
+    def summary_md(self) -> Path:
+        return self.path / "summary.md"
+
+    def run_csv(self, k: int, kind: str) -> Path:
+        """Run ``k``'s ``train`` or ``test`` rewards."""
+        return self.path / f"run-{k}_{kind}.csv"
+
+    def policy(self, k: int) -> Path:
+        return self.path / "policies" / f"run-{k}.npz"
+
+    def shard(self, k: int) -> Path:
+        return self.path / f"shard-{k}"
+
+    @property
+    def holds_run(self) -> bool:
+        """A checkpoint here or in a shard folder: only a resume may go on with it."""
+        return self.checkpoint.exists() or any(self.path.glob("shard-*/checkpoint.npz"))
+
+    def read_config(self) -> RunRecord:
+        """The record of config.json, validated; missing or corrupted is one ``GvdnError`` line."""
+        if not self.config.is_file():
+            raise GvdnError(f"nothing to resume in {self.path} (no config.json)")
+        stored = read_json_file(self.config)
+        try:
+            config, runs = TrainConfig.from_dict(stored["config"]), runs_from_json(stored["runs"])
+            shards = as_int(stored.get("shards", 1), "shards")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise GvdnError(f"corrupted {self.config}: {exc}") from None
+        if not 1 <= shards <= len(runs):
+            raise GvdnError(f"corrupted {self.config}: {shards} shards for {len(runs)} runs")
+        return RunRecord(config, runs, shards, stored.get("provenance"))
 
 
 # ---- checkpoints ---------------------------------------------------------------------
@@ -150,19 +222,18 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
     ``should_stop`` (asked after every episode) stops the same way as Ctrl-C.
     """
     out = Path(out)
-    config_path, ckpt_path = out / "config.json", out / "checkpoint.npz"
-    if not resume and ckpt_path.exists():
+    folder = RunFolder(out)
+    if not resume and folder.checkpoint.exists():
         raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
-    if resume and not ckpt_path.exists():
+    if resume and not folder.checkpoint.exists():
         raise GvdnError(f"nothing to resume in {out} (no checkpoint.npz)")
     trainer = BatchTrainer(config, runs)
     if resume:
-        load_checkpoint(ckpt_path, trainer)
+        load_checkpoint(folder.checkpoint, trainer)
     record = {"config": config.to_dict(), "runs": runs_to_json(runs), "provenance": provenance(argv)}
-    if resume and config_path.exists():
-        previous = read_json_file(config_path)
-        record["provenance"]["resumed_from"] = previous.get("provenance") if isinstance(previous, dict) else None
-    atomic_write_json(config_path, record)
+    if resume and folder.config.exists():
+        record["provenance"]["resumed_from"] = folder.read_config().provenance
+    atomic_write_json(folder.config, record)
     start, last_save, first = time.perf_counter(), time.perf_counter(), trainer.episode
     saved = trainer.episode if resume else None  # the episode of the checkpoint on disk
     interrupted = False
@@ -171,8 +242,8 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
             try:
                 trainer.train_episode()
             except TrainingDiverged as exc:  # keep the last good checkpoint, write no outputs
-                kept = (f"the last good checkpoint (episode {saved}) is kept in {ckpt_path}" if saved is not None
-                        else "no checkpoint was saved")
+                kept = (f"the last good checkpoint (episode {saved}) is kept in {folder.checkpoint}"
+                        if saved is not None else "no checkpoint was saved")
                 raise GvdnError(f"{exc}; {kept}") from None
             if on_episode is not None:
                 on_episode(trainer)
@@ -180,9 +251,9 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
                 interrupted = True
                 break
             if time.perf_counter() - last_save > checkpoint_every_s:
-                save_checkpoint(ckpt_path, trainer)
+                save_checkpoint(folder.checkpoint, trainer)
                 last_save, saved = time.perf_counter(), trainer.episode
-        save_checkpoint(ckpt_path, trainer)
+        save_checkpoint(folder.checkpoint, trainer)
     results = [] if interrupted else finish_folder(out, trainer, record["provenance"])
     return BatchResult(trainer, results, interrupted, time.perf_counter() - start, trainer.episode - first)
 
@@ -196,27 +267,27 @@ def final_results(trainer: BatchTrainer) -> list[RunResult]:
 
 def finish_folder(out: Path, trainer: BatchTrainer, prov: dict[str, Any]) -> list[RunResult]:
     """Write metrics, CSVs, final policies and the summary of a finished batch."""
-    m, cfg = trainer.metrics, trainer.config
+    m, cfg, folder = trainer.metrics, trainer.config, RunFolder(out)
     names = trainer.runs[0].network.names
-    save_npz(out / "metrics.npz", m, {"runs": runs_to_json(trainer.runs), "agents": list(names)}, kind="metrics")
+    save_npz(folder.metrics, m, {"runs": runs_to_json(trainer.runs), "agents": list(names)}, kind="metrics")
     results = final_results(trainer)
     for k, res in enumerate(results):
         header = "episode,epsilon,steps,loss," + ",".join(f"reward_{n}" for n in names)
         rows = [f"{e},{m['epsilon'][e]:.6g},{m['train_steps'][k, e]},{m['loss'][k, e]:.6g},"
                 + ",".join(f"{x:.6g}" for x in m["train_rewards"][k, e]) for e in range(cfg.episodes)]
-        atomic_write_text(out / f"run-{k}_train.csv", "\n".join([header, *rows]) + "\n")
+        atomic_write_text(folder.run_csv(k, "train"), "\n".join([header, *rows]) + "\n")
         header = "episode," + ",".join(f"reward_{n}" for n in names)
         rows = [f"{ep}," + ",".join(f"{x:.6g}" for x in m["test_rewards"][k, i])
                 for i, ep in enumerate(m["test_episodes"])]
-        atomic_write_text(out / f"run-{k}_test.csv", "\n".join([header, *rows]) + "\n")
+        atomic_write_text(folder.run_csv(k, "test"), "\n".join([header, *rows]) + "\n")
         policy = GridPolicy(params=trainer.agent_params(k), network=res.run.network, options=cfg.options,
                             meta={"config": cfg.to_dict(), "seed": res.run.seed, "provenance": prov,
                                   "final": {"rewards": res.rewards.tolist(), "order": list(res.order),
                                             "steps": res.steps}})
-        save_policy(out / "policies" / f"run-{k}.npz", policy)
+        save_policy(folder.policy(k), policy)
     summary = summarize(results)
-    atomic_write_json(out / "summary.json", summary)
-    atomic_write_text(out / "summary.md", format_summary(summary) + "\n")
+    atomic_write_json(folder.summary, summary)
+    atomic_write_text(folder.summary_md, format_summary(summary) + "\n")
     return results
 
 

@@ -42,12 +42,11 @@ from gvdn.checkpoint import (
     atomic_write_json,
     atomic_write_text,
     load_npz,
-    read_json_file,
     save_npz,
 )
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
-from gvdn.experiment import RunResult, format_summary, runs_to_json, summarize, train_folder
+from gvdn.experiment import RunFolder, RunResult, format_summary, runs_to_json, summarize, train_folder
 from gvdn.policy import load_policy
 from gvdn.switch import AGENT_NAMES
 from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run, checkpoint_episode
@@ -85,7 +84,7 @@ def _worker(jobs: list[tuple[int, Job]], config: TrainConfig, resume: bool, argv
 
     try:
         for index, (folder, runs) in jobs:
-            if (folder / "summary.json").exists():
+            if RunFolder(folder).summary.exists():
                 check_finished(folder, config, runs)
                 shared.done[index] = len(runs) * config.episodes
                 continue
@@ -100,7 +99,7 @@ def _worker(jobs: list[tuple[int, Job]], config: TrainConfig, resume: bool, argv
                     shared.n_tests[index] += 1
                 shared.done[index] = len(trainer.runs) * e
 
-            started = (folder / "checkpoint.npz").exists()
+            started = RunFolder(folder).checkpoint.exists()
             result = train_folder(folder, config, runs, resume=resume and started, argv=argv, on_episode=report,
                                   checkpoint_every_s=checkpoint_every_s, should_stop=stopped)
             if result.interrupted:
@@ -112,24 +111,28 @@ def _worker(jobs: list[tuple[int, Job]], config: TrainConfig, resume: bool, argv
 
 def check_finished(folder: Path, config: TrainConfig, runs: Sequence[Run]) -> None:
     """A finished folder is reused only if it holds exactly these runs with this config."""
-    stored = read_json_file(folder / "config.json")
-    if not isinstance(stored, dict) or stored.get("config") != config.to_dict() \
-            or stored.get("runs") != runs_to_json(runs):
+    try:
+        stored = RunFolder(folder).read_config()
+        same = stored.config == config and runs_to_json(stored.runs) == runs_to_json(runs)
+    except GvdnError:  # no record, or one that says nothing true about these runs
+        same = False
+    if not same:
         raise GvdnError(f"{folder} holds finished runs of another config or seeds")
 
 
 def progress_so_far(jobs: Sequence[Job], config: TrainConfig) -> list[int]:
     """Run-episodes already done per job: all of a finished folder, a checkpoint's episode otherwise."""
     done = []
-    for folder, runs in jobs:
-        if (folder / "summary.json").exists():
+    for path, runs in jobs:
+        folder = RunFolder(path)
+        if folder.summary.exists():
             done.append(len(runs) * config.episodes)
-        elif (folder / "checkpoint.npz").exists():
-            _, meta = load_npz(folder / "checkpoint.npz", kind="checkpoint", header_only=True)
+        elif folder.checkpoint.exists():
+            _, meta = load_npz(folder.checkpoint, kind="checkpoint", header_only=True)
             try:
                 done.append(len(runs) * checkpoint_episode(meta.get("episode", 0), config))
             except GvdnError as exc:
-                raise GvdnError(f"corrupted checkpoint {folder / 'checkpoint.npz'}: {exc}") from None
+                raise GvdnError(f"corrupted checkpoint {folder.checkpoint}: {exc}") from None
         else:
             done.append(0)
     return done
@@ -284,16 +287,17 @@ def _train_on_ray(jobs: Sequence[Job], shares: list[list[tuple[int, Job]]], conf
     payloads: list[list[tuple[int, str, list[Run], dict[str, bytes]]]] = []
     for share in shares:
         payload = []
-        for index, (folder, runs) in share:
-            if (folder / "summary.json").exists():
-                check_finished(folder, config, runs)  # here, before any task starts
+        for index, (path, runs) in share:
+            folder = RunFolder(path)
+            if folder.summary.exists():
+                check_finished(path, config, runs)  # here, before any task starts
                 finished.add(index)
                 continue
-            if (folder / "checkpoint.npz").exists() and not resume:
-                raise GvdnError(f"{folder} already holds a run: pass --resume to continue it or choose another --out")
-            state = ({name: (folder / name).read_bytes() for name in ("config.json", "checkpoint.npz")
-                      if (folder / name).exists()} if resume and (folder / "checkpoint.npz").exists() else {})
-            payload.append((index, str(folder), list(runs), state))
+            if folder.checkpoint.exists() and not resume:
+                raise GvdnError(f"{path} already holds a run: pass --resume to continue it or choose another --out")
+            state = ({file.name: file.read_bytes() for file in (folder.config, folder.checkpoint) if file.exists()}
+                     if resume and folder.checkpoint.exists() else {})
+            payload.append((index, str(path), list(runs), state))
         if payload:
             payloads.append(payload)
     if not payloads:
@@ -323,7 +327,8 @@ def _train_on_ray(jobs: Sequence[Job], shares: list[list[tuple[int, Job]]], conf
                             ctl.stop.remote()  # the others save and stop
                             continue
                         index, files, done, error = item
-                        ray_backend.write_files(folder=jobs[index][0], files=files)
+                        ray_backend.write_files(folder=jobs[index][0], files=files,
+                                                last=RunFolder(jobs[index][0]).summary.name)
                         if done:
                             finished.add(index)
                             progress(index, totals[index], None)
@@ -360,7 +365,7 @@ def _train_on_ray(jobs: Sequence[Job], shares: list[list[tuple[int, Job]]], conf
 
 
 def shard_folders(out: Path, shards: int) -> list[Path]:
-    return [Path(out) / f"shard-{k}" for k in range(shards)]
+    return [RunFolder(Path(out)).shard(k) for k in range(shards)]
 
 
 def split_runs(runs: Sequence[Run], shards: int) -> list[list[Run]]:
@@ -390,25 +395,26 @@ def train_sharded(out: Path, config: TrainConfig, runs: Sequence[Run], *, shards
 
 def merge_shards(out: Path, folders: Sequence[Path], runs: Sequence[Run]) -> list[RunResult]:
     """Write ``out``'s metrics, CSVs, policies and summary from its finished shard folders, runs renumbered."""
-    parts = [load_npz(folder / "metrics.npz", kind="metrics") for folder in folders]
+    merged, shards = RunFolder(out), [RunFolder(folder) for folder in folders]
+    parts = [load_npz(shard.metrics, kind="metrics") for shard in shards]
     arrays = {k: np.concatenate([a[k] for a, _ in parts]) if k in PER_RUN_METRICS else parts[0][0][k]
               for k in parts[0][0]}
-    save_npz(out / "metrics.npz", arrays, {**parts[0][1], "runs": runs_to_json(runs)}, kind="metrics")
+    save_npz(merged.metrics, arrays, {**parts[0][1], "runs": runs_to_json(runs)}, kind="metrics")
     results, k = [], 0
-    for folder, (_, meta) in zip(folders, parts, strict=True):
+    for shard, (_, meta) in zip(shards, parts, strict=True):
         for j in range(len(meta["runs"])):
             for kind in ("train", "test"):
-                atomic_write_text(out / f"run-{k}_{kind}.csv", (folder / f"run-{j}_{kind}.csv").read_text())
-            source = folder / "policies" / f"run-{j}.npz"
+                atomic_write_text(merged.run_csv(k, kind), shard.run_csv(j, kind).read_text())
+            source = shard.policy(j)
             final = load_policy(source).meta["final"]
-            (out / "policies").mkdir(parents=True, exist_ok=True)
-            atomic_write_bytes(out / "policies" / f"run-{k}.npz", source.read_bytes())
+            merged.policy(k).parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(merged.policy(k), source.read_bytes())
             results.append(RunResult(runs[k], np.array(final["rewards"]), tuple(final["order"]), int(final["steps"])))
             k += 1
     if k != len(runs):
         raise GvdnError(f"the shard folders of {out} hold {k} runs, expected {len(runs)}")
     summary = summarize(results)
-    atomic_write_json(out / "summary.json", summary)
-    atomic_write_text(out / "summary.md", format_summary(summary) + "\n")
+    atomic_write_json(merged.summary, summary)
+    atomic_write_text(merged.summary_md, format_summary(summary) + "\n")
     return results
 

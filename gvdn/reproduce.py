@@ -22,7 +22,7 @@ from gvdn.checkpoint import atomic_write_json, atomic_write_text, load_npz
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.evaluate import greedy_rollout
-from gvdn.experiment import mean_ci
+from gvdn.experiment import RunFolder, mean_ci
 from gvdn.parallel import train_parallel
 from gvdn.planner import best_plans_by_order, optimal_plan
 from gvdn.policy import load_policy
@@ -81,7 +81,7 @@ def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, wo
     """
     jobs = group_jobs(out, seeds)
     for folder, _ in jobs:
-        if not resume and (folder / "checkpoint.npz").exists():
+        if not resume and RunFolder(folder).checkpoint.exists():
             raise GvdnError(f"{out} already holds a reproduction: pass --resume to continue it")
     report = None if on_progress is None else lambda _job, added, _test: on_progress(added)
     return train_parallel(jobs, config, workers=workers, resume=resume, on_progress=report, backend=backend,
@@ -91,11 +91,11 @@ def train_groups(out: Path, config: TrainConfig, *, seeds: int, resume: bool, wo
 # ---- scoring ---------------------------------------------------------------------------------
 
 
-def _column_runs(out: Path, column: Column) -> tuple[RelationalNetwork, Path, dict, dict, list[int]]:
+def _column_runs(out: Path, column: Column) -> tuple[RelationalNetwork, RunFolder, dict, dict, list[int]]:
     """A column's network, its group folder, that folder's metrics and header, and its runs' indices."""
     net = RelationalNetwork.preset(column.preset)
-    folder = out / GROUPS[net.n_agents]
-    metrics, meta = load_npz(folder / "metrics.npz", kind="metrics")
+    folder = RunFolder(out / GROUPS[net.n_agents])
+    metrics, meta = load_npz(folder.metrics, kind="metrics")
     index = [k for k, r in enumerate(meta["runs"]) if r["network"]["label"] == column.preset]
     return net, folder, metrics, meta, index
 
@@ -105,9 +105,9 @@ def score_column(out: Path, column: Column, config: TrainConfig) -> dict[str, An
 
     The optimum is that of the game ``config`` trained in (its step cost and step limit)."""
     net, folder, metrics, meta, index = _column_runs(out, column)
-    policies = [load_policy(folder / "policies" / f"run-{k}.npz") for k in index]
+    policies = [load_policy(folder.policy(k)) for k in index]
     if any(p.options != config.options for p in policies):
-        raise GvdnError(f"{folder}: its policies were trained in another game than {config.options}")
+        raise GvdnError(f"{folder.path}: its policies were trained in another game than {config.options}")
     episodes = [greedy_rollout(p.act, n_envs=1, n_agents=net.n_agents, options=p.options) for p in policies]
     rewards = np.stack([e.totals[0] for e in episodes])
     orders = [e.order(0) for e in episodes]

@@ -12,11 +12,11 @@ and records where it came from: the command, the seed, rewards, order and team r
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from gvdn.checkpoint import atomic_write_json, atomic_write_text
 from gvdn.evaluate import greedy_rollout
+from gvdn.experiment import RunFolder
 from gvdn.planner import optimal_plan
 from gvdn.policy import GridPolicy, load_policy, save_policy
 from gvdn.relational import PRESETS, RelationalNetwork
@@ -34,7 +34,7 @@ def candidates(folders: list[Path]) -> dict[str, list[dict]]:
             if label not in PRESETS or policy.network != RelationalNetwork.preset(label):
                 continue
             episode = greedy_rollout(policy.act, n_envs=1, n_agents=policy.n_agents, options=policy.options)
-            command = json.loads((path.parents[1] / "config.json").read_text())["provenance"]["command"]
+            command = RunFolder(path.parents[1]).read_config().provenance["command"]
             found.setdefault(label, []).append({
                 "path": path, "policy": policy, "command": command, "seed": policy.meta["seed"],
                 "rewards": episode.totals[0].round(4).tolist(), "order": list(episode.order(0)),

@@ -7,7 +7,6 @@ checkpoint, ``train-grid --out runs/fig2b --resume`` continues to the same final
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -16,15 +15,15 @@ import numpy as np
 from tqdm import tqdm
 
 from gvdn.backend import add_backend_flags, check_backend
-from gvdn.checkpoint import atomic_write_json, folder_lock, read_json_file
+from gvdn.checkpoint import atomic_write_json, folder_lock
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
-from gvdn.config import TrainConfig, as_int
+from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import (
+    RunFolder,
     config_differences,
     config_from_overrides,
     format_summary,
-    runs_from_json,
     runs_to_json,
     summarize,
     train_folder,
@@ -75,21 +74,11 @@ def run(argv: list[str] | None = None) -> int:
                                           ("--seed-base", args.seed_base)) if value is not None]
         if given:
             raise GvdnError(f"--resume continues the runs stored in {args.out}; drop {', '.join(given)}")
-        stored_path = args.out / "config.json"
-        if not stored_path.is_file():
-            raise GvdnError(f"nothing to resume in {args.out} (no config.json)")
-        stored = read_json_file(stored_path)
-        try:
-            stored_config = TrainConfig.from_dict(stored["config"])
-            runs = runs_from_json(stored["runs"])
-            shards = as_int(stored.get("shards", 1), "shards")
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise GvdnError(f"corrupted {stored_path}: {exc}") from None
-        if not 1 <= shards <= len(runs):
-            raise GvdnError(f"corrupted {stored_path}: {shards} shards for {len(runs)} runs")
-        config = config_from_overrides(stored_config, overrides)
-        if config != stored_config:
-            diff = config_differences(stored_config.to_dict(), config, saved_as="stored")
+        stored = RunFolder(args.out).read_config()
+        runs, shards = stored.runs, stored.shards
+        config = config_from_overrides(stored.config, overrides)
+        if config != stored.config:
+            diff = config_differences(stored.config.to_dict(), config, saved_as="stored")
             raise GvdnError(f"{args.out} was made with another config ({diff}); drop those options")
         if shards == 1 and (args.workers or 1) > 1:
             raise GvdnError(f"{args.out} was started in one process; resume it without --workers")
@@ -125,7 +114,7 @@ def run(argv: list[str] | None = None) -> int:
         raise GvdnError(f"{args.out} was started in one process; resume it without --backend ray" if args.resume
                         else "--backend ray runs the --workers K shard folders as Ray tasks: give --workers 2 or more")
     out = args.out or Path("runs") / _safe_name(args.graph[0])
-    if not args.resume and ((out / "checkpoint.npz").exists() or any(out.glob("shard-*/checkpoint.npz"))):
+    if not args.resume and RunFolder(out).holds_run:
         raise GvdnError(f"{out} already holds a run: pass --resume to continue it or choose another --out")
     argv_used = sys.argv[1:] if argv is None else argv
     if args.resume and not out.is_dir():
@@ -133,7 +122,7 @@ def run(argv: list[str] | None = None) -> int:
     with folder_lock(out):  # a second train-grid on this --out gets one error line
         if shards > 1:
             return _train_sharded(args, out, config, runs, shards, argv_used,
-                                  resumed_from=stored.get("provenance") if args.resume else None)
+                                  resumed_from=stored.provenance if args.resume else None)
         return _train_one(args, out, config, runs, argv_used)
 
 
@@ -162,7 +151,7 @@ def _train_one(args: argparse.Namespace, out: Path, config: TrainConfig, runs: l
         for bar in bars:
             bar.close()
     if result.interrupted:
-        print(f"interrupted at episode {result.trainer.episode}: checkpoint saved in {out / 'checkpoint.npz'}\n"
+        print(f"interrupted at episode {result.trainer.episode}: checkpoint saved in {RunFolder(out).checkpoint}\n"
               f"continue with: train-grid --out {out} --resume", file=sys.stderr)
         return 130
     print(format_summary(summarize(result.results)))
@@ -188,7 +177,7 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
     record = {"config": config.to_dict(), "runs": runs_to_json(runs), "shards": shards, "provenance": provenance(argv)}
     if args.resume:
         record["provenance"]["resumed_from"] = resumed_from
-    atomic_write_json(out / "config.json", record)
+    atomic_write_json(RunFolder(out).config, record)
     names, latest = runs[0].network.names, {}
     shard_sizes = [len(part) for _, part in jobs]
     processes = min(args.workers or shards, shards)
