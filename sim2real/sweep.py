@@ -37,6 +37,7 @@ import numpy as np
 
 from gvdn import backend as ray_backend
 from gvdn.checkpoint import atomic_write_bytes, atomic_write_json, atomic_write_text, sha256_file
+from gvdn.cli.common import progress_bar
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from sim2real.disturbances import LEVELS, Disturbances, load_disturbances
@@ -702,7 +703,6 @@ def _ray_trials(config: SweepConfig, files: dict[str, bytes],
 def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
     """Run (or resume) the sweep into ``config.out``, write its outputs and print its table; returns 0,
     or 130 after Ctrl-C (finished trials kept for ``--resume``)."""
-    from tqdm import tqdm
 
     out = Path(config.out)
     policy, graph, _, n_agents = resolve(config)  # bad --graph / --policy fail here, before anything is written
@@ -723,7 +723,7 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
           flush=True)
     started = time.perf_counter()
     log = TrialLog(log_path)
-    bar = tqdm(total=total, initial=len(done), unit="trial", desc="sweep", dynamic_ncols=True, file=sys.stderr)
+    bar = progress_bar(total=total, initial=len(done), unit="trial", desc="sweep", dynamic_ncols=True, file=sys.stderr)
     try:
         with _Runner(config, workers) as runner:
             workers = runner.workers  # with Ray: the cluster's CPUs

@@ -231,7 +231,7 @@ def test_help_shows_each_default_once_and_no_markup(where: str) -> None:
     assert "``" not in text and "(default: None)" not in text and "(README)" not in text
     for entry in re.split(r"\n  (?=-)", text):  # one flag's help at a time
         flat = " ".join(entry.split())
-        assert len(re.findall(r"[[(]default\b", flat)) <= 1, flat
+        assert len(re.findall(r"[\[(]default\b", flat)) <= 1, flat
 
 
 def test_a_summary_of_few_seeds_gives_their_range_not_a_meaningless_interval() -> None:

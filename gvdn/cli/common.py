@@ -8,12 +8,15 @@ import dataclasses
 import inspect
 import itertools
 import os
+import signal
 import sys
 import types
 import typing
 import warnings
 from collections.abc import Callable
 from typing import Any
+
+from tqdm import tqdm
 
 from gvdn.errors import GvdnError
 
@@ -27,6 +30,16 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> typing.NoReturn:
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
+
+
+def progress_bar(**kwargs: Any) -> tqdm:
+    """``tqdm(**kwargs)`` built with Ctrl-C held off: pressed while tqdm builds itself, it would leave a
+    half-made bar whose finalizer prints a traceback; held, it arrives as soon as the bar exists."""
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        return tqdm(**kwargs)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def field_docs(cls: type) -> dict[str, str]:

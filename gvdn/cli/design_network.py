@@ -11,9 +11,7 @@ import argparse
 import json
 import sys
 
-from tqdm import tqdm
-
-from gvdn.cli.common import ArgumentParser, run_cli
+from gvdn.cli.common import ArgumentParser, progress_bar, run_cli
 from gvdn.design import design_network, design_stages
 
 
@@ -34,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    with tqdm(total=design_stages(verify_margin=not args.quick), desc="design-network", unit="solve",
+    with progress_bar(total=design_stages(verify_margin=not args.quick), desc="design-network", unit="solve",
               file=sys.stderr, leave=False, disable=args.json or None) as bar:
         started = [False]
 

@@ -13,11 +13,9 @@ import sys
 import time
 from pathlib import Path
 
-from tqdm import tqdm
-
 from gvdn.backend import add_backend_flags, check_backend
 from gvdn.checkpoint import atomic_write_json, folder_lock, read_json_file
-from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
+from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, progress_bar, run_cli
 from gvdn.config import TrainConfig, as_int
 from gvdn.errors import GvdnError
 from gvdn.experiment import config_from_overrides
@@ -82,7 +80,7 @@ def _reproduce(args: argparse.Namespace, argv: list[str] | None, config: TrainCo
             atomic_write_json(record_path, {"config": config.to_dict(), "seeds": args.seeds,
                                             "provenance": provenance(argv)})
         done = sum(progress_so_far(group_jobs(args.out, args.seeds), config)) if args.resume else 0
-        bar = tqdm(total=total, initial=done, disable=args.quiet, unit="run-ep", dynamic_ncols=True,
+        bar = progress_bar(total=total, initial=done, disable=args.quiet, unit="run-ep", dynamic_ncols=True,
                    smoothing=0.05, desc="reproduce-paper")
         finished = train_groups(args.out, config, seeds=args.seeds, resume=args.resume, workers=args.workers,
                                 on_progress=bar.update, backend=args.backend, ray_address=args.ray_address)

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from gvdn.backend import add_backend_flags, check_backend
 from gvdn.checkpoint import atomic_write_json, folder_lock
-from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
+from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, progress_bar, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
 from gvdn.experiment import (
@@ -135,7 +135,7 @@ def _train_one(args: argparse.Namespace, out: Path, config: TrainConfig, runs: l
 
     def on_episode(trainer: BatchTrainer) -> None:
         if not bars:  # starts where a resumed checkpoint was
-            bars.append(tqdm(total=config.episodes, initial=trainer.episode - 1, disable=args.quiet, unit="ep",
+            bars.append(progress_bar(total=config.episodes, initial=trainer.episode - 1, disable=args.quiet, unit="ep",
                              dynamic_ncols=True, desc=f"{len(runs)} run(s)"))
         bar = bars[0]
         bar.update(1)
@@ -182,7 +182,7 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
     shard_sizes = [len(part) for _, part in jobs]
     processes = min(args.workers or shards, shards)
     where = f"{processes} Ray task(s)" if args.backend == "ray" else f"{processes} process(es)"
-    bar = tqdm(total=len(runs) * config.episodes, initial=done, disable=args.quiet, unit="run-ep",
+    bar = progress_bar(total=len(runs) * config.episodes, initial=done, disable=args.quiet, unit="run-ep",
                dynamic_ncols=True, desc=f"{len(runs)} run(s) in {where}")
 
     def on_progress(job: int, added: int, test: list[float] | None) -> None:
