@@ -39,6 +39,7 @@ def test_short_training_run_improves_the_greedy_reward():
     assert (test[:, -1] > 0).any()
 
 
+@pytest.mark.slow  # 3-4 s: the full tier keeps the fast one under 2 minutes
 def test_same_seed_gives_identical_results():
     runs = [Run(RelationalNetwork.preset("fig2b"), 3)]
     a, b = trained(FAST, runs), trained(FAST, runs)
@@ -47,6 +48,7 @@ def test_same_seed_gives_identical_results():
     assert not np.array_equal(a.metrics["train_rewards"], c.metrics["train_rewards"])
 
 
+@pytest.mark.slow  # 3-4 s: the full tier keeps the fast one under 2 minutes
 def test_changing_one_runs_network_leaves_the_others_bit_identical():
     fig2a, fig2b, fig2c = (RelationalNetwork.preset(n) for n in ("fig2a", "fig2b", "fig2c"))
     a = trained(FAST, [Run(fig2b, 0), Run(fig2a, 1), Run(fig2a, 2)])
@@ -99,6 +101,7 @@ def test_options_run(tmp_path):
     assert trainer.agent_params(0)["w1"].shape == (4, 12, 128)
 
 
+@pytest.mark.slow  # 3-4 s: the full tier keeps the fast one under 2 minutes
 def test_checkpoint_round_trip_continues_identically(tmp_path):
     runs = [Run(RelationalNetwork.preset("fig2c"), s) for s in range(2)]
     full = trained(FAST, runs)
@@ -179,6 +182,7 @@ def test_target_table_equals_the_target_forward_pass():
     assert BatchTrainer(dataclasses.replace(TABLE, target_rule="except"), trainer.runs)._target_table is None
 
 
+@pytest.mark.slow  # 3-4 s: the full tier keeps the fast one under 2 minutes
 def test_tabulated_target_runs_are_batch_independent_and_resume_identically(tmp_path):
     fig2h, fig2i = RelationalNetwork.preset("fig2h"), RelationalNetwork.preset("fig2i")
     alone = trained(TABLE, [Run(fig2i, 1)])
