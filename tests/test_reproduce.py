@@ -81,3 +81,17 @@ def test_the_default_output_is_not_the_committed_reproduction(tmp_path, monkeypa
     monkeypatch.chdir(tmp_path)  # a fresh checkout: nothing to report or resume under runs/paper
     assert main(["--report-only"]) == 2
     assert capsys.readouterr().err == "error: nothing to report in runs/paper (no such folder)\n"
+
+
+@pytest.mark.slow
+def test_the_committed_reproduction_rebuilds_to_the_committed_tables(tmp_path):
+    """results/paper holds each group's config, metrics and final policies: --report-only rebuilds its tables."""
+    import shutil
+
+    committed = Path(__file__).resolve().parents[1] / "results" / "paper"
+    copy = shutil.copytree(committed, tmp_path / "paper")
+    for name in ("table1.json", "table1.csv", "table1.md", "orders.csv"):
+        (copy / name).unlink()
+    assert main(["--out", str(copy), "--report-only", "--quiet"]) == 0
+    for name in ("table1.json", "table1.csv", "table1.md", "orders.csv"):
+        assert (copy / name).read_bytes() == (committed / name).read_bytes(), name
