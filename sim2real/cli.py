@@ -21,7 +21,7 @@ from pathlib import Path
 
 from gvdn import load_policy
 from gvdn.checkpoint import atomic_write_json
-from gvdn.cli.common import ArgumentParser, run_cli
+from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
 from gvdn.provenance import provenance
@@ -43,7 +43,9 @@ from sim2real.rollout import (
     run_rollout,
     run_schedule,
 )
-from sim2real.safety import DEFAULT_MIN_CLEARANCE
+
+CONFIG_FLAGS = ("execution", "step_period", "step_timeout", "controller", "min_clearance", "record_rate", "seed")
+"""The RolloutConfig fields that are rollout-physics flags (their help is the field's docstring)."""
 
 
 @dataclass(frozen=True)
@@ -78,25 +80,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="recording path (default <graph>.rrd); the report goes to the same name .json")
     p.add_argument("--report", help="JSON report path (default: --out with .json)")
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
-    p.add_argument("--execution", choices=EXECUTIONS,
-                   help="when a robot may start its next move: adg (the dependency graph, default), barrier "
-                   "(every grid step together) or period (a clock; needs --step-period)")
-    p.add_argument("--step-period", type=float, help="the period of --execution period: S seconds per grid step")
-    p.add_argument("--step-timeout", type=float, default=30.0,
-                   help="a run in which nothing progresses for S s is stalled (default 30)")
-    p.add_argument("--controller", choices=list(PROFILES), default="create3",
-                   help="create3: rotate-then-go at the Create 3 limits (default); tb4-nav2: TurtleBot4's "
-                   "shipped nav2 limits, tolerances, final heading and waypoint pause")
     p.add_argument("--disturb", default="nominal",
                    help=f"disturbances: {', '.join(LEVELS)} or a TOML file (default nominal)")
-    p.add_argument("--min-clearance", type=float, default=DEFAULT_MIN_CLEARANCE,
-                   help="shell-to-shell and shell-to-wall distance in m below which a run is unsafe (default 0.05)")
-    p.add_argument("--record-rate", type=float, default=30.0, help="physics samples per simulated second")
-    p.add_argument("--seed", type=int, default=0,
-                   help="seed of the start-pose jitter and the disturbances' draw (default 0)")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 on a contact, a clearance below --min-clearance, a stall, a divergence or a late move")
     p.add_argument("--quiet", action="store_true", help="no per-step progress lines")
+    add_dataclass_flags(p, RolloutConfig, only=CONFIG_FLAGS,
+                        choices={"execution": list(EXECUTIONS), "controller": list(PROFILES)})
     return p
 
 
@@ -257,19 +247,19 @@ def run(argv: list[str] | None = None) -> int:
     Bad input raises ``GvdnError`` (or ``OSError``); ``main`` turns those into one line and 2.
     """
     args = build_parser().parse_args(argv)
+    options = dataclass_overrides(args, RolloutConfig)
     schedule = None
     if args.schedule is not None:
         clash = [f for f, v in (("--graph", args.graph), ("--policy", args.policy), ("--layout", args.layout),
-                                ("--cell-size", args.cell_size), ("--step-period", args.step_period)) if v is not None]
-        if clash or args.execution not in (None, "adg"):
+                                ("--cell-size", args.cell_size), ("--step-period", options.get("step_period")))
+                 if v is not None]
+        if clash or options.get("execution") not in (None, "adg"):
             drop = ", ".join(clash) or "--execution"
             raise GvdnError(f"--schedule brings its own plan, layout and execution: drop {drop}")
         schedule = load_schedule(args.schedule)
     cell_size = args.cell_size
     layout = layout_of(schedule) if schedule is not None else layout_from(args.layout, cell_size=cell_size)
-    config = RolloutConfig(execution=args.execution, step_period=args.step_period, step_timeout=args.step_timeout,
-                           controller=args.controller, min_clearance=args.min_clearance,
-                           disturbances=load_disturbances(args.disturb), record_rate=args.record_rate, seed=args.seed)
+    config = RolloutConfig(**options, disturbances=load_disturbances(args.disturb))
     check_passable(layout, radius=robot_outline()[0], min_clearance=config.min_clearance)
     resolved = (resolve_policy(args.graph, args.policy) if schedule is None
                 else _schedule_source(schedule, args.schedule))
@@ -287,7 +277,7 @@ def run(argv: list[str] | None = None) -> int:
     if resolved.note:
         print(resolved.note)
     print(f"lab: cell {layout.cell_size:g} m, execution {config.label}, controller {config.controller}, "
-          f"disturbances {args.disturb}, seed {args.seed}" + (f", layout {args.layout}" if args.layout else ""))
+          f"disturbances {args.disturb}, seed {config.seed}" + (f", layout {args.layout}" if args.layout else ""))
 
     prov = provenance(argv)
     recorder = (Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem, network=resolved.network,

@@ -59,34 +59,42 @@ DEFAULT_EXECUTION = "adg"
 
 @dataclass(frozen=True)
 class RolloutConfig:
-    """Rollout options; times in seconds of simulated time, distances in metres.
-
-    ``execution``: barrier, period or adg (None: period when ``step_period`` is given, else adg).
-    ``step_timeout``: a run in which nothing progresses (no move starts or ends) for this long is
-    stalled. ``min_clearance``: shell-to-shell and shell-to-wall distance below which a run is
-    unsafe, and the margin by which a robot must be clear of a cell before another enters it.
-    ``control_rate`` (Hz): controller rate (nav2's default is 20 Hz). ``record_rate`` (Hz):
-    physics samples written to the recording. ``seed``: start-pose jitter (``start_jitter`` m,
-    ``yaw_jitter`` rad) and the disturbances' draw. ``contact_watch``: below this clearance
-    contacts are checked after every physics step. ``max_time``: the run's time limit (None: 30 s, or the
-    period if longer, per grid step, plus the start delays and a minute).
-    """
+    """Rollout options; times in seconds of simulated time, distances in metres."""
 
     execution: str | None = None
+    """When a robot may start its next move: adg (the dependency graph), barrier (every grid step
+    together) or period (a clock; needs --step-period). None: period with --step-period, else adg."""
     step_period: float | None = None
+    """The period of --execution period: seconds per grid step."""
     step_timeout: float = 30.0
+    """A run in which nothing progresses (no move starts or ends) for this many seconds is stalled."""
     controller: str = "create3"
+    """create3: rotate-then-go at the Create 3 limits; tb4-nav2: TurtleBot4's shipped nav2 limits,
+    tolerances, final heading and waypoint pause."""
     min_clearance: float = DEFAULT_MIN_CLEARANCE
+    """Shell-to-shell and shell-to-wall distance (m) below which a run is unsafe, and the margin by
+    which a robot must be clear of a cell before another enters it."""
     disturbances: Disturbances = field(default_factory=Disturbances)
+    """What disturbs the robots (``sim2real.disturbances``)."""
     control_rate: float = 20.0
+    """Controller rate in Hz (nav2's default is 20 Hz)."""
     record_rate: float = 30.0
+    """Physics samples per simulated second written to the recording."""
     timestep: float = 0.01
+    """MuJoCo's physics step."""
     seed: int = 0
+    """Seed of the start-pose jitter and of the disturbances' draw."""
     start_jitter: float = 0.02
+    """Start-pose jitter (m)."""
     yaw_jitter: float = 0.05
+    """Start-heading jitter (rad)."""
     contact_watch: float = 0.06
+    """Below this clearance contacts are checked after every physics step."""
     settle_time: float = 0.2
+    """Seconds the robots settle before the run starts."""
     max_time: float | None = None
+    """The run's time limit (None: 30 s, or the period if longer, per grid step, plus the start delays
+    and a minute)."""
 
     def __post_init__(self) -> None:
         if self.execution is None:

@@ -60,21 +60,25 @@ def _optional_float(text: str) -> float | None:
     return None if text.lower() in ("none", "off") else float(text)
 
 
-def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str, ...] = ()) -> None:
-    """One ``--kebab-case`` flag per field, typed from the annotation, help from its docstring.
+def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str, ...] = (),
+                        only: tuple[str, ...] | None = None, choices: dict[str, list[str]] | None = None) -> None:
+    """One ``--kebab-case`` flag per field (or per field in ``only``), typed from the annotation, help
+    from its docstring; ``choices`` lists a string field's allowed values.
 
     Defaults are suppressed, so ``dataclass_overrides`` sees only what the user typed.
     """
     docs, hints = field_docs(cls), typing.get_type_hints(cls)
     group = parser.add_argument_group(f"{cls.__name__} (defaults shown)")
     for f in dataclasses.fields(cls):
-        if f.name in skip:
+        if f.name in skip or (only is not None and f.name not in only):
             continue
         hint, flag = hints[f.name], "--" + f.name.replace("_", "-")
         kwargs: dict[str, Any] = {"default": argparse.SUPPRESS, "dest": f.name,
                                   "help": f"{docs.get(f.name, '')} [default: {f.default}]".replace("%", "%%")}
         origin = typing.get_origin(hint)
-        if hint is bool:
+        if choices and f.name in choices:
+            kwargs["choices"] = list(choices[f.name])
+        elif hint is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
         elif origin is typing.Literal:
             kwargs["choices"] = list(typing.get_args(hint))
