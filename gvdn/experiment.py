@@ -117,6 +117,15 @@ class RunFolder:
         """A checkpoint here or in a shard folder: only a resume may go on with it."""
         return self.checkpoint.exists() or any(self.path.glob("shard-*/checkpoint.npz"))
 
+    def write_config(self, *, config: TrainConfig, runs: Sequence[Run], provenance: dict[str, Any],
+                     shards: int | None = None) -> None:
+        """Write the record ``read_config`` reads, atomically (``shards`` only for a sharded folder)."""
+        record: dict[str, Any] = {"config": config.to_dict(), "runs": runs_to_json(runs)}
+        if shards is not None:
+            record["shards"] = shards
+        record["provenance"] = provenance
+        atomic_write_json(self.config, record)
+
     def read_config(self) -> RunRecord:
         """The record of config.json, validated; missing or corrupted is one ``GvdnError`` line."""
         if not self.config.is_file():
@@ -230,10 +239,10 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
     trainer = BatchTrainer(config, runs)
     if resume:
         load_checkpoint(folder.checkpoint, trainer)
-    record = {"config": config.to_dict(), "runs": runs_to_json(runs), "provenance": provenance(argv)}
+    made_by = provenance(argv)
     if resume and folder.config.exists():
-        record["provenance"]["resumed_from"] = folder.read_config().provenance
-    atomic_write_json(folder.config, record)
+        made_by["resumed_from"] = folder.read_config().provenance
+    folder.write_config(config=config, runs=runs, provenance=made_by)
     start, last_save, first = time.perf_counter(), time.perf_counter(), trainer.episode
     saved = trainer.episode if resume else None  # the episode of the checkpoint on disk
     interrupted = False
@@ -254,7 +263,7 @@ def train_folder(out: Path, config: TrainConfig, runs: Sequence[Run], *, resume:
                 save_checkpoint(folder.checkpoint, trainer)
                 last_save, saved = time.perf_counter(), trainer.episode
         save_checkpoint(folder.checkpoint, trainer)
-    results = [] if interrupted else finish_folder(out, trainer, record["provenance"])
+    results = [] if interrupted else finish_folder(out, trainer, made_by)
     return BatchResult(trainer, results, interrupted, time.perf_counter() - start, trainer.episode - first)
 
 

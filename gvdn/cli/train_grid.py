@@ -15,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from gvdn.backend import add_backend_flags, check_backend
-from gvdn.checkpoint import atomic_write_json, folder_lock
+from gvdn.checkpoint import folder_lock
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, progress_bar, run_cli
 from gvdn.config import TrainConfig
 from gvdn.errors import GvdnError
@@ -24,7 +24,6 @@ from gvdn.experiment import (
     config_differences,
     config_from_overrides,
     format_summary,
-    runs_to_json,
     summarize,
     train_folder,
 )
@@ -174,10 +173,10 @@ def _train_sharded(args: argparse.Namespace, out: Path, config: TrainConfig, run
     """``--workers K``: the runs in K shard folders, one process each, merged into ``out`` at the end."""
     jobs = shard_jobs(out, runs, shards)
     done = sum(progress_so_far(jobs, config)) if args.resume else 0  # also checks the shard checkpoints
-    record = {"config": config.to_dict(), "runs": runs_to_json(runs), "shards": shards, "provenance": provenance(argv)}
+    made_by = provenance(argv)
     if args.resume:
-        record["provenance"]["resumed_from"] = resumed_from
-    atomic_write_json(RunFolder(out).config, record)
+        made_by["resumed_from"] = resumed_from
+    RunFolder(out).write_config(config=config, runs=runs, shards=shards, provenance=made_by)
     names, latest = runs[0].network.names, {}
     shard_sizes = [len(part) for _, part in jobs]
     processes = min(args.workers or shards, shards)
