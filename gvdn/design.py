@@ -214,9 +214,9 @@ def design_network(order: str | Order, *, n_agents: int | None = None, gamma: fl
         if ranking.best.order != target or abs(verified - margin) > 1e-7:
             raise AssertionError(f"exact per-order DP disagrees with the LP: {ranking.best.order}, margin {verified}")
     headroom = {}
+    gaps = gains @ network.team_weights  # the target's lead over each rival
     for j in np.flatnonzero(network.team_weights <= 0.0):
-        slope = np.array([table[target][j] - table[o][j] for o in rivals])  # d(gap)/d(c_j), per rival
-        gaps = gains @ network.team_weights
+        slope = gains[:, j]  # d(gap)/d(c_j), per rival
         falling = slope < 0
         headroom[AGENT_NAMES[j]] = float(min(gaps[falling] / -slope[falling], default=float(n)))
     return Design(target, network, margin, runner_up, plan, verified, headroom)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_sweep_physics import _trials
 
 from gvdn import load_policy
 from gvdn.backend import folder_files, write_files
@@ -149,17 +150,6 @@ def test_reproduce_paper_on_ray_gives_the_process_table(local_ray, tmp_path):
     assert a.pop("seconds") > 0 and b.pop("seconds") > 0
     assert a == b
     assert (tmp_path / "local" / "orders.csv").read_text() == (tmp_path / "ray" / "orders.csv").read_text()
-
-
-def _trials(folder: Path) -> dict[tuple, dict]:
-    """trials.jsonl by (mode, level, trial), without the machine-speed fields."""
-    out = {}
-    for line in (folder / "trials.jsonl").read_text().splitlines():
-        rec = json.loads(line)
-        rec.pop("wall_s")
-        rec["summary"].pop("real_time_factor")
-        out[(rec["mode"], rec["level"], rec["trial"])] = rec
-    return out
 
 
 @pytest.mark.slow
