@@ -73,7 +73,8 @@ def test_both_readings_of_the_target_period(rule):
     trainer = BatchTrainer(config, [Run(RelationalNetwork.preset("fig2a"), 0)])
     for e in range(12):
         trainer.train_episode()
-        same = all(torch.equal(trainer.params[k], trainer.target[k]) for k in trainer.params)
+        learner = trainer.learner
+        same = all(torch.equal(learner.params[k], learner.targets.params[k]) for k in learner.params)
         assert same == expected[e], f"episode {e}"
 
 
@@ -90,7 +91,7 @@ def test_learning_rate_decays_linearly_to_lr_end_when_set():
     assert config.learning_rate(0) == 1e-3 and config.learning_rate(100) == pytest.approx(1e-4)
     assert config.learning_rate(50) == pytest.approx(5.5e-4)
     trainer = trained(dataclasses.replace(FAST, episodes=5, lr_end=1e-4), [Run(RelationalNetwork.preset("fig2a"), 0)])
-    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4)
+    assert trainer.learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-4)
 
 
 def test_options_run(tmp_path):
@@ -172,14 +173,15 @@ TABLE = dataclasses.replace(FAST, full_observable=False, target_rule="every", ta
 
 def test_target_table_equals_the_target_forward_pass():
     trainer = trained(TABLE, [Run(RelationalNetwork.preset("fig2i"), s) for s in range(2)])
-    assert trainer._target_table is not None
+    targets = trainer.learner.targets
+    assert targets.table is not None
     batch = trainer.buffer.gather(trainer.buffer.sample_indices([r["sample"] for r in trainer.rngs], (64,)))
-    from_table = trainer._target_q(batch["next_cells"], batch["next_steps"], None)
-    trainer._target_table = None
-    x_next = trainer._stacked_obs(batch["next_cells"], batch["next_steps"])
-    direct = trainer._target_q(batch["next_cells"], batch["next_steps"], x_next)
+    from_table = targets.q(batch["next_cells"], batch["next_steps"], None)
+    targets.table = None
+    x_next = trainer.learner.stacked_obs(batch["next_cells"], batch["next_steps"])
+    direct = targets.q(batch["next_cells"], batch["next_steps"], x_next)
     torch.testing.assert_close(from_table, direct, rtol=1e-5, atol=1e-5)
-    assert BatchTrainer(dataclasses.replace(TABLE, target_rule="except"), trainer.runs)._target_table is None
+    assert BatchTrainer(dataclasses.replace(TABLE, target_rule="except"), trainer.runs).learner.targets.table is None
 
 
 @pytest.mark.slow  # 3-4 s: the full tier keeps the fast one under 2 minutes
@@ -200,7 +202,7 @@ def test_mask_done_leaves_agents_on_their_goal_out():
     config = dataclasses.replace(FAST, mask_done=True, episodes=40)
     trainer = trained(config, [Run(RelationalNetwork.preset("fig2a"), 0)])
     cells = np.array([[[6, 8], [1, 0]]])  # run 0: red on its goal (0,6) with blue elsewhere; then blue on (0,0)
-    np.testing.assert_array_equal(trainer._live_masks(cells).numpy(), [[0, 1], [1, 0]])
+    np.testing.assert_array_equal(trainer.learner.live_masks(cells).numpy(), [[0, 1], [1, 0]])
     plain = trained(dataclasses.replace(config, mask_done=False), trainer.runs)
     assert not np.array_equal(plain.metrics["loss"], trainer.metrics["loss"])
 
@@ -270,4 +272,4 @@ def test_checkpoint_with_bad_values_is_refused_naming_the_field(tmp_path, name, 
     with pytest.raises(GvdnError, match=f"corrupted checkpoint .*{field}") as exc:
         load_checkpoint(path, fresh)
     assert "\n" not in str(exc.value)
-    assert fresh.episode == 0 and np.isfinite(fresh.params["w2"].numpy()).all()
+    assert fresh.episode == 0 and np.isfinite(fresh.learner.params["w2"].numpy()).all()

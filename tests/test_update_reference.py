@@ -17,8 +17,8 @@ documented deviations):
     theta               <- Adam(theta, dL/dtheta, lr_e)   (betas 0.9, 0.999, eps 1e-8)
     theta^target        <- theta after episode e when (e + 1) % target_period == 0
 
-Both sides see the same minibatch: the test wraps the trainer's own ``buffer.gather`` and keeps
-what the trainer's sampler drew. The replay is filled by the trainer's own episodes; only the
+Both sides see the same minibatch: the test wraps the learner's ``update`` and keeps the batch
+the trainer's sampler drew. The replay is filled by the trainer's own episodes; only the
 behaviour policy is replaced by a goal-seeking one (plus the trainer's own epsilon exploration),
 so that sampled transitions hold agents already on their goal and episode ends, which random
 walks of an untrained net almost never reach.
@@ -165,16 +165,16 @@ def reference_update(snapshot: dict, batch: dict[str, np.ndarray], cfg: TrainCon
 def snapshot(trainer: BatchTrainer) -> dict:
     adam = {}
     for k in LAYERS:
-        st = trainer.optimizer.state.get(trainer.params[k], {})
+        st = trainer.learner.optimizer.state.get(trainer.learner.params[k], {})
         if st:
-            adam[k] = {"step": st["step"].clone().expand(trainer.params[k].shape[0]),
+            adam[k] = {"step": st["step"].clone().expand(trainer.learner.params[k].shape[0]),
                        "exp_avg": st["exp_avg"].clone(), "exp_avg_sq": st["exp_avg_sq"].clone()}
     if adam:
         adam = {k: {**v, "exp_avg": v["exp_avg"][..., :N_ACTIONS] if k == "b3" else v["exp_avg"],
                     "exp_avg_sq": v["exp_avg_sq"][..., :N_ACTIONS] if k == "b3" else v["exp_avg_sq"]}
                 for k, v in adam.items()}
-    return {"params": {k: v.clone() for k, v in trainer.params.items()},
-            "target": {k: v.clone() for k, v in trainer.target.items()}, "adam": adam}
+    return {"params": {k: v.clone() for k, v in trainer.learner.params.items()},
+            "target": {k: v.clone() for k, v in trainer.learner.targets.params.items()}, "adam": adam}
 
 
 def goal_seeking_policy(trainer: BatchTrainer):
@@ -209,40 +209,30 @@ def check_every_update(cfg: TrainConfig, specs: list[str], seeds: list[int]) -> 
     """Train ``cfg.episodes`` episodes, checking each update against the reference; returns what was seen."""
     trainer = BatchTrainer(cfg, [Run(network(s), seed) for s, seed in zip(specs, seeds, strict=True)])
     team_weights = np.stack([network(s).weights.sum(axis=0) for s in specs])  # c_j = sum_i w_ij
-    torch.testing.assert_close(trainer.target, trainer.params, rtol=0, atol=0)
-    ref_target = {k: v.clone() for k, v in trainer.params.items()}
+    torch.testing.assert_close(trainer.learner.targets.params, trainer.learner.params, rtol=0, atol=0)
+    ref_target = {k: v.clone() for k, v in trainer.learner.params.items()}
     trainer.greedy_actions = goal_seeking_policy(trainer)
     seen = {"updates": 0, "lrs": set(), "done_agents": 0, "terminal": 0, "copies": 0, "table": False,
             "argmax_differ": 0}
-    drawn: list[dict] = []
-    gather = trainer.buffer.gather
+    update = trainer.learner.update
 
-    def gather_and_keep(idx: np.ndarray) -> dict:
-        batch = gather(idx)
-        drawn.append({k: v.copy() for k, v in batch.items()})
-        return batch
-
-    trainer.buffer.gather = gather_and_keep
-    update = trainer._update
-
-    def checked_update() -> np.ndarray:
+    def checked_update(sampled: dict[str, np.ndarray]) -> np.ndarray:
         e = trainer.episode
         # the target the trainer holds is the one the rule says it copied
-        torch.testing.assert_close(trainer.target, ref_target, rtol=0, atol=0)
+        torch.testing.assert_close(trainer.learner.targets.params, ref_target, rtol=0, atol=0)
         snap = snapshot(trainer)
-        drawn.clear()
-        losses = update()
-        (batch,) = drawn
+        batch = {k: v.copy() for k, v in sampled.items()}
+        losses = update(sampled)
         params, adam, ref_losses, disagree = reference_update(snap, batch, cfg, team_weights, e)
         N = trainer.n_agents
         for r in range(trainer.n_runs):
             for i in range(N):
                 for k in LAYERS:
-                    got = trainer.params[k][r * N + i]
+                    got = trainer.learner.params[k][r * N + i]
                     if k == "b3":
                         assert not got[..., N_ACTIONS:].any(), "b3's padding left zero"
                         got = got[..., :N_ACTIONS]
-                    st = trainer.optimizer.state[trainer.params[k]]
+                    st = trainer.learner.optimizer.state[trainer.learner.params[k]]
                     msg = f"episode {e}, run {r}, agent {i}, {k}"
                     torch.testing.assert_close(got.double(), params[r][i][k], rtol=RTOL, atol=ATOL, msg=msg)
                     for m in ("exp_avg", "exp_avg_sq"):
@@ -255,20 +245,20 @@ def check_every_update(cfg: TrainConfig, specs: list[str], seeds: list[int]) -> 
         np.testing.assert_allclose(losses, ref_losses, rtol=1e-5, atol=1e-6)
         goals = np.array([rc[0] * COLS + rc[1] for rc in GOAL_RC[:N]])
         seen["updates"] += 1
-        seen["lrs"].add(trainer.optimizer.param_groups[0]["lr"])
+        seen["lrs"].add(trainer.learner.optimizer.param_groups[0]["lr"])
         seen["done_agents"] += int((batch["cells"] == goals).sum() + (batch["next_cells"] == goals).sum())
         seen["terminal"] += int(batch["terminal"].sum())
         seen["argmax_differ"] += disagree
-        seen["table"] |= trainer._target_table is not None
+        seen["table"] |= trainer.learner.targets.table is not None
         return losses
 
-    trainer._update = checked_update
+    trainer.learner.update = checked_update
     for e in range(cfg.episodes):
         trainer.train_episode()
         if (e + 1) % cfg.target_period == 0:  # target_rule "every"
-            ref_target = {k: v.clone() for k, v in trainer.params.items()}
+            ref_target = {k: v.clone() for k, v in trainer.learner.params.items()}
             seen["copies"] += 1
-    torch.testing.assert_close(trainer.target, ref_target, rtol=0, atol=0)
+    torch.testing.assert_close(trainer.learner.targets.params, ref_target, rtol=0, atol=0)
     assert seen["updates"] == cfg.episodes
     assert seen["done_agents"] > 0 and seen["terminal"] > 0, "the minibatches must exercise masking and episode ends"
     return seen
