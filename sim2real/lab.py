@@ -3,7 +3,8 @@
 Floor with one tile per open cell, a block on every wall cell, a fence round the grid, a
 coloured pad on each goal, and one TurtleBot4-like robot per agent attached from a fresh
 robot spec with the name prefix ``<colour>/`` (``red/left_wheel``, ``blue/root``, ...).
-``scenery`` describes every box but the robots once, for the spec, the recordings and the clearances.
+``scenery`` describes every box but the robots once, for the spec and the recordings; clearances are read
+back from the compiled model (``sim2real.safety.wall_rects``).
 ``Lab`` wraps the compiled model with name-based handles and vectorised pose/velocity access.
 """
 
@@ -127,7 +128,8 @@ class Block:
 
 def scenery(config: LabConfig) -> list[Block]:
     """Every box of the lab but the robots, in the spec's order: the one description of the lab's geometry
-    that the MuJoCo spec, the recordings and the clearances (``sim2real.safety.wall_rects``) are built from."""
+    that the MuJoCo spec and the recordings are built from (clearances read it back from the compiled model:
+    ``sim2real.safety.wall_rects``)."""
     layout, cell, half_height = config.layout, config.cell_size, config.wall_height / 2
     blocks = []
     for row in range(ROWS):

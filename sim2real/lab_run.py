@@ -24,7 +24,7 @@ from gvdn.analysis import crossing_order
 from gvdn.switch import AGENT_NAMES, GOALS
 from sim2real.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of, plan_of
 from sim2real.rollout import LAB_MODE, MoveRecord, RolloutReport, Stall, send_intervals, send_steps, step_records
-from sim2real.safety import SafetyMonitor, wall_rects
+from sim2real.safety import SafetyMonitor, lab_wall_rects
 
 NOT_OBSERVED = "not observed: a lab run judges the robots' reported poses, which cannot show a contact"
 
@@ -49,7 +49,7 @@ class ReportedRun:
         self.t, self.next_sample = 0.0, 0.0
         self.events: list[tuple[float, str, str]] = []
         self.executor = ScheduleExecutor(schedule, navigators, config=self.config, log=self._note)
-        self.safety = SafetyMonitor(n=len(self.names), radius=self.config.radius, rects=wall_rects(self.layout),
+        self.safety = SafetyMonitor(n=len(self.names), radius=self.config.radius, rects=lab_wall_rects(self.layout),
                                     min_clearance=self.config.min_clearance)
         cells, _ = self.layout.cell_centres()
         self.cells = cells

@@ -29,7 +29,7 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import ACTION_DELTAS, AGENT_NAMES, COLS, GOALS, ROWS, is_open
 from sim2real.lab import COLOURS, LabConfig, forward_speed, quat_yaw, robot_outline, scenery
 from sim2real.layout import GridLayout
-from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor, wall_rects
+from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor, lab_wall_rects
 
 APP_ID = "gvdn_sim2real"
 TRAIL_EVERY = 3
@@ -253,7 +253,7 @@ class Recorder:
         if st is not None:
             index = self._index(st["t"], st["step"])
             xy = st["position"][..., :2]  # (T, n, 2)
-            monitor = SafetyMonitor(n=len(self.names), radius=self.radius, rects=wall_rects(self.layout),
+            monitor = SafetyMonitor(n=len(self.names), radius=self.radius, rects=lab_wall_rects(self.layout),
                                     min_clearance=self.min_clearance)
             pairs = list(zip(monitor.pi, monitor.pj, strict=True))
             clear = [monitor.clearances(p) for p in xy]

@@ -562,7 +562,7 @@ class _Execution:
         self.radius = lab.hull_radius
         check_passable(layout, radius=self.radius, min_clearance=config.min_clearance)
         self.ctrl = WaypointController(n_robots=n, limits=self.profile.limits, config=self.profile.waypoint)
-        self.safety = SafetyMonitor(n=n, radius=self.radius, rects=wall_rects(layout),
+        self.safety = SafetyMonitor(n=n, radius=self.radius, rects=wall_rects(lab.model),
                                     min_clearance=config.min_clearance)
         cells, _ = layout.cell_centres()
         self.cell_index = {cell: k for k, cell in enumerate(cells)}

@@ -14,10 +14,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import mujoco
 import numpy as np
 
+from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
-from sim2real.lab import LabConfig, scenery
+from sim2real.lab import HULL_BIT, LabConfig, build_lab_spec
 from sim2real.layout import GridLayout
 
 DEFAULT_MIN_CLEARANCE = 0.05
@@ -48,18 +50,25 @@ class Interval:
         return f"{what} {self.kind}: {' & '.join(self.who)}, {self.start:.2f}-{self.end:.2f} s, {amount}{steps}"
 
 
-def wall_rects(layout: GridLayout) -> np.ndarray:
-    """(W, 4) wall rectangles cx, cy, half x, half y: the lab's wall blocks (``sim2real.lab.scenery``), and
-    the fence round the grid as large squares beyond its inner faces, the same distance from inside the grid
-    (tests/test_models.py checks these clearances against MuJoCo's own on the compiled lab)."""
-    blocks = scenery(LabConfig(n_robots=1, cell_size=layout.cell_size, origin=layout.origin))
-    rects = [[*b.pos[:2], *b.size[:2]] for b in blocks if b.kind == "wall"]
-    lo, hi = layout.extent()
-    mid = (lo + hi) / 2
-    big = 10.0
-    rects += [[mid[0], hi[1] + big, big, big], [mid[0], lo[1] - big, big, big]]
-    rects += [[hi[0] + big, mid[1], big, big], [lo[0] - big, mid[1], big, big]]
+def wall_rects(model: mujoco.MjModel) -> np.ndarray:
+    """(W, 4) rectangles cx, cy, half x, half y: every box of the compiled lab that a robot's hull collides
+    with (wall blocks and the fence), read from ``model`` itself, so clearances are measured on the geometry
+    MuJoCo simulates (tests/test_models.py checks them against ``mujoco.mj_geomDistance``)."""
+    rects = []
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] != 0 or not model.geom_contype[g] & HULL_BIT:
+            continue
+        if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or not np.allclose(model.geom_quat[g], [1, 0, 0, 0]):
+            raise GvdnError(f"lab geom {model.geom(g).name} is not an axis-aligned box: clearances cannot be measured")
+        rects.append([*model.geom_pos[g][:2], *model.geom_size[g][:2]])
     return np.array(rects)
+
+
+def lab_wall_rects(layout: GridLayout) -> np.ndarray:
+    """``wall_rects`` of the lab built for ``layout``'s grid (for runs that have no MuJoCo lab of their own,
+    such as a lab run judged on the robots' reported poses)."""
+    config = LabConfig(n_robots=1, cell_size=layout.cell_size, origin=layout.origin)
+    return wall_rects(build_lab_spec(config).compile())
 
 
 def wall_clearance(xy: np.ndarray, rects: np.ndarray, radius: float) -> np.ndarray:

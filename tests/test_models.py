@@ -11,7 +11,7 @@ import pytest
 
 from sim2real.controller import DriveLimits, WaypointController
 from sim2real.lab import MODELS_DIR, ROBOT_XML, Lab, LabConfig, build_lab_spec, build_robot_spec
-from sim2real.safety import wall_clearance, wall_rects
+from sim2real.safety import lab_wall_rects, wall_clearance, wall_rects
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 SCENE = MODELS / "turtlebot4" / "scene.xml"
@@ -163,7 +163,9 @@ def test_wall_clearance_is_the_compiled_models_distance(cell_size: float, origin
     model, data, layout = lab.model, lab.data, lab.config.layout
     hull = model.geom("red/hull").id
     walls = np.flatnonzero(lab.geom_is_wall)
-    rects = wall_rects(layout)
+    rects = wall_rects(model)
+    np.testing.assert_array_equal(lab_wall_rects(layout), rects)  # the lab built for a layout alone: the same walls
+    assert len(rects) == len(walls)  # every wall block and fence side, nothing else
     _, centres = layout.cell_centres()
     offsets = 0.3 * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [-1, -1], [0.5, -1]])
     signs = set()
