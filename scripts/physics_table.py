@@ -12,7 +12,8 @@ import argparse
 from gvdn import load_policy
 from gvdn.relational import PRESETS
 from sim2real.layout import GridLayout
-from sim2real.rollout import RolloutConfig, RolloutReport, run_rollout
+from sim2real.report import RolloutReport
+from sim2real.rollout import RolloutConfig, run_rollout
 
 RUNS = {"barrier": RolloutConfig(execution="barrier"), "adg": RolloutConfig(execution="adg"),
         "adg, tb4-nav2": RolloutConfig(execution="adg", controller="tb4-nav2")}

@@ -31,18 +31,10 @@ from sim2real.disturbances import LEVELS, load_disturbances
 from sim2real.executor import layout_of, load_schedule
 from sim2real.lab import robot_outline
 from sim2real.layout import layout_from
+from sim2real.plan import PolicyLike
 from sim2real.recording import Recorder
-from sim2real.rollout import (
-    EXECUTIONS,
-    LAB_MODE,
-    PolicyLike,
-    RolloutConfig,
-    RolloutReport,
-    StepRecord,
-    check_passable,
-    run_rollout,
-    run_schedule,
-)
+from sim2real.report import LAB_MODE, RolloutReport, StepRecord
+from sim2real.rollout import EXECUTIONS, RolloutConfig, check_passable, run_rollout, run_schedule
 
 CONFIG_FLAGS = ("execution", "step_period", "step_timeout", "controller", "min_clearance", "record_rate", "seed")
 """The RolloutConfig fields that are rollout-physics flags (their help is the field's docstring)."""

@@ -47,7 +47,8 @@ from sim2real.executor import layout_of, load_schedule
 from sim2real.lab import robot_outline
 from sim2real.layout import GridLayout
 from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb
-from sim2real.rollout import RolloutConfig, RolloutReport, run_schedule
+from sim2real.report import RolloutReport
+from sim2real.rollout import RolloutConfig, run_schedule
 from sim2real.schedule import TYPESTORE
 
 AMCL_TYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"

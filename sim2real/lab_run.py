@@ -23,7 +23,7 @@ import numpy as np
 from gvdn.analysis import crossing_order
 from gvdn.switch import AGENT_NAMES, GOALS
 from sim2real.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of, plan_of
-from sim2real.rollout import LAB_MODE, MoveRecord, RolloutReport, Stall, send_intervals, send_steps, step_records
+from sim2real.report import LAB_MODE, MoveRecord, RolloutReport, Stall, send_intervals, send_steps, step_records
 from sim2real.safety import SafetyMonitor, lab_wall_rects
 
 NOT_OBSERVED = "not observed: a lab run judges the robots' reported poses, which cannot show a contact"

@@ -1,6 +1,6 @@
 """A grid plan as a schedule for a real lab: per-robot waypoints in each robot's map frame, who waits for whom.
 
-The grid is the source of truth (``sim2real.rollout.play_grid``); its Action Dependency Graph
+The grid is the source of truth (``sim2real.plan.play_grid``); its Action Dependency Graph
 (``sim2real.adg``) says what each move waits for. ``build_schedule`` turns both into one JSON
 document (``gvdn.schedule/1``, its JSON Schema shipped as ``sim2real/schemas/schedule.schema.json``):
 

@@ -10,8 +10,7 @@ from gvdn import RelationalNetwork, load_policy
 from gvdn.errors import GvdnError
 from gvdn.relational import PRESETS
 from sim2real.adg import build_graph
-from sim2real.plan import PlanPolicy
-from sim2real.rollout import play_grid
+from sim2real.plan import PlanPolicy, play_grid
 
 
 def _edges(graph) -> set[tuple[str, str, tuple[int, int]]]:

@@ -26,7 +26,7 @@ from gvdn.policy import shipped_policy_path
 from sim2real.adg import DependencyGraph, build_graph
 from sim2real.cli import resolve_policy
 from sim2real.layout import GridLayout, MapFrame
-from sim2real.rollout import play_grid
+from sim2real.plan import play_grid
 from sim2real.schedule import CSV_COLUMNS, read_bag, schema_text
 from sim2real.schedule_cli import main
 
