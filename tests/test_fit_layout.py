@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import math
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -249,3 +251,16 @@ def test_a_folder_is_not_a_measurements_file(tmp_path: Path, capsys: pytest.Capt
     err = capsys.readouterr().err
     assert err.startswith("error: cannot read measurements file") and err.count("\n") == 1
     assert not (tmp_path / "lab.toml").exists()
+
+
+def test_the_example_measurements_script_feeds_fit_layout(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``scripts/example_cells.py`` writes what a lab measures; fit-layout recovers the map it drew."""
+    script = Path(__file__).resolve().parents[1] / "scripts" / "example_cells.py"
+    subprocess.run([sys.executable, str(script), "--out", str(tmp_path / "cells.csv"), "--rotation", "-25",
+                    "--offset", "3.0", "-1.5"], check=True, capture_output=True)
+    measured = read_measurements(tmp_path / "cells.csv")
+    assert len(measured) == 4 * len(CELLS) and {m.robot for m in measured} == set(AGENT_NAMES)
+    assert main(["--measured", str(tmp_path / "cells.csv"), "--out", str(tmp_path / "lab.toml")]) == 0
+    frame = load_layout(tmp_path / "lab.toml").frames[SHARED]
+    assert frame.rotation_deg == pytest.approx(-25.0, abs=0.5)
+    np.testing.assert_allclose(frame.translation, (3.0, -1.5), atol=0.025)
