@@ -2,7 +2,7 @@
 
 Each run draws its exploration from its own ``explore`` stream, a whole episode's worth at once
 (whether to explore and the random action, per step and agent), so the draws depend only on the
-run's seed and the episode's epsilon, never on how long the other runs' episodes last.
+run's seed, the episode's index and its epsilon, never on how long the other runs' episodes last.
 """
 
 from __future__ import annotations

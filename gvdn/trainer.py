@@ -3,8 +3,9 @@
 One training iteration (per run, as in the paper), ``BatchTrainer.train_episode``:
 
 1. play an episode with epsilon-greedy agents and store its transitions (``gvdn.acting``);
-2. do ``updates_per_episode`` G-VDN updates on ``batch_size`` sampled transitions each
-   (``gvdn.learner``: the update, written as its equation);
+2. after ``warmup_episodes``, set the episode's learning rate and do ``updates_per_episode``
+   G-VDN updates on ``batch_size`` sampled transitions each (``gvdn.learner``: the update,
+   written as its equation);
 3. copy the targets on schedule, and every ``test_every`` episodes play one greedy test episode.
 
 Each run has its own agents' MLPs, replay memory, exploration and random streams. The runs
@@ -211,8 +212,7 @@ class BatchTrainer:
     def load_state(self, state: dict) -> None:
         """Restore what ``state()`` returned, so training continues bit-identically.
 
-        The state is validated first; a bad one raises ``GvdnError`` and leaves the trainer as it was,
-        except for the random streams if one of those is bad.
+        The state is validated first; a bad one raises ``GvdnError`` and leaves the trainer as it was.
         """
         self.validate_state(state)
         arrays = state["arrays"]

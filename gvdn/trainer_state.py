@@ -86,9 +86,16 @@ def validate_state(state: dict, *, config: TrainConfig, current: dict[str, np.nd
 
 
 def check_rng_states(rng_states: object, n_runs: int) -> None:
+    """Each run's streams by name, each a state a PCG64 generator accepts (tried on a scratch one)."""
     if not isinstance(rng_states, list) or len(rng_states) != n_runs or not all(
             isinstance(r, dict) and set(r) == set(STREAMS) for r in rng_states):
         raise GvdnError(f"field rng_states must hold the streams {', '.join(STREAMS)} of {n_runs} run(s)")
+    for run, streams in enumerate(rng_states):
+        for name, state in streams.items():
+            try:
+                np.random.PCG64().state = state
+            except (TypeError, ValueError, KeyError, OverflowError):
+                raise GvdnError(f"field rng_states of run {run} holds a bad {name} stream state") from None
 
 
 def rng_states(rngs: Sequence[dict[str, np.random.Generator]]) -> list[dict]:

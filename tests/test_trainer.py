@@ -232,6 +232,10 @@ def _meta(key, value):
     return change
 
 
+def _bad_stream(arrays, meta):
+    meta["rng_states"][0]["sample"]["state"]["state"] = "not a number"
+
+
 def _replace(key, make):
     def change(arrays, meta):
         arrays[key] = make(arrays[key])
@@ -261,6 +265,7 @@ def _replace(key, make):
     ("extra", lambda arrays, meta: arrays.__setitem__("params/w9", np.zeros(1)), "params/w9"),
     ("loss", _set("metrics/loss", np.nan), "metrics/loss"),
     ("rng", _meta("rng_states", [{}]), "rng_states"),
+    ("rng-stream", _bad_stream, "rng_states of run 0 holds a bad sample stream"),
 ])
 def test_checkpoint_with_bad_values_is_refused_naming_the_field(tmp_path, name, change, field):
     from gvdn import GvdnError
@@ -272,4 +277,7 @@ def test_checkpoint_with_bad_values_is_refused_naming_the_field(tmp_path, name, 
     with pytest.raises(GvdnError, match=f"corrupted checkpoint .*{field}") as exc:
         load_checkpoint(path, fresh)
     assert "\n" not in str(exc.value)
-    assert fresh.episode == 0 and np.isfinite(fresh.learner.params["w2"].numpy()).all()
+    pristine = BatchTrainer(config, runs)  # nothing of the bad checkpoint was loaded
+    assert fresh.episode == 0 and all(torch.equal(fresh.learner.params[k], pristine.learner.params[k])
+                                      for k in pristine.learner.params)
+    assert fresh.rngs[0]["sample"].bit_generator.state == pristine.rngs[0]["sample"].bit_generator.state
