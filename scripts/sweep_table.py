@@ -23,7 +23,7 @@ def differences(config: dict) -> str:
     current = TrainConfig().to_dict()
     full = {**_BEFORE_THE_FIELD_EXISTED, **config}
     diff = [f"{k}={full[k]}" for k in current if k not in _NOT_HYPER_PARAMETERS and full.get(k) != current[k]]
-    return ", ".join(diff) or "(today's defaults)"
+    return ", ".join(diff) or "(the defaults)"
 
 
 def main() -> None:
