@@ -8,7 +8,8 @@ The map is the grid turned by ``--rotation`` degrees and moved by ``--offset`` m
 
 A lab measures the same thing: for each robot, the map x, y (m) where that robot stands at the centre
 of each open cell (row 0 is the north row, column 0 the west column; the 15 open cells are the two
-rooms and the bridge). Three non-collinear cells per frame are the minimum; all 15 average out the noise.
+3 x 2 rooms and the 3-cell corridor between them). Three non-collinear cells per frame are the
+minimum; all 15 average out the noise.
 """
 
 from __future__ import annotations
