@@ -210,3 +210,15 @@ def test_models_are_packaged_as_gvdn_models() -> None:
         if path.is_file() and path.suffix in (".xml", ".md", ".stl", ".obj", ".png"):
             package = "gvdn_models." + path.parent.name
             assert path.suffix in {Path(g).suffix for g in data.get(package, [])}, f"{path} is not package data"
+
+
+@pytest.mark.parametrize(("cell_size", "origin"), [(0.8, (0.0, 0.0)), (0.9, (1.5, -2.0))])
+def test_a_pose_beyond_the_fence_is_never_clear_of_it(cell_size: float, origin: tuple[float, float]) -> None:
+    """A reported pose past the thin fence (a localization jump, a wrong map frame) counts as inside a wall."""
+    lab = Lab(LabConfig(n_robots=1, cell_size=cell_size, origin=origin))
+    rects, (lo, hi) = wall_rects(lab.model), lab.config.layout.extent()
+    mid = (lo + hi) / 2
+    beyond = [(mid[0], hi[1] + d) for d in (0.06, 0.25, 1.0, 5.0)] + [(lo[0] - d, mid[1]) for d in (0.3, 2.0)]
+    beyond += [(hi[0] + 0.5, hi[1] + 0.5), (lo[0] - 3.0, lo[1] - 3.0), (hi[0] + 0.1, lo[1] - 0.1)]
+    clearance = wall_clearance(np.array(beyond), rects, lab.hull_radius)
+    assert (clearance <= -lab.hull_radius + 1e-9).all(), dict(zip(beyond, clearance, strict=True))
