@@ -55,7 +55,8 @@ def check_backend(*, backend: str, ray_address: str | None) -> None:
 @contextmanager
 def session(*, address: str | None) -> Iterator[ModuleType]:
     """Ray for the length of one command. ``address`` None starts a local Ray (one CPU per core) and
-    stops it at the end; ``auto`` or ``HOST:PORT`` joins a running cluster. A Ray that is already
+    stops it at the end, even where a cluster runs on this machine (joining one takes ``auto``);
+    ``auto`` or ``HOST:PORT`` joins a running cluster. A Ray that is already
     initialised in this process (a test's, a notebook's) is used as it is and left running."""
     ray = require_ray()
     if ray.is_initialized():
@@ -65,7 +66,7 @@ def session(*, address: str | None) -> Iterator[ModuleType]:
     if address is None:
         options["include_dashboard"] = False
     try:
-        ray.init(address=address, **options)
+        ray.init(address="local" if address is None else address, **options)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = "start a local Ray" if address is None else f"connect to the Ray cluster at {address}"
         raise GvdnError(f"cannot {where}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None

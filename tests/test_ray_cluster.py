@@ -23,10 +23,14 @@ from test_sweep_physics import _trials
 pytest.importorskip("ray")
 pytestmark = pytest.mark.slow  # about 25 s: a head node, two trainings and two sweeps
 BIN = Path(sys.executable).parent
-HEAD_CPUS = 3
-"""More CPUs than this machine's two, so a command that reports 3 used the head, not a Ray of its own."""
-SESSION = Path("/tmp/ray/session_latest")
-"""Where Ray links the newest session: a command that started a Ray of its own would move it."""
+HEAD_CPUS = (os.cpu_count() or 1) + 1
+"""More CPUs than this machine has, so a command that reports them used the head, not a Ray of its own."""
+RAY_TMP = Path(os.environ.get("RAY_TMPDIR", "/tmp")) / "ray"
+"""Ray's folder of sessions (one per Ray started on this machine)."""
+
+
+def _sessions() -> set[str]:
+    return {d.name for d in RAY_TMP.glob("session_2*")}
 
 
 def _free_port() -> int:
@@ -57,9 +61,10 @@ def head() -> Iterator[str]:
 def test_train_grid_joins_a_head_by_address_with_the_local_result(head, tmp_path):
     common = ["--graph", "fig2b", "fig2c", "--seeds", "2", "--workers", "2", *QUICK]
     _run("train-grid", *common, "--out", str(tmp_path / "local"))
-    session = SESSION.resolve()
+    before = _sessions()
+    assert before  # the head's
     _run("train-grid", *common, "--backend", "ray", "--ray-address", head, "--out", str(tmp_path / "cluster"))
-    assert SESSION.resolve() == session  # it joined the head's session
+    assert _sessions() == before  # it joined the head: no Ray of its own was started
     _same_training(tmp_path / "local", tmp_path / "cluster", n_runs=4)
     config = json.loads((tmp_path / "cluster" / "config.json").read_text())
     assert "--ray-address" in config["provenance"]["command"]
@@ -74,3 +79,9 @@ def test_sweep_physics_finds_the_head_with_auto(head, tmp_path):
     local, cluster = (json.loads((tmp_path / d / "sweep.json").read_text()) for d in ("local", "cluster"))
     assert local["cells"] == cluster["cells"] and local["recordings"] == cluster["recordings"]
     assert cluster["config"]["backend"] == "ray"
+
+
+def test_without_an_address_a_command_starts_its_own_ray_beside_the_head(head, tmp_path):
+    """No ``--ray-address``: a local Ray for the one command, even where a cluster runs on this machine."""
+    done = _run("sweep-physics", *SWEEP, "--backend", "ray", "--out", str(tmp_path / "own"))
+    assert f"as Ray tasks on {os.cpu_count()} CPU(s)" in done.stdout
