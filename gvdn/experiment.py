@@ -161,8 +161,10 @@ def config_differences(saved: dict[str, Any], config: TrainConfig, *, saved_as: 
 def load_checkpoint(path: Path, trainer: BatchTrainer) -> None:
     """Restore ``trainer`` from ``path``; refuses a checkpoint of another config or other runs."""
     arrays, meta = load_npz(path, kind=CHECKPOINT_KIND)
-    if meta.get("config") != trainer.config.to_dict():
-        diff = config_differences(meta.get("config") or {}, trainer.config, saved_as="checkpoint")
+    if not isinstance(meta.get("config"), dict):
+        raise GvdnError(f"corrupted checkpoint {path}: its header holds no config")
+    if meta["config"] != trainer.config.to_dict():
+        diff = config_differences(meta["config"], trainer.config, saved_as="checkpoint")
         raise GvdnError(f"checkpoint {path} was made with another config ({diff})")
     if meta.get("runs") != runs_to_json(trainer.runs):
         raise GvdnError(f"checkpoint {path} is for other runs (networks, agent count or seeds differ)")

@@ -266,6 +266,7 @@ def _replace(key, make):
     ("loss", _set("metrics/loss", np.nan), "metrics/loss"),
     ("rng", _meta("rng_states", [{}]), "rng_states"),
     ("rng-stream", _bad_stream, "rng_states of run 0 holds a bad sample stream"),
+    ("config-list", _meta("config", [1, 2]), "holds no config"),
 ])
 def test_checkpoint_with_bad_values_is_refused_naming_the_field(tmp_path, name, change, field):
     from gvdn import GvdnError
