@@ -149,6 +149,7 @@ def test_worst_trial_recordings(reference: Path) -> None:
         assert len(RrdReader(path).recordings()) >= 1
 
 
+@pytest.mark.slow  # about 3 s: the fast tier stays under 2 minutes
 def test_two_workers_give_the_same_table(reference: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc, out, _ = _run(capsys, *SMALL, "--out", str(tmp_path / "w2"), "--workers", "2", "--no-record")
     assert rc == 0 and "2 worker(s)" in out
@@ -157,6 +158,7 @@ def test_two_workers_give_the_same_table(reference: Path, tmp_path: Path, capsys
     assert not list((tmp_path / "w2").glob("*.rrd"))
 
 
+@pytest.mark.slow  # about 3 s: the fast tier stays under 2 minutes
 def test_resume_after_a_torn_write(reference: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """Two finished trials and half of a third (an interrupted write): --resume runs the other four
     and gives the uninterrupted sweep's table."""

@@ -58,6 +58,7 @@ def test_changing_one_runs_network_leaves_the_others_bit_identical():
     assert not np.array_equal(a.metrics["train_rewards"][0], b.metrics["train_rewards"][0])
 
 
+@pytest.mark.slow  # about 3 s: the fast tier stays under 2 minutes
 def test_a_run_alone_equals_the_same_run_in_a_batch():
     fig2a = RelationalNetwork.preset("fig2a")
     alone = trained(FAST, [Run(fig2a, 1)])
