@@ -49,7 +49,8 @@ from gvdn.errors import GvdnError
 from gvdn.experiment import RunFolder, RunResult, format_summary, runs_to_json, summarize, train_folder
 from gvdn.policy import load_policy
 from gvdn.switch import AGENT_NAMES
-from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run, checkpoint_episode
+from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run
+from gvdn.trainer_state import checkpoint_episode
 
 Job = tuple[Path, list[Run]]
 Progress = Callable[[int, int, "list[float] | None"], None]

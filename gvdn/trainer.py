@@ -39,7 +39,6 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import N_ACTIONS, VecSwitch, obs_dim
 from gvdn.trainer_state import STREAMS, checkpoint_episode, restore_rngs, rng_states, validate_state
 
-__all__ = ["PER_RUN_METRICS", "BatchTrainer", "Run", "TrainingDiverged", "check_memory", "checkpoint_episode"]
 PER_RUN_METRICS = ("train_rewards", "train_steps", "loss", "test_rewards")
 """The ``metrics`` arrays with a leading run axis (the others, epsilon and test episodes, are shared)."""
 

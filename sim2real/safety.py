@@ -61,23 +61,26 @@ def wall_rects(model: mujoco.MjModel) -> np.ndarray:
     MuJoCo simulates (tests/test_models.py checks them against ``mujoco.mj_geomDistance``). Each fence side
     keeps its inner face and is deepened outwards by ``FENCE_DEPTH``: the same distances inside the grid,
     and a negative clearance anywhere beyond it."""
-    rects = []
+    rects, fences = [], []
     for g in range(model.ngeom):
         if model.geom_bodyid[g] != 0 or not model.geom_contype[g] & HULL_BIT:
             continue
         if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX or not np.allclose(model.geom_quat[g], [1, 0, 0, 0]):
             raise GvdnError(f"lab geom {model.geom(g).name} is not an axis-aligned box: clearances cannot be measured")
-        rects.append([*model.geom_pos[g][:2], *model.geom_size[g][:2], model.geom(g).name.startswith("wall_fence_")])
-    boxes = np.array(rects)
-    centre = boxes[:, :2].mean(axis=0)
-    for box in (boxes[k] for k in np.flatnonzero(boxes[:, 4] == 1)):  # each row a view: changed in place
-        thin = int(np.argmin(box[2:4]))  # the axis across the fence
+        rects.append([*model.geom_pos[g][:2], *model.geom_size[g][:2]])
+        fences.append(model.geom(g).name.startswith("wall_fence_"))
+    rects = np.array(rects)
+    centre = rects[:, :2].mean(axis=0)
+    deepened = rects[fences]  # a copy, written back below
+    for box in deepened:
+        thin = int(np.argmin(box[2:]))  # the axis across the fence
         outwards = np.sign(box[thin] - centre[thin])
         inner_face = box[thin] - outwards * box[2 + thin]
         box[2 + thin] += FENCE_DEPTH / 2
         box[thin] = inner_face + outwards * box[2 + thin]
         box[3 - thin] += FENCE_DEPTH  # along the fence too, so the corners beyond the grid are covered
-    return boxes[:, :4]
+    rects[fences] = deepened
+    return rects
 
 
 def lab_wall_rects(layout: GridLayout) -> np.ndarray:
