@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gvdn import load_policy
-from gvdn.checkpoint import atomic_write_json
+from gvdn.checkpoint import atomic_write_json, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
@@ -29,12 +29,12 @@ from gvdn.relational import RelationalNetwork
 from sim2real.controller import PROFILES
 from sim2real.disturbances import LEVELS, load_disturbances
 from sim2real.executor import layout_of, load_schedule
-from sim2real.lab import robot_outline
+from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.layout import layout_from
 from sim2real.plan import PolicyLike
-from sim2real.recording import Recorder
+from sim2real.recording import Recorder, viewer_hint
 from sim2real.report import LAB_MODE, RolloutReport, StepRecord
-from sim2real.rollout import EXECUTIONS, RolloutConfig, check_passable, run_rollout, run_schedule
+from sim2real.rollout import DEFAULT_EXECUTION, EXECUTIONS, RolloutConfig, check_passable, run_rollout, run_schedule
 
 CONFIG_FLAGS = ("execution", "step_period", "step_timeout", "controller", "min_clearance", "record_rate", "seed")
 """The RolloutConfig fields that are rollout-physics flags (their help is the field's docstring)."""
@@ -77,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true",
                    help="exit 1 on a contact, a clearance below --min-clearance, a stall, a divergence or a late move")
     p.add_argument("--quiet", action="store_true", help="no per-step progress lines")
+    p.add_argument("--force", action="store_true", help="replace outputs that another run wrote")
     add_dataclass_flags(p, RolloutConfig, only=CONFIG_FLAGS,
                         choices={"execution": list(EXECUTIONS), "controller": list(PROFILES)})
     return p
@@ -124,6 +125,60 @@ def output_stem(label: str | None) -> str:
     """The default output name for a network label: the label when it is a plain name (``fig2i``), else
     ``rollout``. A label read from a policy file never chooses a folder (``/some/dir/settings``)."""
     return label if label and re.fullmatch(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}", label) else "rollout"
+
+
+def run_name(label: str | None, args: argparse.Namespace, config: RolloutConfig) -> str:
+    """The default output name of a run: the network's name, then every choice that differs from the
+    defaults, so that different runs never share a name (``fig2i``, ``fig2i-moderate-s3``,
+    ``fig2i-schedule-lab``, ``fig2b-run-0-period4-tb4-nav2``). Names from files are reduced to safe
+    characters; a label read from a policy file never chooses a folder."""
+    def safe(text: str) -> str:
+        return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._")[:40] or "x"
+
+    parts = [output_stem(label)]
+    if args.schedule is not None:
+        parts.append("schedule")
+    if args.policy is not None:
+        parts.append(safe(Path(args.policy).stem))
+    if args.layout is not None:
+        parts.append(safe(Path(args.layout).stem))
+    if args.cell_size is not None:
+        parts.append(f"cell{args.cell_size:g}")
+    if config.execution != DEFAULT_EXECUTION:
+        parts.append(config.label.replace(":", ""))
+    if config.controller != RolloutConfig.controller:
+        parts.append(config.controller)
+    if args.disturb != "nominal":
+        parts.append(args.disturb if args.disturb in LEVELS else safe(Path(args.disturb).stem))
+    if config.seed != RolloutConfig.seed:
+        parts.append(f"s{config.seed}")
+    return "-".join(parts)
+
+
+PRESENTATION_FLAGS = ("--force", "--strict", "--quiet")
+"""Flags that change what is printed or the exit status, not the run."""
+
+
+def _command_words(command: object) -> list[str]:
+    """A recorded command's words after the program's name, less the presentation flags: two runs whose
+    words are equal are the same run (the simulation is deterministic)."""
+    return [w for w in str(command).split()[1:] if w not in PRESENTATION_FLAGS]
+
+
+def refuse_another_runs_outputs(out: Path | None, report_path: Path, *, command: str) -> None:
+    """Refuse to replace a report (and its recording) that another command made; the same command may
+    rewrite its own outputs (a rerun gives the same run). ``--force`` skips this check."""
+    if report_path.exists():
+        try:
+            made_by = read_json_file(report_path, what="report")["run"]["command"]
+        except (GvdnError, KeyError, TypeError):
+            made_by = None
+        if made_by is None or _command_words(made_by) != _command_words(command):
+            by = f" (made by: {made_by})" if made_by else ""
+            raise GvdnError(f"{report_path} holds another run{by}: name this one with --out, or pass --force")
+    elif out is not None and out.exists():
+        raise GvdnError(f"{out} exists without this run's report {report_path}: name this run with --out, "
+                        "or pass --force")
 
 
 def _check_writable(path: Path) -> None:
@@ -239,6 +294,7 @@ def run(argv: list[str] | None = None) -> int:
     Bad input raises ``GvdnError`` (or ``OSError``); ``main`` turns those into one line and 2.
     """
     args = build_parser().parse_args(argv)
+    warn_if_untested_mujoco()
     options = dataclass_overrides(args, RolloutConfig)
     schedule = None
     if args.schedule is not None:
@@ -257,13 +313,17 @@ def run(argv: list[str] | None = None) -> int:
                 else _schedule_source(schedule, args.schedule))
     graph = args.graph if args.graph is not None else (resolved.network.label or "rollout")
     stem = output_stem(resolved.network.label)
-    out = None if args.no_record else Path(args.out or f"{stem}.rrd")
+    name = run_name(resolved.network.label, args, config)
+    out = None if args.no_record else Path(args.out or f"{name}.rrd")
     if out is not None:
         _check_writable(out)
-    report_path = Path(args.report) if args.report else (out.with_suffix(".json") if out else Path(f"{stem}.json"))
+    report_path = Path(args.report) if args.report else (out.with_suffix(".json") if out else Path(f"{name}.json"))
     _check_writable(report_path)
     if out is not None and out.resolve() == report_path.resolve():
         raise GvdnError(f"the recording and the report would both be written to {out}: pass another --report")
+    prov = provenance(argv)
+    if not args.force:
+        refuse_another_runs_outputs(out, report_path, command=prov["command"])
 
     print(f"rollout-physics: network {stem} ({resolved.network.n_agents} agents), policy: {resolved.label}")
     if resolved.note:
@@ -271,7 +331,6 @@ def run(argv: list[str] | None = None) -> int:
     print(f"lab: cell {layout.cell_size:g} m, execution {config.label}, controller {config.controller}, "
           f"disturbances {args.disturb}, seed {config.seed}" + (f", layout {args.layout}" if args.layout else ""))
 
-    prov = provenance(argv)
     recorder = (Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem, network=resolved.network,
                          min_clearance=config.min_clearance) if out else None)
     if schedule is not None:
@@ -298,7 +357,7 @@ def run(argv: list[str] | None = None) -> int:
     print(summary_table(report))
     print(f"report: {report_path}")
     if out is not None:
-        print(f"recording: {out}   open it with: rerun {out}")
+        print(f"recording: {out}   {viewer_hint(out)}")
     if report.warnings:  # the simulation itself went wrong: nothing it says can be trusted
         print(f"FAILED: MuJoCo warnings {report.warnings}: the physics is not trustworthy", file=sys.stderr)
         return 1

@@ -46,7 +46,7 @@ from gvdn.relational import RelationalNetwork
 from sim2real.executor import layout_of, load_schedule
 from sim2real.lab import robot_outline
 from sim2real.layout import GridLayout
-from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb
+from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb, viewer_hint
 from sim2real.report import RolloutReport
 from sim2real.rollout import RolloutConfig, run_schedule
 from sim2real.schedule import TYPESTORE
@@ -423,7 +423,7 @@ def run(argv: list[str] | None = None) -> int:
     if args.out:
         recorder.real, recorder.result = real, result["robots"]
         recorder.close()
-        print(f"recording: {args.out}   open it with: rerun {args.out}")
+        print(f"recording: {args.out}   {viewer_hint(args.out)}")
     if args.report:
         atomic_write_json(args.report, result)
         print(f"report: {args.report}")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -35,6 +36,10 @@ COLOURS: dict[str, tuple[float, float, float, float]] = {
     "green": (0.16, 0.70, 0.25, 1.0),
     "yellow": (0.95, 0.80, 0.10, 1.0),
 }
+TESTED_MUJOCO = "4.1.0"
+"""The MuJoCo release of ``constraints.txt``: the lab XML, every committed physics result and the physics
+fingerprints were made with it (a test holds the two equal)."""
+
 # Collision bits: 1 = floor <-> wheels/caster, 2 = robot hulls <-> hulls and walls.
 FLOOR_BIT, HULL_BIT = 1, 2
 
@@ -59,6 +64,23 @@ class LabConfig:
     def layout(self) -> GridLayout:
         """The nominal grid layout (cell size, origin) the lab is built on."""
         return GridLayout(cell_size=self.cell_size, origin=self.origin)
+
+
+def mujoco_version_note() -> str | None:
+    """One line for a MuJoCo other than the tested release, else None: physics is deterministic per
+    release, so on another one results differ seed for seed from the committed ones (rates do not)."""
+    if mujoco.__version__ == TESTED_MUJOCO:
+        return None
+    return (f"note: MuJoCo {mujoco.__version__} is installed; the committed physics results, the lab XML and the "
+            f"physics fingerprints were made with {TESTED_MUJOCO} and differ seed for seed on another release "
+            f"(pip install -c constraints.txt gives {TESTED_MUJOCO})")
+
+
+def warn_if_untested_mujoco() -> None:
+    """Say once, as a warning line, that this MuJoCo is not the tested release (the physics CLIs call it)."""
+    note = mujoco_version_note()
+    if note is not None:
+        warnings.warn(note.removeprefix("note: "), stacklevel=2)
 
 
 def start_yaw(agent: int) -> float:

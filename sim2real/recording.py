@@ -17,6 +17,7 @@ Quaternions are x, y, z, w (Rerun's order).
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -49,6 +50,15 @@ def planar_quat(yaw: np.ndarray) -> np.ndarray:
     half = np.asarray(yaw, dtype=float) / 2
     zeros = np.zeros_like(half)
     return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
+
+
+def viewer_hint(path: str | os.PathLike[str]) -> str:
+    """How to open a recording on this machine: Rerun's native viewer where there is a display, its web
+    viewer (served to a browser) on a Linux machine without one (over SSH, say)."""
+    headless = sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if headless:
+        return f"no display here: rerun --web-viewer {path} (then open http://localhost:9090)"
+    return f"open it with: rerun {path}"
 
 
 def default_blueprint() -> rrb.Blueprint:

@@ -19,6 +19,7 @@ from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from sim2real.cli import add_plan_flags
 from sim2real.controller import PROFILES
+from sim2real.lab import warn_if_untested_mujoco
 from sim2real.safety import DEFAULT_MIN_CLEARANCE
 from sim2real.sweep import SweepConfig, parse_level, parse_mode, run_sweep, split_list
 
@@ -59,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
 def run(argv: list[str] | None = None) -> int:
     """``sweep-physics`` itself; bad input raises ``GvdnError``, which ``main`` turns into one line and 2."""
     args = build_parser().parse_args(argv)
+    warn_if_untested_mujoco()
     modes = tuple(parse_mode(m) for m in split_list(args.execution, "--execution"))
     levels = tuple(parse_level(s) for s in split_list(args.disturb, "--disturb"))
     if args.out is None:

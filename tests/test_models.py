@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 
 from sim2real.controller import DriveLimits, WaypointController
-from sim2real.lab import MODELS_DIR, ROBOT_XML, Lab, LabConfig, build_lab_spec, build_robot_spec
+from sim2real.lab import (
+    MODELS_DIR,
+    ROBOT_XML,
+    TESTED_MUJOCO,
+    Lab,
+    LabConfig,
+    build_lab_spec,
+    build_robot_spec,
+    mujoco_version_note,
+)
 from sim2real.safety import lab_wall_rects, wall_clearance, wall_rects
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
@@ -187,11 +196,27 @@ def test_robot_spec_is_fresh_each_time() -> None:
     assert ROBOT_XML.is_file()
 
 
-def test_exported_lab_xml_is_current_and_compiles() -> None:
+def test_exported_lab_xml_compiles() -> None:
+    model = mujoco.MjModel.from_xml_path(str(MODELS / "switch_lab" / "switch_lab.xml"))
+    assert model.nu == 8 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def test_exported_lab_xml_is_current() -> None:
+    """The committed XML is the tested MuJoCo's export (each release writes MJCF its own way)."""
+    note = mujoco_version_note()
+    if note is not None:
+        pytest.skip(note)
     path = MODELS / "switch_lab" / "switch_lab.xml"
     assert path.read_text(encoding="utf-8") == build_lab_spec(LabConfig()).to_xml()
-    model = mujoco.MjModel.from_xml_path(str(path))
-    assert model.nu == 8 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def test_the_tested_mujoco_is_the_pinned_one() -> None:
+    pins = dict(line.split("==") for line in (MODELS.parent / "constraints.txt").read_text().splitlines()
+                if "==" in line and not line.startswith("#"))
+    assert pins["mujoco"] == TESTED_MUJOCO
+    assert (mujoco_version_note() is None) == (mujoco.__version__ == TESTED_MUJOCO)
+    if mujoco.__version__ != TESTED_MUJOCO:
+        assert TESTED_MUJOCO in mujoco_version_note() and mujoco.__version__ in mujoco_version_note()
 
 
 def test_models_are_packaged_as_gvdn_models() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from importlib import resources
@@ -17,9 +18,10 @@ from gvdn.cli import train_grid
 from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy, save_policy
 from sim2real import cli
-from sim2real.cli import main
+from sim2real.cli import build_parser, main
 from sim2real.lab import Lab
 from sim2real.plan import PlanPolicy
+from sim2real.recording import viewer_hint
 
 CLI = Path(sys.executable).with_name("rollout-physics")
 
@@ -52,6 +54,24 @@ def fig2a_policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _random_policy(tmp_path_factory.mktemp("policy") / "fig2a.npz", graph="fig2a")
 
 
+def _viewer_hint(out: Path) -> str:
+    """The recording line's hint, as this machine gets it: with a display, ``rerun FILE``."""
+    return f"rerun --web-viewer {out}" if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) else f"rerun {out}"
+
+
+def test_the_viewer_hint_fits_the_machine(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert "rerun --web-viewer x.rrd" in viewer_hint("x.rrd") and "no display" in viewer_hint("x.rrd")
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert viewer_hint("x.rrd") == "open it with: rerun x.rrd"
+    monkeypatch.setattr(sys, "platform", "darwin")
+    monkeypatch.delenv("DISPLAY")
+    assert viewer_hint("x.rrd") == "open it with: rerun x.rrd"
+
+
 def test_a_policy_from_train_grid_drives_the_robots(trained_fig2c: Path, tmp_path: Path) -> None:
     policy = load_policy(trained_fig2c)
     assert policy.env_kwargs["full_observable"]
@@ -60,7 +80,7 @@ def test_a_policy_from_train_grid_drives_the_robots(trained_fig2c: Path, tmp_pat
                             capture_output=True, text=True, check=False, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert f"network fig2c (2 agents), policy: trained policy {trained_fig2c}" in result.stdout
-    assert f"rerun {out}" in result.stdout
+    assert _viewer_hint(out) in result.stdout
     report = json.loads(out.with_suffix(".json").read_text())
     assert report["recording"] == str(out) and out.stat().st_size > 10_000
     assert report["config"]["env"] == policy.env_kwargs  # the grid env was built from the policy's options
@@ -77,7 +97,7 @@ def test_console_script_uses_the_shipped_fig2i_policy(tmp_path: Path) -> None:
     result = subprocess.run([str(CLI), "--graph", "fig2i", "--out", str(out)], capture_output=True, text=True,
                             check=False, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    assert "policy: shipped policy fig2i" in result.stdout and f"rerun {out}" in result.stdout
+    assert "policy: shipped policy fig2i" in result.stdout and _viewer_hint(out) in result.stdout
     report = json.loads(out.with_suffix(".json").read_text())
     assert report["policy"] == "shipped policy fig2i"
     assert report["config"]["env"] == load_policy("fig2i").env_kwargs
@@ -253,7 +273,8 @@ def test_a_policy_files_label_never_chooses_where_outputs_go(tmp_path: Path, mon
     work.mkdir()
     monkeypatch.chdir(work)
     assert main(["--policy", str(tmp_path / "evil.npz"), "--quiet"]) == 0
-    assert list(target.iterdir()) == [] and sorted(p.name for p in work.iterdir()) == ["rollout.json", "rollout.rrd"]
+    assert list(target.iterdir()) == [] and sorted(p.name for p in work.iterdir()) == ["rollout-evil.json",
+                                                                                 "rollout-evil.rrd"]
 
 
 @pytest.mark.parametrize(("args", "message"), [(["--cell-size", "1e300"], "larger than a lab"),
@@ -312,3 +333,33 @@ def test_recordings_get_the_umasks_permissions_like_every_other_output(tmp_path:
               f"'--out', {str(out)!r}, '--quiet']))")
     assert subprocess.run([sys.executable, "-c", script], capture_output=True, check=False).returncode == 0
     assert out.stat().st_mode & 0o777 == 0o644 == out.with_suffix(".json").stat().st_mode & 0o777
+
+
+def test_different_runs_get_different_default_names(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                     capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    args = build_parser().parse_args
+    cases = {(): "fig2i", ("--disturb", "harsh", "--seed", "36"): "fig2i-harsh-s36",
+             ("--execution", "period", "--step-period", "4"): "fig2i-period4",
+             ("--controller", "tb4-nav2", "--layout", "my lab.toml"): "fig2i-my_lab-tb4-nav2",
+             ("--schedule", "plan/"): "fig2i-schedule"}
+    for flags, name in cases.items():
+        ns = args(["--graph", "fig2i", *flags] if "--schedule" not in flags else list(flags))
+        config = cli.RolloutConfig(**cli.dataclass_overrides(ns, cli.RolloutConfig))
+        assert cli.run_name("fig2i", ns, config) == name
+
+
+def test_outputs_of_another_run_are_not_replaced_without_force(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    base = ["--graph", "fig2a", "--policy", str(_random_policy(tmp_path / "p.npz", graph="fig2a")), "--quiet"]
+    assert main([*base, "--out", "x.rrd"]) == 0
+    assert main([*base, "--out", "x.rrd", "--strict"]) == 0  # the same run again: rewritten
+    made = (tmp_path / "x.json").read_bytes()
+    capsys.readouterr()
+    assert main([*base, "--out", "x.rrd", "--seed", "3"]) == 2  # another run into the same files
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "x.json holds another run" in err and "--force" in err
+    assert json.loads((tmp_path / "x.json").read_bytes())["run"] == json.loads(made)["run"]
+    assert main([*base, "--out", "x.rrd", "--seed", "3", "--force"]) == 0
+    assert "--seed 3" in json.loads((tmp_path / "x.json").read_text())["run"]["command"]

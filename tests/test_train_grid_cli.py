@@ -2,6 +2,7 @@
 
 import json
 import os
+import pty
 import re
 import shutil
 import signal
@@ -145,8 +146,27 @@ def test_policy_with_bad_env_options_is_refused(tmp_path, capsys):
 
 
 def _train_grid(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "gvdn.cli.train_grid", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    """train-grid in a subprocess whose stderr is a terminal (a pty), so that it draws its progress bar;
+    read it with ``_read_terminal``."""
+    terminal, child = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "gvdn.cli.train_grid", *args], stdout=subprocess.PIPE,
+                            stderr=child, text=True)
+    os.close(child)
+    proc.terminal = terminal  # type: ignore[attr-defined]
+    return proc
+
+
+def _read_terminal(proc: subprocess.Popen, *, timeout: float = 120.0) -> str:
+    """What ``proc`` wrote to its terminal until it exited (its stdout is consumed too)."""
+    proc.communicate(timeout=timeout)
+    seen = b""
+    try:
+        while chunk := os.read(proc.terminal, 4096):  # type: ignore[attr-defined]
+            seen += chunk
+    except OSError:  # EIO: the terminal's other end is closed
+        pass
+    os.close(proc.terminal)  # type: ignore[attr-defined]
+    return seen.decode(errors="replace")
 
 
 def _trained(stderr: str) -> int:
@@ -158,7 +178,10 @@ def _wait_until_trained(proc: subprocess.Popen, *, at_least: int, timeout: float
     """Read ``proc``'s stderr until its progress bar shows ``at_least`` run-episodes; returns what was read."""
     seen, deadline = "", time.time() + timeout
     while _trained(seen) < at_least:
-        chunk = os.read(proc.stderr.fileno(), 4096).decode()
+        try:
+            chunk = os.read(proc.terminal, 4096).decode(errors="replace")  # type: ignore[attr-defined]
+        except OSError:  # the terminal closed: the process ended
+            chunk = ""
         if not chunk or time.time() > deadline:
             raise AssertionError(f"training never reached {at_least} run-episodes: {seen[-300:]!r}")
         seen += chunk
@@ -177,11 +200,11 @@ def test_ctrl_c_saves_and_resume_reaches_the_uninterrupted_result(tmp_path, work
     folders = [tmp_path / "cut"] if workers == "1" else [tmp_path / "cut" / f"shard-{k}" for k in range(2)]
     seen = _wait_until_trained(interrupted, at_least=100)  # of 2 x 400: well inside the run
     interrupted.send_signal(signal.SIGINT)
-    _, err = interrupted.communicate(timeout=120)
-    err = seen + err
+    err = seen + _read_terminal(interrupted)
     assert interrupted.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
-    assert straight.wait(timeout=300) == 0
+    _read_terminal(straight, timeout=300)
+    assert straight.returncode == 0
     for folder in folders:
         _, meta = load_npz(folder / "checkpoint.npz", kind="checkpoint")
         assert 0 < meta["episode"] < 400, "interrupt came too late to test resuming"
@@ -260,7 +283,7 @@ def test_ctrl_c_while_workers_start_is_not_lost(tmp_path):
         while not (out / "config.json").exists() and time.time() < deadline:
             time.sleep(0.001)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        err = _read_terminal(proc)
         if _trained(err) == 0:  # interrupted before any worker trained an episode: the case under test
             break
     else:

@@ -33,13 +33,23 @@ class ArgumentParser(argparse.ArgumentParser):
 
 
 def progress_bar(**kwargs: Any) -> tqdm:
-    """``tqdm(**kwargs)`` built with Ctrl-C held off: pressed while tqdm builds itself, it would leave a
+    """``tqdm(**kwargs)``, drawn only on a terminal (redirected to a log, a bar is a flood of carriage
+    returns) and built with Ctrl-C held off: pressed while tqdm builds itself, it would leave a
     half-made bar whose finalizer prints a traceback; held, it arrives as soon as the bar exists."""
+    stream = kwargs.get("file") or sys.stderr
+    kwargs["disable"] = bool(kwargs.get("disable")) or not _is_terminal(stream)
     held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         return tqdm(**kwargs)
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+def _is_terminal(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no isatty, or a closed stream
+        return False
 
 
 def field_docs(cls: type) -> dict[str, str]:

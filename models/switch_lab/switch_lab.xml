@@ -25,7 +25,7 @@
           <geom size="0.015 0 0" conaffinity="1" condim="1" group="3" priority="1" rgba="0.6 0.6 0.6 1"/>
         </default>
         <default class="red/visual">
-          <geom group="2"/>
+          <geom group="2" mass="0"/>
         </default>
       </default>
     </default>
@@ -44,7 +44,7 @@
           <geom size="0.015 0 0" conaffinity="1" condim="1" group="3" priority="1" rgba="0.6 0.6 0.6 1"/>
         </default>
         <default class="blue/visual">
-          <geom group="2"/>
+          <geom group="2" mass="0"/>
         </default>
       </default>
     </default>
@@ -63,7 +63,7 @@
           <geom size="0.015 0 0" conaffinity="1" condim="1" group="3" priority="1" rgba="0.6 0.6 0.6 1"/>
         </default>
         <default class="green/visual">
-          <geom group="2"/>
+          <geom group="2" mass="0"/>
         </default>
       </default>
     </default>
@@ -82,7 +82,7 @@
           <geom size="0.015 0 0" conaffinity="1" condim="1" group="3" priority="1" rgba="0.6 0.6 0.6 1"/>
         </default>
         <default class="yellow/visual">
-          <geom group="2"/>
+          <geom group="2" mass="0"/>
         </default>
       </default>
     </default>
@@ -134,28 +134,28 @@
         <geom name="red/hull" class="red/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="red/caster" class="red/caster" pos="0.13 0 0.015"/>
         <geom name="red/rear_skid" class="red/caster" pos="-0.13 0 0.02"/>
-        <geom name="red/base_shell" class="red/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>
-        <geom name="red/shelf" class="red/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="red/post_fl" class="red/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="red/post_fr" class="red/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="red/post_bl" class="red/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="red/post_br" class="red/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="red/lidar" class="red/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
-        <geom name="red/top_plate" class="red/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="red/marker" class="red/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" mass="0" material="red/marker"/>
-        <geom name="red/nose" class="red/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1" mass="0"/>
+        <geom name="red/base_shell" class="red/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1"/>
+        <geom name="red/shelf" class="red/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="red/post_fl" class="red/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="red/post_fr" class="red/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="red/post_bl" class="red/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="red/post_br" class="red/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="red/lidar" class="red/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1"/>
+        <geom name="red/top_plate" class="red/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="red/marker" class="red/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" material="red/marker"/>
+        <geom name="red/nose" class="red/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1"/>
         <site name="red/center" pos="0 0 0.05"/>
         <body name="red/left_wheel" pos="0 0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="red/left_wheel" class="red/wheel"/>
           <geom name="red/left_wheel" class="red/wheel"/>
-          <geom name="red/left_tyre" class="red/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="red/left_tyre" class="red/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
         <body name="red/right_wheel" pos="0 -0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="red/right_wheel" class="red/wheel"/>
           <geom name="red/right_wheel" class="red/wheel"/>
-          <geom name="red/right_tyre" class="red/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="red/right_tyre" class="red/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
       </body>
     </frame>
@@ -166,28 +166,28 @@
         <geom name="blue/hull" class="blue/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="blue/caster" class="blue/caster" pos="0.13 0 0.015"/>
         <geom name="blue/rear_skid" class="blue/caster" pos="-0.13 0 0.02"/>
-        <geom name="blue/base_shell" class="blue/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>
-        <geom name="blue/shelf" class="blue/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="blue/post_fl" class="blue/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="blue/post_fr" class="blue/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="blue/post_bl" class="blue/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="blue/post_br" class="blue/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="blue/lidar" class="blue/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
-        <geom name="blue/top_plate" class="blue/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="blue/marker" class="blue/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" mass="0" material="blue/marker"/>
-        <geom name="blue/nose" class="blue/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1" mass="0"/>
+        <geom name="blue/base_shell" class="blue/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1"/>
+        <geom name="blue/shelf" class="blue/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="blue/post_fl" class="blue/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="blue/post_fr" class="blue/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="blue/post_bl" class="blue/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="blue/post_br" class="blue/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="blue/lidar" class="blue/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1"/>
+        <geom name="blue/top_plate" class="blue/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="blue/marker" class="blue/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" material="blue/marker"/>
+        <geom name="blue/nose" class="blue/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1"/>
         <site name="blue/center" pos="0 0 0.05"/>
         <body name="blue/left_wheel" pos="0 0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="blue/left_wheel" class="blue/wheel"/>
           <geom name="blue/left_wheel" class="blue/wheel"/>
-          <geom name="blue/left_tyre" class="blue/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="blue/left_tyre" class="blue/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
         <body name="blue/right_wheel" pos="0 -0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="blue/right_wheel" class="blue/wheel"/>
           <geom name="blue/right_wheel" class="blue/wheel"/>
-          <geom name="blue/right_tyre" class="blue/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="blue/right_tyre" class="blue/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
       </body>
     </frame>
@@ -198,28 +198,28 @@
         <geom name="green/hull" class="green/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="green/caster" class="green/caster" pos="0.13 0 0.015"/>
         <geom name="green/rear_skid" class="green/caster" pos="-0.13 0 0.02"/>
-        <geom name="green/base_shell" class="green/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>
-        <geom name="green/shelf" class="green/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="green/post_fl" class="green/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="green/post_fr" class="green/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="green/post_bl" class="green/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="green/post_br" class="green/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="green/lidar" class="green/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
-        <geom name="green/top_plate" class="green/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="green/marker" class="green/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" mass="0" material="green/marker"/>
-        <geom name="green/nose" class="green/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1" mass="0"/>
+        <geom name="green/base_shell" class="green/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1"/>
+        <geom name="green/shelf" class="green/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="green/post_fl" class="green/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="green/post_fr" class="green/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="green/post_bl" class="green/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="green/post_br" class="green/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="green/lidar" class="green/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1"/>
+        <geom name="green/top_plate" class="green/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="green/marker" class="green/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" material="green/marker"/>
+        <geom name="green/nose" class="green/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1"/>
         <site name="green/center" pos="0 0 0.05"/>
         <body name="green/left_wheel" pos="0 0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="green/left_wheel" class="green/wheel"/>
           <geom name="green/left_wheel" class="green/wheel"/>
-          <geom name="green/left_tyre" class="green/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="green/left_tyre" class="green/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
         <body name="green/right_wheel" pos="0 -0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="green/right_wheel" class="green/wheel"/>
           <geom name="green/right_wheel" class="green/wheel"/>
-          <geom name="green/right_tyre" class="green/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="green/right_tyre" class="green/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
       </body>
     </frame>
@@ -230,28 +230,28 @@
         <geom name="yellow/hull" class="yellow/hull" size="0.171 0.168" pos="0 0 0.183"/>
         <geom name="yellow/caster" class="yellow/caster" pos="0.13 0 0.015"/>
         <geom name="yellow/rear_skid" class="yellow/caster" pos="-0.13 0 0.02"/>
-        <geom name="yellow/base_shell" class="yellow/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1" mass="0"/>
-        <geom name="yellow/shelf" class="yellow/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="yellow/post_fl" class="yellow/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="yellow/post_fr" class="yellow/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="yellow/post_bl" class="yellow/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="yellow/post_br" class="yellow/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1" mass="0"/>
-        <geom name="yellow/lidar" class="yellow/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
-        <geom name="yellow/top_plate" class="yellow/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1" mass="0"/>
-        <geom name="yellow/marker" class="yellow/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" mass="0" material="yellow/marker"/>
-        <geom name="yellow/nose" class="yellow/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1" mass="0"/>
+        <geom name="yellow/base_shell" class="yellow/visual" size="0.171 0.0425" pos="0 0 0.0575" type="cylinder" rgba="0.85 0.85 0.85 1"/>
+        <geom name="yellow/shelf" class="yellow/visual" size="0.16 0.004" pos="0 0 0.2" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="yellow/post_fl" class="yellow/visual" size="0.006 0.125" pos="0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="yellow/post_fr" class="yellow/visual" size="0.006 0.125" pos="0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="yellow/post_bl" class="yellow/visual" size="0.006 0.125" pos="-0.09 0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="yellow/post_br" class="yellow/visual" size="0.006 0.125" pos="-0.09 -0.09 0.225" type="cylinder" rgba="0.6 0.6 0.6 1"/>
+        <geom name="yellow/lidar" class="yellow/visual" size="0.035 0.02" pos="0 0 0.12" type="cylinder" rgba="0.1 0.1 0.1 1"/>
+        <geom name="yellow/top_plate" class="yellow/visual" size="0.16 0.004" pos="0 0 0.347" type="cylinder" rgba="0.15 0.15 0.15 1"/>
+        <geom name="yellow/marker" class="yellow/visual" size="0.12 0.002" pos="0 0 0.353" type="cylinder" material="yellow/marker"/>
+        <geom name="yellow/nose" class="yellow/visual" size="0.02 0.01 0.002" pos="0.14 0 0.353" type="box" rgba="1 1 1 1"/>
         <site name="yellow/center" pos="0 0 0.05"/>
         <body name="yellow/left_wheel" pos="0 0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="yellow/left_wheel" class="yellow/wheel"/>
           <geom name="yellow/left_wheel" class="yellow/wheel"/>
-          <geom name="yellow/left_tyre" class="yellow/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="yellow/left_tyre" class="yellow/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
         <body name="yellow/right_wheel" pos="0 -0.1165 0.03575">
           <inertial pos="0 0 0" mass="0.1" diaginertia="4e-05 7e-05 4e-05"/>
           <joint name="yellow/right_wheel" class="yellow/wheel"/>
           <geom name="yellow/right_wheel" class="yellow/wheel"/>
-          <geom name="yellow/right_tyre" class="yellow/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1" mass="0"/>
+          <geom name="yellow/right_tyre" class="yellow/visual" size="0.03575 0.009" quat="0.707107 0.707107 0 0" type="cylinder" rgba="0.1 0.1 0.1 1"/>
         </body>
       </body>
     </frame>
