@@ -1,12 +1,14 @@
 """``compare-run``: a lab run (a rosbag2 of the robots' poses) against the simulation of the same schedule.
 
-    compare-run --bag lab_run/ --schedule plan/ [--out compare.rrd] [--report compare.json]
-                [--topic amcl|tf] [--tolerance 0.15] [--seed N]
+    compare-run --bag lab_bag/ --schedule plan/ [--out compare-lab_bag.rrd] [--report R.json] [--no-record]
+                [--topic auto|amcl|tf] [--tolerance 0.15] [--seed N] [--force]
 
 The schedule (``export-schedule``'s ``schedule.json``) is played in MuJoCo (``run_schedule``); the
 bag holds each robot's map-frame poses on ``/<namespace>/amcl_pose``
-(``geometry_msgs/msg/PoseWithCovarianceStamped``) or on ``/tf`` (``map`` -> ``<namespace>/base_link``).
-Times are the header stamps, counted from the bag's first pose stamp.
+(``geometry_msgs/msg/PoseWithCovarianceStamped``) or on ``/tf`` (``map`` -> ``<namespace>/base_link``),
+the topics ``sim2real.pose_bag.record_command`` records; ``--topic auto`` (the default) reads AMCL when
+every robot has it, else ``/tf``. Times are the header stamps, counted from the bag's first pose stamp.
+A pose that is not finite or lies outside the lab is refused, naming its topic and time.
 
 Both runs are read the same way: a robot *arrives* at a waypoint the first time (after its
 previous arrival) its world pose is in the waypoint's cell (``GridLayout.locate``) and within
@@ -18,16 +20,19 @@ error against the target and against the simulation's ``end_xy``; per robot thei
 the makespan (the last arrival) and the crossing order (``gvdn.analysis.crossing_order``) real
 against simulated.
 
-``--out`` writes one Rerun recording: the simulation as ``rollout-physics`` records it, plus
-``world/robots_real/<name>`` (the bag's poses on ``sim_time``), ``plots/step_duration_real/<name>``,
-``plots/step_duration_sim/<name>`` and ``plots/position_error/<name>``. ``--report`` writes the
-JSON. Bad input: one ``error:`` line and exit status 2.
+It writes one Rerun recording (``--out``, default ``compare-<bag folder>.rrd``; ``--no-record`` skips it):
+the simulation as ``rollout-physics`` records it, plus ``world/robots_real/<name>`` (the bag's poses on
+``sim_time``), ``plots/step_duration_real/<name>``, ``plots/step_duration_sim/<name>`` and
+``plots/position_error/<name>``; and the JSON report (``--report``, default ``--out`` with ``.json``),
+with its provenance. A report that another command wrote is not replaced without ``--force``.
+Bad input: one ``error:`` line and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,19 +47,21 @@ from gvdn.analysis import crossing_order
 from gvdn.checkpoint import atomic_write_json
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
+from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
+from sim2real.cli import refuse_another_runs_outputs
 from sim2real.executor import layout_of, load_schedule
-from sim2real.lab import robot_outline
+from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.layout import GridLayout
+from sim2real.pose_bag import AMCL_TYPE, TF_TOPIC, TF_TYPE, TOPICS, amcl_topic, base_frame, pick_topic
 from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb, viewer_hint
 from sim2real.report import RolloutReport
 from sim2real.rollout import RolloutConfig, run_schedule
 from sim2real.schedule import TYPESTORE
 
-AMCL_TYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"
-TF_TYPE = "tf2_msgs/msg/TFMessage"
-TF_TOPIC = "/tf"
-TOPICS = ("amcl", "tf")
+LAB_MARGIN = 1.0
+"""m outside the grid's outer edge beyond which a pose cannot be a robot in the fenced lab (a broken
+localization, a wrong map)."""
 DEFAULT_TOLERANCE = 0.15
 STILL_SPEED = 0.02
 """m/s below which a robot counts as standing still (its end-of-step pose)."""
@@ -90,13 +97,15 @@ def _stamp(header: Any) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
-def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "amcl") -> dict[str, Track]:
-    """Each schedule robot's world-frame poses from the bag (``topic``: amcl or tf), t from the first stamp.
+def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "auto") -> tuple[dict[str, Track], str]:
+    """Each schedule robot's world-frame poses from the bag, t from the first stamp, and the topic read
+    (``topic``: amcl, tf, or auto: amcl when every robot has it, else tf).
 
-    Raises ``GvdnError`` for a missing or broken bag, missing topics (named) or a robot never seen.
+    Raises ``GvdnError`` for a missing or broken bag, missing topics (named), a robot never seen, or a
+    pose that is not finite or not in the lab (named with its topic and time).
     """
-    if topic not in TOPICS:
-        raise GvdnError(f"--topic must be one of {', '.join(TOPICS)}, got {topic!r}")
+    if topic not in ("auto", *TOPICS):
+        raise GvdnError(f"--topic must be one of auto, {', '.join(TOPICS)}, got {topic!r}")
     bag = Path(bag)
     if not bag.exists():
         raise GvdnError(f"no bag at {bag}")
@@ -106,8 +115,10 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
     try:
         with Reader(bag) as reader:
             have = {c.topic: c.msgtype for c in reader.connections}
+            if topic == "auto":
+                topic = pick_topic(have, schedule)
             if topic == "amcl":
-                want = {f"/{n}/amcl_pose": name for name, n in ns.items()}
+                want = {amcl_topic(n): name for name, n in ns.items()}
                 missing = [t for t in want if have.get(t) != AMCL_TYPE]
             else:
                 want = {TF_TOPIC: ""}
@@ -116,7 +127,7 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
                 raise GvdnError(f"the bag {bag} lacks {', '.join(missing)} "
                                 f"({AMCL_TYPE if topic == 'amcl' else TF_TYPE}); it has "
                                 f"{', '.join(sorted(have)) or 'no topics'}")
-            frames = {f"{n}/base_link": name for name, n in ns.items()}
+            frames = {base_frame(n): name for name, n in ns.items()}
             conns = [c for c in reader.connections if c.topic in want]
             for conn, _, data in reader.messages(connections=conns):
                 msg: Any = TYPESTORE.deserialize_cdr(data, conn.msgtype)
@@ -139,12 +150,22 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
                  else "no map -> " + ", ".join(f"{ns[n]}/base_link" for n in unseen) + " transform on /tf")
         raise GvdnError(f"robot(s) {', '.join(unseen)} never seen in the bag {bag}: {where}")
     t0 = min(min(r[0] for r in rows) for rows in raw.values())
-    tracks = {}
+    (lo, hi), tracks = layout.extent(), {}
     for name, rows in raw.items():
         a = np.array(sorted(rows, key=lambda r: r[0]), dtype=float)
         rotation = math.radians(layout.frame(name).rotation_deg)
-        tracks[name] = Track(t=a[:, 0] - t0, xy=layout.from_map(a[:, 1:3], name), yaw=a[:, 3] - rotation)
-    return tracks
+        with np.errstate(all="ignore"):
+            xy = layout.from_map(a[:, 1:3], name)
+            bad = ~np.isfinite(a).all(axis=1) | ~np.isfinite(xy).all(axis=1)
+            bad |= ((xy < lo - LAB_MARGIN) | (xy > hi + LAB_MARGIN)).any(axis=1)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            where = amcl_topic(ns[name]) if topic == "amcl" else f"{TF_TOPIC} ({base_frame(ns[name])})"
+            raise GvdnError(f"{where}: {name}'s pose at {a[k, 0] - t0:.2f} s (stamp {a[k, 0]:.3f}) is "
+                            f"{'not finite' if not np.isfinite(a[k]).all() else 'not in the lab'} "
+                            f"(map x, y = {a[k, 1]:.4g}, {a[k, 2]:.4g}); {int(bad.sum())} such pose(s) in the bag")
+        tracks[name] = Track(t=a[:, 0] - t0, xy=xy, yaw=a[:, 3] - rotation)
+    return tracks, topic
 
 
 def targets_of(schedule: Mapping[str, Any], layout: GridLayout, robot: str) -> np.ndarray:
@@ -389,44 +410,61 @@ def build_parser() -> argparse.ArgumentParser:
                        "errors and crossing order, in one Rerun recording and a JSON report.")
     p.add_argument("--bag", required=True, help="rosbag2 folder of the lab run")
     p.add_argument("--schedule", required=True, help="export-schedule's folder (or its schedule.json)")
-    p.add_argument("--out", help="Rerun recording to write (the simulation and the real robots)")
-    p.add_argument("--report", help="JSON report to write")
-    p.add_argument("--topic", choices=TOPICS, default="amcl",
-                   help="poses from /<namespace>/amcl_pose (default) or /tf (map -> <namespace>/base_link)")
+    p.add_argument("--out", help="Rerun recording to write, the simulation and the real robots "
+                   "(default compare-<bag folder>.rrd)")
+    p.add_argument("--report", help="JSON report to write (default: --out with .json)")
+    p.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
+    p.add_argument("--topic", choices=("auto", *TOPICS), default="auto",
+                   help="poses from /<namespace>/amcl_pose, or /tf (map -> <namespace>/base_link); auto (default): "
+                   "amcl when every robot has it, else tf")
     p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
                    help=f"metres from a waypoint's target that count as arrived (default {DEFAULT_TOLERANCE})")
     p.add_argument("--seed", type=int, default=0, help="the simulation's seed (start-pose jitter; default 0)")
+    p.add_argument("--force", action="store_true", help="replace a report that another comparison wrote")
     return p
+
+
+def _default_name(bag: str) -> str:
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(bag).name).strip("._")[:40]
+    return f"compare-{stem or 'bag'}"
 
 
 def run(argv: list[str] | None = None) -> int:
     """``compare-run`` itself; bad input raises ``GvdnError``."""
     args = build_parser().parse_args(argv)
+    warn_if_untested_mujoco()
     if not (math.isfinite(args.tolerance) and 0 < args.tolerance < 1):
         raise GvdnError(f"--tolerance must be in (0, 1) m, got {args.tolerance}")
-    if args.out and args.report and Path(args.out).resolve() == Path(args.report).resolve():
+    out = None if args.no_record else Path(args.out or f"{_default_name(args.bag)}.rrd")
+    report_path = (Path(args.report) if args.report else
+                   out.with_suffix(".json") if out is not None else Path(f"{_default_name(args.bag)}.json"))
+    if out is not None and out.resolve() == report_path.resolve():
         raise GvdnError("--out and --report name the same file")
-    for what, path in (("--out", args.out), ("--report", args.report)):
-        if path and not Path(path).absolute().parent.is_dir():
+    for what, path in (("--out", out), ("--report", report_path)):
+        if path is not None and not path.absolute().parent.is_dir():
             raise GvdnError(f"{what} {path}: its folder does not exist")
+    prov = provenance(argv)
+    if not args.force:
+        refuse_another_runs_outputs(out, report_path, command=prov["command"])
     schedule = load_schedule(args.schedule)
-    real = read_tracks(args.bag, schedule, topic=args.topic)
+    real, topic = read_tracks(args.bag, schedule, topic=args.topic)
     layout = layout_of(schedule)
-    recorder = CompareRecorder(args.out, layout=layout, n_agents=len(schedule["robots"]),
+    recorder = CompareRecorder(out, layout=layout, n_agents=len(schedule["robots"]),
                                name=f"compare-run {schedule.get('graph', '')}".strip(), network=_network(schedule))
     report = run_schedule(schedule=schedule, config=RolloutConfig(seed=args.seed), hooks=recorder)
     result = compare(schedule, real, recorder.sim_tracks(), report, tolerance=args.tolerance)
-    result["bag"], result["schedule"], result["topic"] = str(args.bag), str(args.schedule), args.topic
+    result["bag"], result["schedule"], result["topic"] = str(args.bag), str(args.schedule), topic
+    result["run"] = prov
     print(f"compare-run: {args.bag} against the simulation of {args.schedule} "
-          f"({len(schedule['robots'])} robots, poses from {args.topic})")
+          f"({len(schedule['robots'])} robots, poses from {topic})")
     print("\n".join(table_lines(result)))
-    if args.out:
+    if out is not None:
         recorder.real, recorder.result = real, result["robots"]
         recorder.close()
-        print(f"recording: {args.out}   {viewer_hint(args.out)}")
-    if args.report:
-        atomic_write_json(args.report, result)
-        print(f"report: {args.report}")
+    atomic_write_json(report_path, result)
+    print(f"report: {report_path}")
+    if out is not None:
+        print(f"recording: {out}   {viewer_hint(out)}")
     return 0
 
 

@@ -1,118 +1,57 @@
-"""compare-run on a bag the project writes itself from a simulated run with known offsets (blue shifted
-+0.05 m in x, green delayed 2.0 s, red and yellow exact): the offsets come back, the .rrd reads back with
-both layers, and bad input is one ``error:`` line with exit status 2."""
+"""compare-run on a bag that ``scripts/example_bag.py`` writes from a simulated run with known offsets (blue
+shifted +0.05 m in x, green delayed 2.0 s, red and yellow exact): the offsets come back, the .rrd reads
+back with both layers, and bad input (garbage poses included) is one ``error:`` line with exit status 2."""
 
 from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
-from rosbags.rosbag2 import Writer
 
 from gvdn.policy import load_policy
-from sim2real.compare import AMCL_TYPE, TF_TYPE, main
-from sim2real.executor import layout_of
-from sim2real.lab import quat_yaw
+from sim2real.compare import main
 from sim2real.layout import GridLayout
 from sim2real.plan import play_grid
-from sim2real.rollout import RolloutConfig, run_schedule
-from sim2real.schedule import TYPESTORE, build_schedule
+from sim2real.pose_bag import AMCL_TYPE, TF_TYPE, pick_topic, record_command, write_pose_bag
+from sim2real.schedule import build_schedule
 
-T0 = 1_700_000_000 * 10**9
 SHIFT = {"blue": (0.05, 0.0)}
 DELAY = {"green": 2.0}
+EXAMPLE_BAG = Path(__file__).resolve().parents[1] / "scripts" / "example_bag.py"
 
 
-class _Poses:
-    """Hooks that keep the true poses at every physics sample and ignore the rest."""
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.poses: list[np.ndarray] = []
-
-    def sample(self, *, t: float, step: int, position: np.ndarray, quat: np.ndarray, **_: Any) -> None:
-        self.t.append(t)
-        yaw = quat_yaw(w=quat[:, 3], x=quat[:, 0], y=quat[:, 1], z=quat[:, 2])
-        self.poses.append(np.column_stack([position[:, :2], yaw]))
-
-    def grid_step(self, **_: Any) -> None: ...
-    def step_done(self, **_: Any) -> None: ...
-    def event(self, **_: Any) -> None: ...
-    def contact(self, **_: Any) -> None: ...
-    def interval(self, **_: Any) -> None: ...
-    def wait(self, **_: Any) -> None: ...
-
-
-def _quat(yaw: float) -> Any:
-    return TYPESTORE.types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
-
-
-def _header(ns: int, frame: str) -> Any:
-    t = TYPESTORE.types
-    return t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
-                                    frame_id=frame)
-
-
-def _amcl(ns: int, x: float, y: float, yaw: float) -> Any:
-    t = TYPESTORE.types
-    pose = t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=x, y=y, z=0.0), orientation=_quat(yaw))
-    return t[AMCL_TYPE](header=_header(ns, "map"), pose=t["geometry_msgs/msg/PoseWithCovariance"](
-        pose=pose, covariance=np.zeros(36)))
-
-
-def _tf(ns: int, robot: str, x: float, y: float, yaw: float) -> Any:
-    t = TYPESTORE.types
-    tr = t["geometry_msgs/msg/Transform"](translation=t["geometry_msgs/msg/Vector3"](x=x, y=y, z=0.0),
-                                          rotation=_quat(yaw))
-    return t[TF_TYPE](transforms=[t["geometry_msgs/msg/TransformStamped"](
-        header=_header(ns, "map"), child_frame_id=f"{robot}/base_link", transform=tr)])
-
-
-def write_lab_bag(path: Path, doc: dict[str, Any], hooks: _Poses, *, topic: str = "amcl",
-                  skip: tuple[str, ...] = ()) -> None:
-    """A bag of the simulated true poses in each robot's map frame, with ``SHIFT`` and ``DELAY`` applied."""
-    layout = layout_of(doc)
-    poses = np.stack(hooks.poses)
-    with Writer(path, version=8) as writer:
-        conns = {}
-        for robot in doc["robots"]:
-            if robot in skip:
-                continue
-            if topic == "amcl":
-                conns[robot] = writer.add_connection(f"/{robot}/amcl_pose", AMCL_TYPE, typestore=TYPESTORE)
-            elif "tf" not in conns:
-                conns["tf"] = writer.add_connection("/tf", TF_TYPE, typestore=TYPESTORE)
-        rows = []
-        for i, robot in enumerate(doc["robots"]):
-            if robot in skip:
-                continue
-            xy = layout.to_map(poses[:, i, :2] + SHIFT.get(robot, (0.0, 0.0)), robot)
-            for k, t in enumerate(hooks.t):
-                rows.append((T0 + round((t + DELAY.get(robot, 0.0)) * 1e9), robot, *xy[k], poses[k, i, 2]))
-        for ns, robot, x, y, yaw in sorted(rows):
-            if topic == "amcl":
-                writer.write(conns[robot], ns, TYPESTORE.serialize_cdr(_amcl(ns, x, y, yaw), AMCL_TYPE))
-            else:
-                writer.write(conns["tf"], ns, TYPESTORE.serialize_cdr(_tf(ns, robot, x, y, yaw), TF_TYPE))
+def example_bag(out: Path, plan: Path, *extra: str) -> subprocess.CompletedProcess:
+    """``scripts/example_bag.py``, as a user runs it: blue shifted +0.05 m in x, green 2 s late (its defaults),
+    30 poses a second (the simulation's recording rate, so arrivals compare to a tick)."""
+    return subprocess.run([sys.executable, str(EXAMPLE_BAG), "--schedule", str(plan), "--out", str(out),
+                           "--rate", "30", *extra], capture_output=True, text=True, timeout=120)
 
 
 @pytest.fixture(scope="module")
-def lab(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], _Poses]:
+def lab(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
     root = tmp_path_factory.mktemp("compare")
     policy = load_policy("fig2i")
     doc = build_schedule(play_grid(policy), GridLayout(), network=policy.network, graph_name="fig2i",
                          policy_label="x", policy_file=None)
     (root / "plan").mkdir()
     (root / "plan" / "schedule.json").write_text(json.dumps(doc), encoding="utf-8")
-    hooks = _Poses()
-    assert run_schedule(schedule=doc, config=RolloutConfig(), hooks=hooks).completed
-    write_lab_bag(root / "bag", doc, hooks)
-    return root, doc, hooks
+    made = example_bag(root / "bag", root / "plan")
+    assert made.returncode == 0, made.stderr
+    return root, doc
+
+
+def _poses_bag(path: Path, doc: dict[str, Any], *, xy: tuple[float, float], topics: tuple[str, ...] = ("amcl",),
+               skip: tuple[str, ...] = ()) -> None:
+    """A bag in which every robot reports the map pose ``xy`` (non-finite or far away, to be refused) 20 times."""
+    poses = {r: np.tile([*xy, 0.0], (20, 1)) for r in doc["robots"] if r not in skip}
+    write_pose_bag(path, doc, times=np.arange(20) * 0.1, map_poses=poses, start_ns=10**18, topics=topics)
 
 
 def _run(argv: list[str]) -> int:
@@ -138,37 +77,70 @@ def _check_offsets(report: dict[str, Any]) -> None:
     assert report["summary"]["order_agrees"]
 
 
-def test_compare_run_recovers_the_known_offsets(lab: tuple[Path, dict[str, Any], _Poses], capsys) -> None:
-    root, _, _ = lab
-    out, rep = root / "compare.rrd", root / "compare.json"
-    assert _run(["--bag", str(root / "bag"), "--schedule", str(root / "plan"), "--out", str(out),
-                 "--report", str(rep)]) == 0
+def test_compare_run_recovers_the_known_offsets(lab: tuple[Path, dict[str, Any]], capsys,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """The lab-free path: example_bag.py's bag (AMCL and /tf, as the lab records), compare-run's defaults."""
+    root, _ = lab
+    monkeypatch.chdir(root)
+    assert _run(["--bag", "bag", "--schedule", "plan"]) == 0
     printed = capsys.readouterr().out
-    assert "blue" in printed and "agree" in printed
+    assert "blue" in printed and "agree" in printed and "poses from amcl" in printed
+    out, rep = root / "compare-bag.rrd", root / "compare-bag.json"  # the defaults: named after the bag
+    assert f"report: {rep.name}" in printed and f"recording: {out.name}" in printed
     report = json.loads(rep.read_text(encoding="utf-8"))
     _check_offsets(report)
+    assert report["topic"] == "amcl" and report["run"]["versions"]["mujoco"] and "git" in report["run"]
     entities = {chunk.entity_path for chunk in RrdReader(out).store().stream()}
     for path in ("/world/robots_real/blue", "/world/robots/blue", "/plots/step_duration_real/green",
                  "/plots/position_error/blue"):
         assert path in entities, path
-    assert not list(root.glob(".compare.rrd.*"))
+    assert not list(root.glob(".compare*"))
+    assert _run(["--bag", "bag", "--schedule", "plan", "--seed", "1"]) == 2  # another comparison, same names
+    assert "holds another run" in capsys.readouterr().err
 
 
-def test_compare_run_reads_tf(lab: tuple[Path, dict[str, Any], _Poses], tmp_path: Path) -> None:
-    root, doc, hooks = lab
-    write_lab_bag(tmp_path / "bag", doc, hooks, topic="tf")
+def test_compare_run_reads_tf_when_the_bag_has_no_amcl(lab: tuple[Path, dict[str, Any]], tmp_path: Path,
+                                                       capsys) -> None:
+    root, _ = lab
+    assert example_bag(tmp_path / "bag", root / "plan", "--topics", "tf").returncode == 0
     rep = tmp_path / "r.json"
     assert _run(["--bag", str(tmp_path / "bag"), "--schedule", str(root / "plan" / "schedule.json"),
-                 "--topic", "tf", "--report", str(rep)]) == 0
-    _check_offsets(json.loads(rep.read_text(encoding="utf-8")))
+                 "--report", str(rep), "--no-record"]) == 0
+    assert "poses from tf" in capsys.readouterr().out and not list(tmp_path.glob("*.rrd"))
+    report = json.loads(rep.read_text(encoding="utf-8"))
+    assert report["topic"] == "tf"
+    _check_offsets(report)
 
 
-def test_bad_input_is_one_error_line(lab: tuple[Path, dict[str, Any], _Poses], tmp_path: Path, capsys) -> None:
-    root, doc, hooks = lab
+def test_the_recording_command_records_what_compare_run_reads(lab: tuple[Path, dict[str, Any]]) -> None:
+    _, doc = lab
+    line = record_command(doc)
+    assert line == "ros2 bag record -o lab_bag /tf /red/amcl_pose /blue/amcl_pose /green/amcl_pose /yellow/amcl_pose"
+    assert pick_topic({"/tf": TF_TYPE}, doc) == "tf"
+    assert pick_topic({"/tf": TF_TYPE, **{f"/{r}/amcl_pose": AMCL_TYPE for r in doc["robots"]}}, doc) == "amcl"
+    readme = (Path(__file__).resolve().parents[1] / "sim2real" / "README.md").read_text(encoding="utf-8")
+    assert line in readme
+
+
+@pytest.mark.parametrize(("xy", "what"), [((math.nan, 0.5), "not finite"), ((1e300, 1e300), "not in the lab"),
+                                          ((30.0, 0.0), "not in the lab")])
+def test_garbage_poses_are_refused_with_topic_and_time(lab: tuple[Path, dict[str, Any]], tmp_path: Path, capsys,
+                                                       xy: tuple[float, float], what: str) -> None:
+    root, doc = lab
+    _poses_bag(tmp_path / "bag", doc, xy=xy)
+    assert _run(["--bag", str(tmp_path / "bag"), "--schedule", str(root / "plan"), "--no-record",
+                 "--report", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: /red/amcl_pose: red's pose at 0.00 s") and what in err and err.count("\n") == 1
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_bad_input_is_one_error_line(lab: tuple[Path, dict[str, Any]], tmp_path: Path, capsys) -> None:
+    root, doc = lab
     plan, bag = str(root / "plan"), str(root / "bag")
 
     def refused(argv: list[str], *needles: str) -> None:
-        assert _run(argv) == 2
+        assert _run([*argv, "--no-record", "--report", str(tmp_path / "r.json")]) == 2
         err = capsys.readouterr().err
         assert err.startswith("error: ") and err.count("\n") == 1, err
         for needle in needles:
@@ -176,11 +148,23 @@ def test_bad_input_is_one_error_line(lab: tuple[Path, dict[str, Any], _Poses], t
 
     refused(["--bag", str(tmp_path / "nope"), "--schedule", plan], "no bag")
     refused(["--bag", bag, "--schedule", str(tmp_path / "nope")], "no schedule")
-    refused(["--bag", bag, "--schedule", plan, "--topic", "tf"], "/tf")
-    write_lab_bag(tmp_path / "partial", doc, hooks, skip=("yellow",))
-    refused(["--bag", str(tmp_path / "partial"), "--schedule", plan], "/yellow/amcl_pose")
-    write_lab_bag(tmp_path / "tf_partial", doc, hooks, topic="tf", skip=("red",))
-    refused(["--bag", str(tmp_path / "tf_partial"), "--schedule", plan, "--topic", "tf"], "red", "never seen")
+    _poses_bag(tmp_path / "amcl_only", doc, xy=(0.0, 0.0))
+    refused(["--bag", str(tmp_path / "amcl_only"), "--schedule", plan, "--topic", "tf"], "/tf")
+    _poses_bag(tmp_path / "partial", doc, xy=(0.0, 0.0), skip=("yellow",))
+    refused(["--bag", str(tmp_path / "partial"), "--schedule", plan], "/yellow/amcl_pose", "ros2 bag record")
+    refused(["--bag", str(tmp_path / "partial"), "--schedule", plan, "--topic", "amcl"], "/yellow/amcl_pose")
+    _poses_bag(tmp_path / "tf_partial", doc, xy=(0.0, 0.0), topics=("tf",), skip=("red",))
+    refused(["--bag", str(tmp_path / "tf_partial"), "--schedule", plan], "red", "never seen")
     (tmp_path / "bogus").mkdir()
     refused(["--bag", str(tmp_path / "bogus"), "--schedule", plan], "cannot read the bag")
-    refused(["--bag", bag], "--schedule")
+    assert _run(["--bag", bag]) == 2 and "--schedule" in capsys.readouterr().err
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_example_bag_refuses_bad_input(lab: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
+    root, _ = lab
+    for extra, needle in ((("--shift", "purple:1,0"), "no robot purple"), (("--delay", "green:x"), "--delay"),
+                          (("--topics", "odom"), "--topics")):
+        made = example_bag(tmp_path / "b", root / "plan", *extra)
+        assert made.returncode == 2 and needle in made.stderr and made.stderr.count("\n") == 1, made.stderr
+    assert example_bag(root / "bag", root / "plan").returncode == 2  # exists: never overwritten
