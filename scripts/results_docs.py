@@ -113,9 +113,9 @@ def block_nominal() -> str:
         "",
         f"- {len(every)} runs ({len(rows)} policies x {len(runs)}): {contacts} contacts, the smallest clearance "
         f"{smallest:.3f} m, and {agree} of {len(every)} agree with the grid.",
-        f"- adg's makespan is {min(sooner):+.0f} % ({worst['preset']}) to {max(sooner):+.0f} % ({best['preset']}) "
-        "below the barrier's (negative: later): it starts each move as soon as the cells it needs are free, where "
-        "the barrier waits for every robot's previous move.",
+        f"- adg's makespan is {min(sooner):.0f} % ({worst['preset']}) to {max(sooner):.0f} % ({best['preset']}) "
+        "below the barrier's: it starts each move as soon as the cells it needs are free, where the barrier "
+        "waits for every robot's previous move.",
         f"- tb4-nav2 is {min(slower):.0f}-{max(slower):.0f} % slower than create3 with adg (lower limits, the final "
         "heading, the pause and the planning time per goal) and stops up to 0.25 m short of a cell's centre, "
         "which shrinks the robot-robot clearance where one robot follows another.",
