@@ -12,13 +12,15 @@ One line per case, ``name sha256-prefix``:
 - ``rollout/*``: six physics rollouts of the shipped fig2i policy (adg nominal, moderate and harsh;
   barrier harsh; period 4 s moderate; tb4-nav2 moderate): the whole report but its wall-clock time.
 
-Same machine, same versions: equal lines mean bit-identical results. About a minute.
+Same machine, same versions: equal lines mean bit-identical results (on a MuJoCo other than the
+tested release, it says so first: the rollout lines differ between releases). About a minute.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import warnings
 from collections.abc import Iterator
 from typing import Any
@@ -31,6 +33,7 @@ from gvdn.evaluate import greedy_rollout
 from gvdn.relational import PRESETS, RelationalNetwork
 from gvdn.trainer import BatchTrainer, Run
 from sim2real.disturbances import LEVELS
+from sim2real.lab import mujoco_version_note
 from sim2real.rollout import RolloutConfig, run_rollout
 
 TRAININGS = {
@@ -94,6 +97,9 @@ def fingerprints() -> Iterator[tuple[str, str]]:
 
 
 def main() -> None:
+    note = mujoco_version_note()
+    if note is not None:  # physics is bit-identical per MuJoCo release only
+        print(f"{note}: compare rollout/* lines only against a run on the same release", file=sys.stderr)
     for name, value in fingerprints():
         print(f"{name} {value}", flush=True)
 

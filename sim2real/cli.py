@@ -1,11 +1,13 @@
 """``rollout-physics``: play a grid policy with MuJoCo robots in the lab replica, judge it, record it.
 
-    rollout-physics --graph fig2i [--policy PATH] [--out fig2i.rrd] [--cell-size M]
+    rollout-physics --graph fig2i [--policy PATH] [--out NAME.rrd] [--cell-size M]
                     [--execution barrier|period|adg] [--step-period S] [--controller create3|tb4-nav2]
                     [--disturb nominal|moderate|harsh|FILE.toml] [--min-clearance M] [--seed N] [--strict]
 
-Writes the Rerun recording (``--out``) and a JSON report next to it, prints a progress line per
-grid step, the summary table and the verdict (every contact and clearance violation named).
+Writes the Rerun recording (``--out``; by default named after the network and every choice that
+differs from the defaults, so different runs never share a file) and a JSON report next to it; a report
+that another command wrote is not replaced without ``--force``. Prints a progress line per grid step,
+the summary table and the verdict (every contact and clearance violation named).
 Bad input: one ``error:`` line and exit status 2; ``--strict`` exits 1 on an unsafe, stalled,
 diverging or late run.
 """
@@ -69,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_plan_flags(p)
     p.add_argument("--schedule", help="an export-schedule folder (or its schedule.json) to execute instead of a "
                    "policy: its own plan and layout, with the adg executor")
-    p.add_argument("--out", help="recording path (default <graph>.rrd); the report goes to the same name .json")
+    p.add_argument("--out", help="recording path (default: the network's name and every non-default choice, "
+                   "fig2i.rrd, fig2i-harsh-s36.rrd); the report goes to the same name .json")
     p.add_argument("--report", help="JSON report path (default: --out with .json)")
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
     p.add_argument("--disturb", default="nominal",
