@@ -7,3 +7,9 @@ class GvdnError(ValueError):
     The CLIs catch it and print ``error: <message>`` with a non-zero exit; anything
     else is a bug and keeps its traceback.
     """
+
+
+def one_line(text: object) -> str:
+    """A (library's) multi-line message as one line: lines stripped and joined, caret markers dropped."""
+    lines = [line.strip() for line in str(text).splitlines()]
+    return " ".join(line for line in lines if line and not line.startswith("^"))

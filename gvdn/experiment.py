@@ -130,7 +130,7 @@ class RunFolder:
         """The record of config.json, validated; missing or corrupted is one ``GvdnError`` line."""
         if not self.config.is_file():
             raise GvdnError(f"nothing to resume in {self.path} (no config.json)")
-        stored = read_json_file(self.config)
+        stored = read_json_file(self.config, follow_links=False)
         try:
             config, runs = TrainConfig.from_dict(stored["config"]), runs_from_json(stored["runs"])
             shards = as_int(stored.get("shards", 1), "shards")
@@ -160,7 +160,7 @@ def config_differences(saved: dict[str, Any], config: TrainConfig, *, saved_as: 
 
 def load_checkpoint(path: Path, trainer: BatchTrainer) -> None:
     """Restore ``trainer`` from ``path``; refuses a checkpoint of another config or other runs."""
-    arrays, meta = load_npz(path, kind=CHECKPOINT_KIND)
+    arrays, meta = load_npz(path, kind=CHECKPOINT_KIND, follow_links=False)
     if not isinstance(meta.get("config"), dict):
         raise GvdnError(f"corrupted checkpoint {path}: its header holds no config")
     if meta["config"] != trainer.config.to_dict():

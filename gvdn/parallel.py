@@ -42,6 +42,8 @@ from gvdn.checkpoint import (
     atomic_write_json,
     atomic_write_text,
     load_npz,
+    read_bytes_file,
+    read_text_file,
     save_npz,
 )
 from gvdn.config import TrainConfig
@@ -129,7 +131,7 @@ def progress_so_far(jobs: Sequence[Job], config: TrainConfig) -> list[int]:
         if folder.summary.exists():
             done.append(len(runs) * config.episodes)
         elif folder.checkpoint.exists():
-            _, meta = load_npz(folder.checkpoint, kind="checkpoint", header_only=True)
+            _, meta = load_npz(folder.checkpoint, kind="checkpoint", header_only=True, follow_links=False)
             try:
                 done.append(len(runs) * checkpoint_episode(meta.get("episode", 0), config))
             except GvdnError as exc:
@@ -296,7 +298,8 @@ def _train_on_ray(jobs: Sequence[Job], shares: list[list[tuple[int, Job]]], conf
                 continue
             if folder.checkpoint.exists() and not resume:
                 raise GvdnError(f"{path} already holds a run: pass --resume to continue it or choose another --out")
-            state = ({file.name: file.read_bytes() for file in (folder.config, folder.checkpoint) if file.exists()}
+            state = ({file.name: read_bytes_file(file, max_bytes=None, follow_links=False)
+                      for file in (folder.config, folder.checkpoint) if file.exists()}
                      if resume and folder.checkpoint.exists() else {})
             payload.append((index, str(path), list(runs), state))
         if payload:
@@ -397,7 +400,7 @@ def train_sharded(out: Path, config: TrainConfig, runs: Sequence[Run], *, shards
 def merge_shards(out: Path, folders: Sequence[Path], runs: Sequence[Run]) -> list[RunResult]:
     """Write ``out``'s metrics, CSVs, policies and summary from its finished shard folders, runs renumbered."""
     merged, shards = RunFolder(out), [RunFolder(folder) for folder in folders]
-    parts = [load_npz(shard.metrics, kind="metrics") for shard in shards]
+    parts = [load_npz(shard.metrics, kind="metrics", follow_links=False) for shard in shards]
     arrays = {k: np.concatenate([a[k] for a, _ in parts]) if k in PER_RUN_METRICS else parts[0][0][k]
               for k in parts[0][0]}
     save_npz(merged.metrics, arrays, {**parts[0][1], "runs": runs_to_json(runs)}, kind="metrics")
@@ -405,11 +408,11 @@ def merge_shards(out: Path, folders: Sequence[Path], runs: Sequence[Run]) -> lis
     for shard, (_, meta) in zip(shards, parts, strict=True):
         for j in range(len(meta["runs"])):
             for kind in ("train", "test"):
-                atomic_write_text(merged.run_csv(k, kind), shard.run_csv(j, kind).read_text())
+                atomic_write_text(merged.run_csv(k, kind), read_text_file(shard.run_csv(j, kind), follow_links=False))
             source = shard.policy(j)
             final = load_policy(source).meta["final"]
             merged.policy(k).parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_bytes(merged.policy(k), source.read_bytes())
+            atomic_write_bytes(merged.policy(k), read_bytes_file(source, max_bytes=None, follow_links=False))
             results.append(RunResult(runs[k], np.array(final["rewards"]), tuple(final["order"]), int(final["steps"])))
             k += 1
     if k != len(runs):

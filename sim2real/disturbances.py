@@ -15,7 +15,6 @@ TOML file (any subset of the fields; the rest keep the defaults of ``base``, def
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from gvdn.checkpoint import MAX_INPUT_BYTES, parse_toml, read_text_file
 from gvdn.errors import GvdnError
 
 # Plausible bounds (beyond them a run says nothing about a lab): fractions below 1, times in s, metres, rad.
@@ -115,12 +115,8 @@ def load_disturbances(spec: str) -> Disturbances:
     path = Path(spec)
     if not path.suffix == ".toml" and not path.is_file():
         raise GvdnError(f"unknown disturbance level {spec!r}: use one of {sorted(LEVELS)} or a .toml file")
-    try:
-        doc: dict[str, Any] = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise GvdnError(f"cannot read disturbance file {path}: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise GvdnError(f"disturbance file {path} is not valid TOML: {exc}") from None
+    text = read_text_file(path, what="disturbance file", max_bytes=MAX_INPUT_BYTES)  # a FIFO: one line, no wait
+    doc: dict[str, Any] = parse_toml(text, what=f"disturbance file {path}")
     base = doc.pop("base", "nominal")
     if not isinstance(base, str) or base not in LEVELS:
         raise GvdnError(f"{path}: base must be one of {sorted(LEVELS)}, got {base!r}")

@@ -20,6 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from gvdn.checkpoint import atomic_write_text
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, GOALS, ROWS, STARTS, is_open
 from sim2real.layout import GridLayout
@@ -361,5 +362,5 @@ class Lab:
 def export_lab_xml(path: str | Path, config: LabConfig | None = None) -> Path:
     """Write the lab (default options) as a standalone MJCF file, e.g. models/switch_lab/switch_lab.xml."""
     path = Path(path)
-    path.write_text(build_lab_spec(config or LabConfig()).to_xml(), encoding="utf-8")
+    atomic_write_text(path, build_lab_spec(config or LabConfig()).to_xml())
     return path

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from gvdn.checkpoint import MAX_INPUT_BYTES, parse_toml, read_bytes_file
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
 
@@ -310,16 +310,12 @@ def layout_from(path: str | Path | None, *, cell_size: float | None = None) -> G
 def load_layout(path: str | Path, *, cell_size: float | None = None) -> GridLayout:
     """Read a layout TOML file; ``cell_size`` (from the command line) overrides the file's."""
     path = Path(path)
+    data = read_bytes_file(path, what="layout file", max_bytes=MAX_INPUT_BYTES)  # a FIFO or /dev/zero: one line
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise GvdnError(f"cannot read layout file {path}: {exc.strerror or exc}") from exc
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise GvdnError(f"layout file {path} is not a UTF-8 text file (byte {exc.start}); expected TOML") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise GvdnError(f"layout file {path} is not valid TOML: {exc}") from exc
+    doc = parse_toml(text, what=f"layout file {path}")
     if cell_size is not None:
         doc["cell_size"] = cell_size
     return parse_layout(doc, source=str(path))

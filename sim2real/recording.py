@@ -25,6 +25,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from gvdn.checkpoint import check_output_file
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import ACTION_DELTAS, AGENT_NAMES, COLS, GOALS, ROWS, is_open
@@ -186,6 +187,7 @@ class Recorder:
         The file is written next to ``path`` under a temporary name and moved into place when
         complete, so a failure never leaves a partial or empty ``.rrd`` behind.
         """
+        check_output_file(self.path)  # a link, a device or a FIFO is refused, never replaced
         try:
             fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp")
         except OSError as exc:

@@ -1,10 +1,14 @@
 """Holes found by an adversarial pass: hand-edited or hostile files and numbers are one-line errors."""
 
+import contextlib
 import json
 import os
+import stat
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -250,3 +254,166 @@ def test_a_summary_of_few_seeds_gives_their_range_not_a_meaningless_interval() -
     table = format_summary(summary(many))
     half = float(table.split("| red | ")[1].split(" ± ")[1].split(" |")[0])
     assert 0 < half < 0.1  # a real interval, narrower than the seeds' spread
+
+
+# ---- 8. links, special files and FIFOs; nested and huge files ------------------------------
+
+
+@contextlib.contextmanager
+def fifo(path: Path) -> Iterator[Path]:
+    """A FIFO at ``path`` that cannot hang a test: while it exists, a thread opens its write end whenever a
+    reader is blocked on it (and closes it at once), so a regression that opens it to read gets an empty
+    file and fails its assertion instead of waiting for ever. Fixed code never opens it."""
+    os.mkfifo(path)
+    stop = threading.Event()
+
+    def unblock() -> None:
+        while not stop.is_set():
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_NONBLOCK)  # succeeds only while someone reads it
+            except OSError:
+                stop.wait(0.05)
+                continue
+            os.close(fd)
+
+    thread = threading.Thread(target=unblock, daemon=True)
+    thread.start()
+    try:
+        yield path
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+
+
+def _as_root() -> bool:
+    return hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+def _special(path: Path) -> Path:
+    """A character device (a copy of /dev/null's node) where root may make one, else a FIFO."""
+    if _as_root():
+        os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    else:
+        os.mkfifo(path)
+    return path
+
+
+def test_a_link_planted_as_the_lock_is_refused_and_its_target_untouched(tmp_path, capsys):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / ".lock").symlink_to(victim)
+    code, _, err = cli(train_grid, ["--graph", "fig2b", "--out", str(out), *TINY], capsys)
+    assert code == 2 and ".lock" in one_error_line(err) and "symbolic link" in err
+    assert victim.read_text() == "precious" and not (out / "config.json").exists()
+
+
+@pytest.mark.parametrize("where", ["policies", "summary.json", "config.json"])
+def test_a_link_inside_an_output_folder_is_refused_and_nothing_is_written_through_it(tmp_path, capsys, where):
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / where).symlink_to(elsewhere if where == "policies" else elsewhere / where,
+                             target_is_directory=where == "policies")
+    code, _, err = cli(train_grid, ["--graph", "fig2b", "--out", str(out), *TINY], capsys)
+    assert code == 2 and "symbolic link" in one_error_line(err) and where in err
+    assert list(elsewhere.iterdir()) == [] and (out / where).is_symlink()
+
+
+@pytest.mark.parametrize("target", ["link", "special"])
+def test_an_atomic_write_never_replaces_or_follows_what_is_not_a_regular_file(tmp_path, target):
+    from gvdn.checkpoint import atomic_write_json
+
+    kept = tmp_path / "kept.json"
+    kept.write_text("{}")
+    path = tmp_path / "out.json"
+    if target == "link":
+        path.symlink_to(kept)
+    else:
+        _special(path)
+    mode = os.lstat(path).st_mode
+    with pytest.raises(GvdnError, match="cannot write"):
+        atomic_write_json(path, {"x": 1})
+    assert os.lstat(path).st_mode == mode and kept.read_text() == "{}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.json", "out.json"]  # no temporary file left
+
+
+def test_a_report_that_is_a_device_or_fifo_is_refused_not_replaced(tmp_path, capsys):
+    from sim2real.cli import main as rollout
+
+    report = _special(tmp_path / "report.json")
+    mode = os.lstat(report).st_mode
+    # --force: past the check for another run's report, down to the writer itself
+    code, _, err = cli(rollout, ["--graph", "fig2a", "--no-record", "--report", str(report), "--force"], capsys)
+    assert code == 2 and "not a regular file" in one_error_line(err) and str(report) in err
+    assert os.lstat(report).st_mode == mode
+
+
+def _commands(tmp_path: Path, layout: str, disturb: str) -> dict[str, tuple]:
+    from sim2real.cli import main as rollout
+    from sim2real.schedule_cli import main as export
+
+    return {"rollout-physics --layout": (rollout, ["--graph", "fig2a", "--no-record", "--layout", layout]),
+            "export-schedule --layout": (export, ["--graph", "fig2a", "--layout", layout,
+                                                  "--out", str(tmp_path / "plan")]),
+            "rollout-physics --disturb": (rollout, ["--graph", "fig2a", "--no-record", "--disturb", disturb])}
+
+
+@pytest.mark.parametrize("command", ["rollout-physics --layout", "export-schedule --layout",
+                                     "rollout-physics --disturb"])
+def test_a_fifo_as_a_layout_or_disturbance_file_is_refused_without_waiting(tmp_path, capsys, command):
+    with fifo(tmp_path / "pipe.toml") as pipe:
+        main, argv = _commands(tmp_path, str(pipe), str(pipe))[command]
+        code, _, err = cli(main, argv, capsys)
+    assert code == 2 and "FIFO" in one_error_line(err) and "not a regular file" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe.toml"]
+
+
+def _run_bounded(module: str, argv: list[str]) -> subprocess.CompletedProcess:
+    """``module``'s main(argv) in a child with a memory cap and a timeout, so a regression (reading /dev/zero
+    to the end) fails the test instead of exhausting the machine."""
+    code = ("import resource, sys; resource.setrlimit(resource.RLIMIT_DATA, (2 * 2**30, 2 * 2**30)); "
+            f"from {module} import main; sys.exit(main(sys.argv[1:]))")
+    return subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120)
+
+
+def test_dev_zero_as_a_layout_is_refused_without_reading_it(tmp_path):
+    result = _run_bounded("sim2real.schedule_cli", ["--graph", "fig2a", "--layout", "/dev/zero",
+                                                    "--out", str(tmp_path / "plan")])
+    assert result.returncode == 2 and "character device" in one_error_line(result.stderr)
+
+
+@pytest.mark.parametrize("where", ["layout", "disturbance"])
+def test_deeply_nested_toml_is_one_line(tmp_path, capsys, where):
+    from sim2real.cli import main as rollout
+
+    path = tmp_path / "deep.toml"
+    key = "origin" if where == "layout" else "slowdown"
+    path.write_text(f"{key} = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    flag = "--layout" if where == "layout" else "--disturb"
+    code, _, err = cli(rollout, ["--graph", "fig2a", "--no-record", flag, str(path)], capsys)
+    assert code == 2 and "nested too deeply" in one_error_line(err) and where in err
+
+
+def test_the_readers_refuse_links_in_output_folders_and_never_open_fifos(tmp_path):
+    from gvdn.checkpoint import load_npz, read_bytes_file, read_json_file, sha256_file
+
+    real = tmp_path / "real.json"
+    real.write_text('{"a": 1}')
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    assert read_json_file(link) == {"a": 1}  # an input named by the user may be a link
+    with pytest.raises(GvdnError, match="symbolic link"):
+        read_json_file(link, follow_links=False)  # a file in an output folder may not
+    with fifo(tmp_path / "pipe") as pipe:
+        for reader in (lambda: read_bytes_file(pipe), lambda: sha256_file(pipe),
+                       lambda: load_npz(pipe, kind="policy")):
+            with pytest.raises(GvdnError, match="FIFO"):
+                reader()
+    big = tmp_path / "big"
+    with big.open("wb") as f:
+        f.truncate(2**30)  # sparse: a GiB that is never read
+    with pytest.raises(GvdnError, match="larger than"):
+        read_bytes_file(big, max_bytes=2**20)
