@@ -11,6 +11,8 @@ files, a trial record), and the driver writes it into the output folder atomical
 from __future__ import annotations
 
 import logging
+import re
+import socket
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -18,7 +20,7 @@ from pathlib import Path, PurePosixPath
 from types import ModuleType
 from typing import Any
 
-from gvdn.checkpoint import atomic_write_bytes
+from gvdn.checkpoint import atomic_write_bytes, read_bytes_file
 from gvdn.errors import GvdnError
 
 BACKENDS = ("local", "ray")
@@ -44,12 +46,48 @@ def add_backend_flags(parser: Any) -> None:
                              "'ray start', HOST:PORT joins another; default: start a local Ray for this command")
 
 
+_ADDRESS = re.compile(r"^(?:ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9._-]*[A-Za-z0-9])?):([0-9]{1,5})$")
+REACH_TIMEOUT_S = 5.0
+"""How long ``reach_cluster`` waits for a cluster's head to answer."""
+
+
+def parse_ray_address(address: str) -> tuple[str, int] | None:
+    """``HOST:PORT`` (or ``ray://HOST:PORT``, ``[IPv6]:PORT``) as (host, port); None for ``auto``; else one line."""
+    if address == "auto":
+        return None
+    match = _ADDRESS.match(address)
+    port = int(match[2]) if match else 0
+    if not 1 <= port <= 65535:
+        raise GvdnError(f"--ray-address {address!r:.80}: expected auto or HOST:PORT (e.g. 10.0.0.5:6379)")
+    return match[1].strip("[]"), port
+
+
 def check_backend(*, backend: str, ray_address: str | None) -> None:
-    """Refuse ``--ray-address`` without ``--backend ray``, and ``--backend ray`` without Ray installed."""
+    """Refuse ``--ray-address`` without ``--backend ray`` or in a form Ray does not take, and ``--backend ray``
+    without Ray installed."""
     if ray_address is not None and backend != "ray":
         raise GvdnError("--ray-address needs --backend ray")
+    if ray_address is not None:
+        parse_ray_address(ray_address)
     if backend == "ray":
         require_ray()
+
+
+def reach_cluster(*, backend: str, ray_address: str | None, timeout: float = REACH_TIMEOUT_S) -> None:
+    """With ``--backend ray --ray-address HOST:PORT``, check that something answers there (a TCP connection
+    within ``timeout`` seconds), so an unreachable cluster is one line before any output is written, not
+    Ray's retries and warnings after. ``auto`` is left to Ray, which finds the local cluster or says it has none."""
+    if backend != "ray" or ray_address is None:
+        return
+    target = parse_ray_address(ray_address)
+    if target is None:
+        return
+    try:
+        socket.create_connection(target, timeout=timeout).close()
+    except OSError as exc:
+        why = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc) or type(exc).__name__)
+        raise GvdnError(f"cannot reach the Ray cluster at {ray_address}: {why} (is 'ray start --head' running "
+                        "there, on that port?)") from None
 
 
 @contextmanager
@@ -89,7 +127,8 @@ def folder_files(*, folder: Path) -> dict[str, bytes]:
     folder = Path(folder)
     if not folder.is_dir():
         return {}
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {p.relative_to(folder).as_posix(): read_bytes_file(p, max_bytes=None, follow_links=False)
+            for p in sorted(folder.rglob("*")) if p.is_file() and not p.is_symlink()}
 
 
 def write_files(*, folder: Path, files: Mapping[str, bytes], last: str | None = None) -> None:

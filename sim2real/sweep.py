@@ -36,7 +36,17 @@ from typing import Any
 import numpy as np
 
 from gvdn import backend as ray_backend
-from gvdn.checkpoint import atomic_write_bytes, atomic_write_json, atomic_write_text, sha256_file
+from gvdn.checkpoint import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    folder_lock,
+    open_append,
+    open_regular,
+    read_bytes_file,
+    read_json_file,
+    sha256_file,
+)
 from gvdn.cli.common import progress_bar
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
@@ -54,6 +64,11 @@ SWEEP_FILES = (CONFIG_FILE, TRIALS_FILE, "sweep.json", "sweep.csv", "sweep.md", 
 TIMING_KEYS = ("real_time_factor",)
 """Summary entries that depend on the machine's speed, not on the trial."""
 _LABEL = re.compile(r"^[A-Za-z0-9_.]+$")
+MAX_TRIALS = 100_000
+"""The most trials one sweep runs (all cells together): a day of MuJoCo on a big machine, a few hundred MB
+of records; more is a typo, refused before anything is built for it."""
+RECORD_BYTES = 4096
+"""Far more than one ``trials.jsonl`` record takes: with ``MAX_TRIALS`` it caps what a resume reads."""
 
 # The trial summary's fields and their JSON types, checked on every record read back.
 _BOOL_KEYS = ("completed", "stalled", "unsafe", "near_miss", "order_agrees", "agrees_with_grid")
@@ -155,6 +170,8 @@ class SweepConfig:
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise GvdnError(f"--trials must be >= 1, got {self.trials}")
+        if self.trials > MAX_TRIALS:
+            raise GvdnError(f"--trials {self.trials} is more than a sweep runs (at most {MAX_TRIALS} trials in all)")
         if self.workers < 1:
             raise GvdnError(f"--workers must be >= 1, got {self.workers}")
         ray_backend.check_backend(backend=self.backend, ray_address=self.ray_address)
@@ -169,11 +186,17 @@ class SweepConfig:
             dup = sorted({x for x in labels if labels.count(x) > 1})
             if dup:
                 raise GvdnError(f"{what} {', '.join(dup)} is given more than once")
-        self.rollout(self.modes[0], self.levels[0], 0)  # checks controller and min_clearance
+        total = self.trials * len(self.modes) * len(self.levels)
+        if total > MAX_TRIALS:
+            raise GvdnError(f"--trials {self.trials} x {len(self.modes)} mode(s) x {len(self.levels)} level(s) = "
+                            f"{total} trials, more than a sweep runs (at most {MAX_TRIALS} in all)")
+        for mode in self.modes:  # every mode and level, so none fails after the first trials ran
+            for level in self.levels:
+                self.rollout(mode, level, 0)  # also checks controller and min_clearance
         if self.policy is not None and self.policy_sha256 is None:
-            object.__setattr__(self, "policy_sha256", sha256_file(self.policy))
+            object.__setattr__(self, "policy_sha256", sha256_file(self.policy, what="policy file"))
         if self.layout is not None and self.layout_sha256 is None:
-            object.__setattr__(self, "layout_sha256", sha256_file(self.layout))
+            object.__setattr__(self, "layout_sha256", sha256_file(self.layout, what="layout file"))
 
     def rollout(self, mode: Mode, level: Level, trial: int) -> RolloutConfig:
         """The rollout options of one trial (seed ``seed + trial``)."""
@@ -336,12 +359,10 @@ def check_record(rec: Any, config: SweepConfig) -> str | None:
 def read_trials(path: Path, config: SweepConfig) -> dict[tuple[str, str, int], dict[str, Any]]:
     """The finished trials of ``trials.jsonl`` by (mode, level, trial). A torn last line (an interrupted
     write) is cut off the file; any other bad line is refused, so nothing unchecked is trusted."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
+    if not os.path.lexists(path):
         return {}
-    except OSError as exc:
-        raise GvdnError(f"cannot read {path}: {exc.strerror or exc}") from None
+    limit = RECORD_BYTES * config.trials * len(config.modes) * len(config.levels) + 2**20
+    data = read_bytes_file(path, what="trial log", max_bytes=limit, follow_links=False)  # a FIFO or a link: refused
     lines = data.split(b"\n")
     good_end = len(data) if data.endswith(b"\n") or not data else len(data) - len(lines[-1])
     out: dict[tuple[str, str, int], dict[str, Any]] = {}
@@ -351,10 +372,11 @@ def read_trials(path: Path, config: SweepConfig) -> dict[tuple[str, str, int], d
         torn = no == len(lines) and not data.endswith(b"\n")
         try:
             rec = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
-        except (UnicodeDecodeError, ValueError) as exc:
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
             if torn:
                 break
-            raise GvdnError(f"{path} line {no} is not a JSON trial record ({exc}); remove the line to resume") from None
+            why = "nested too deeply" if isinstance(exc, RecursionError) else exc
+            raise GvdnError(f"{path} line {no} is not a JSON trial record ({why}); remove the line to resume") from None
         why = check_record(rec, config)
         if why is not None:
             if torn:
@@ -367,8 +389,8 @@ def read_trials(path: Path, config: SweepConfig) -> dict[tuple[str, str, int], d
             raise GvdnError(f"{path} line {no}: trial {key[2]} of {key[0]} / {key[1]} is there twice")
         out[key] = rec
     if good_end < len(data) or (data and not data.endswith(b"\n")):
-        with path.open("r+b") as f:  # cut the torn line, end the last record, so appends start a fresh line
-            f.truncate(good_end)
+        with open_regular(path, what="trial log", follow_links=False, mode="r+b") as f:
+            f.truncate(good_end)  # cut the torn line, end the last record, so appends start a fresh line
             if good_end and not data[:good_end].endswith(b"\n"):
                 f.seek(0, os.SEEK_END)
                 f.write(b"\n")
@@ -381,7 +403,7 @@ class TrialLog:
     """``trials.jsonl``, appended one record per line, each flushed and fsynced as it finishes."""
 
     def __init__(self, path: Path) -> None:
-        self.f = path.open("a", encoding="utf-8")
+        self.f = open_append(path)  # never through a link, never blocking on a FIFO
 
     def append(self, rec: dict[str, Any]) -> dict[str, Any]:
         """Write ``rec``; returns it as it reads back, so the table is the same fresh or resumed."""
@@ -571,18 +593,16 @@ def plot(config: SweepConfig, cells: list[dict[str, Any]], graph: str) -> bytes:
 
 
 # --- the sweep ----------------------------------------------------------------------------------------------
-def _prepare_folder(config: SweepConfig, out: Path, argv: Sequence[str] | None) -> dict[str, Any]:
-    """Start a sweep folder (refusing one that has a sweep), or check the one to resume; returns config.json."""
+def _check_folder(config: SweepConfig, out: Path) -> dict[str, Any] | None:
+    """Refuse a folder that has a sweep (or, to resume, one without this sweep), writing nothing; returns the
+    stored config.json of the sweep to resume, None for a new sweep."""
     if out.exists() and not out.is_dir():
         raise GvdnError(f"--out {out} is a file, not a folder")
     cfg_path = out / CONFIG_FILE
     if config.resume:
-        if not cfg_path.is_file():
+        if not os.path.lexists(cfg_path):
             raise GvdnError(f"nothing to resume in {out}: it has no {CONFIG_FILE} (run without --resume to start)")
-        try:
-            stored = json.loads(cfg_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError) as exc:
-            raise GvdnError(f"cannot read {cfg_path}: {exc}") from None
+        stored = read_json_file(cfg_path, what=str(cfg_path), follow_links=False)
         old = stored.get("sweep") if isinstance(stored, dict) else None
         new = json.loads(json.dumps(config.identity()))
         if not isinstance(old, dict):
@@ -592,12 +612,17 @@ def _prepare_folder(config: SweepConfig, out: Path, argv: Sequence[str] | None) 
             raise GvdnError(f"cannot resume {out}: this command's sweep differs from {cfg_path} in "
                             f"{', '.join(diff)}; rerun the command that started it (see {cfg_path}) with --resume")
         return stored
-    found = [name for name in SWEEP_FILES if (out / name).exists()]
+    found = [name for name in SWEEP_FILES if os.path.lexists(out / name)]
     if found:
         raise GvdnError(f"{out} already has a sweep ({', '.join(found)}): pass --resume to finish it, "
                         f"or choose another --out")
+    return None
+
+
+def _start_folder(config: SweepConfig, out: Path, argv: Sequence[str] | None) -> dict[str, Any]:
+    """Write a new sweep's config.json (the first file of the sweep); returns it."""
     doc = {"sweep": config.identity(), "options": config.to_dict(), "provenance": provenance(argv)}
-    atomic_write_json(cfg_path, doc)  # makes the folder
+    atomic_write_json(out / CONFIG_FILE, doc)
     return doc
 
 
@@ -644,8 +669,8 @@ class _Runner:
         as bytes and is written at its path here. A failed task: the records already sent are written,
         then one error."""
         n = min(len(jobs), 4 * self.workers)
-        files = {key: Path(path).read_bytes() for key, path in (("policy", self.config.policy),
-                                                                 ("layout", self.config.layout)) if path is not None}
+        files = {key: read_bytes_file(path, what=f"{key} file", max_bytes=None)
+                 for key, path in (("policy", self.config.policy), ("layout", self.config.layout)) if path is not None}
         chunks = [[(task, None if rec is None else Path(rec).name) for task, rec in jobs[k::n]] for k in range(n)]
         paths = {task: rec for task, rec in jobs}
         streams = ray_backend.Streams(self.ray, _ray_trials, [(self.config, files, chunk) for chunk in chunks])
@@ -711,7 +736,15 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
     probe = Lab(LabConfig(n_robots=n_agents, cell_size=layout.cell_size, origin=layout.origin))
     check_passable(layout, radius=probe.hull_radius, min_clearance=config.min_clearance)
     del policy, probe
-    stored = _prepare_folder(config, out, argv)
+    ray_backend.reach_cluster(backend=config.backend, ray_address=config.ray_address)
+    _check_folder(config, out)  # the refusals that need no folder come before one is made
+    with folder_lock(out):  # a second sweep-physics on this --out gets one error line
+        return _sweep(config, out, graph, argv)
+
+
+def _sweep(config: SweepConfig, out: Path, graph: str, argv: Sequence[str] | None) -> int:
+    """``run_sweep`` in the locked folder: the trials still to run, then the outputs."""
+    stored = _check_folder(config, out)  # again, now that this process holds the folder
     log_path = out / TRIALS_FILE
     done = read_trials(log_path, config) if config.resume else {}
     todo = [task for task in config.tasks()
@@ -723,10 +756,15 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
           f"{config.trials} trials = {total}; {len(done)} done, {len(todo)} to run, {where} -> {out}",
           flush=True)
     started = time.perf_counter()
-    log = TrialLog(log_path)
-    bar = progress_bar(total=total, initial=len(done), unit="trial", desc="sweep", dynamic_ncols=True, file=sys.stderr)
+    log: TrialLog | None = None
+    bar = None
     try:
-        with _Runner(config, workers) as runner:
+        with _Runner(config, workers) as runner:  # Ray is reached and the workers start before the first write
+            if stored is None:
+                stored = _start_folder(config, out, argv)
+            log = TrialLog(log_path)
+            bar = progress_bar(total=total, initial=len(done), unit="trial", desc="sweep", dynamic_ncols=True,
+                               file=sys.stderr)
             workers = runner.workers  # with Ray: the cluster's CPUs
             for rec in runner.map([(task, None) for task in todo]):
                 rec = log.append(rec)
@@ -739,13 +777,19 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
                      for m in config.modes for lv in config.levels]
             recordings = _record_worst(config, cells, runner, out, done) if config.record else []
     except KeyboardInterrupt:
-        bar.close()
-        print(f"error: interrupted: {len(done)} of {total} trials are kept in {log_path}; "
-              f"rerun the same command with --resume to finish", file=sys.stderr)
+        if bar is not None:
+            bar.close()
+        if stored is None:
+            print("error: interrupted before the first trial: nothing was written", file=sys.stderr)
+        else:
+            print(f"error: interrupted: {len(done)} of {total} trials are kept in {log_path}; "
+                  f"rerun the same command with --resume to finish", file=sys.stderr)
         return 130
     finally:
-        bar.close()
-        log.close()
+        if bar is not None:
+            bar.close()
+        if log is not None:
+            log.close()
     ran = len(todo)
     safe = smallest_safe_period(config, cells)
     prov = provenance(argv)

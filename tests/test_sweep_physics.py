@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 from scipy.stats import binomtest
 
+from gvdn.errors import GvdnError
 from sim2real import sweep
 from sim2real.layout import GridLayout
 from sim2real.rollout import RolloutConfig, run_rollout
@@ -237,6 +238,9 @@ def _toml(tmp_path: Path, text: str) -> str:
     (["--graph", "fig9z"], "fig9z"),
     (["--policy", "/nonexistent/policy.npz"], "policy"),
     (["--cell-size", "0.41"], "too small"),
+    (["--execution", "adg,period:1e6"], "--step-period"),  # a later mode, checked before the first trial runs
+    (["--trials", "300000000"], "more than a sweep runs"),
+    (["--trials", "60000", "--execution", "adg,barrier"], "= 120000 trials"),
 ])
 def test_bad_input_is_one_error_line(argv: list[str], says: str, tmp_path: Path,
                                      capsys: pytest.CaptureFixture[str]) -> None:
@@ -298,3 +302,87 @@ def test_ctrl_c_keeps_finished_trials_and_resume_finishes(tmp_path: Path) -> Non
     assert len(log.read_text().splitlines()) == 12
     assert _cells(out)[0]["trials"] == 12
     assert math.isfinite(_cells(out)[0]["makespan_p50"])
+
+
+QUICK = ["--graph", "fig2a", "--trials", "1", "--execution", "adg", "--disturb", "nominal", "--workers", "1",
+         "--no-record"]
+
+
+def test_a_sweep_folder_in_use_by_another_process_is_refused(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    from gvdn.checkpoint import folder_lock
+
+    out = tmp_path / "s"
+    with folder_lock(out):  # another sweep-physics holds it (flock: a second open file is refused)
+        rc, _, err = _run(capsys, *QUICK, "--out", str(out))
+    assert rc == 2 and _errors(err) == [e for e in err.splitlines() if e] and "in use by another process" in err
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]  # no config.json, no trials
+
+
+def test_a_link_in_the_sweep_folder_is_refused_and_nothing_is_written_through_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out, outside = tmp_path / "s", tmp_path / "outside.jsonl"
+    out.mkdir()
+    (out / "trials.jsonl").symlink_to(outside)  # dangling: writing through it would create outside.jsonl
+    rc, _, err = _run(capsys, *QUICK, "--out", str(out))
+    assert rc == 2 and len(_errors(err)) == 1 and "trials.jsonl" in err
+    assert not os.path.lexists(outside) and not (out / "config.json").exists()
+    with pytest.raises(GvdnError, match="symbolic link"):
+        sweep.TrialLog(out / "trials.jsonl")
+    assert not os.path.lexists(outside)
+
+
+def _config(tmp_path: Path, **kw: object) -> sweep.SweepConfig:
+    return sweep.SweepConfig(out=str(tmp_path / "s"), graph="fig2a", levels=(sweep.parse_level("nominal"),), **kw)
+
+
+def test_a_trial_log_that_is_a_fifo_or_a_link_is_refused_on_resume(tmp_path: Path) -> None:
+    from test_reliability import fifo
+
+    config = _config(tmp_path, trials=3)
+    with fifo(tmp_path / "trials.jsonl") as pipe, pytest.raises(GvdnError, match="FIFO"):
+        sweep.read_trials(pipe, config)
+    real = tmp_path / "real.jsonl"
+    real.write_text("")
+    (tmp_path / "link.jsonl").symlink_to(real)
+    with pytest.raises(GvdnError, match="symbolic link"):
+        sweep.read_trials(tmp_path / "link.jsonl", config)
+    deep = tmp_path / "deep.jsonl"
+    deep.write_text("[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(GvdnError, match=r"line 1 .*nested too deeply"):
+        sweep.read_trials(deep, config)
+
+
+def test_trials_are_bounded_before_anything_is_built(tmp_path: Path) -> None:
+    with pytest.raises(GvdnError, match="more than a sweep runs"):
+        _config(tmp_path, trials=300_000_000)
+    with pytest.raises(GvdnError, match="more than a sweep runs"):
+        _config(tmp_path, trials=sweep.MAX_TRIALS // 2 + 1, modes=(sweep.Mode("adg"), sweep.Mode("barrier")))
+    assert _config(tmp_path, trials=sweep.MAX_TRIALS, modes=(sweep.Mode("adg"),)).trials == sweep.MAX_TRIALS
+
+
+def test_every_mode_is_checked_before_the_first_trial(tmp_path: Path) -> None:
+    with pytest.raises(GvdnError, match="step-period"):
+        _config(tmp_path, modes=(sweep.Mode("adg"), sweep.parse_mode("period:1e6")))
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize(("address", "says"), [("nonsense", "expected auto or HOST:PORT"),
+                                               ("host:99999", "expected auto or HOST:PORT"),
+                                               ("unreachable", "cannot reach the Ray cluster")])
+def test_a_bad_or_unreachable_ray_address_is_one_line_before_anything_is_written(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], address: str, says: str) -> None:
+    pytest.importorskip("ray")
+    if address == "unreachable":
+        address = f"127.0.0.1:{_free_port()}"  # nothing listens there
+    start = time.monotonic()
+    rc, _, err = _run(capsys, *QUICK, "--backend", "ray", "--ray-address", address, "--out", str(tmp_path / "s"))
+    assert rc == 2 and err.count("\n") == 1 and err.startswith("error:") and says in err, err
+    assert not (tmp_path / "s").exists() and time.monotonic() - start < 10

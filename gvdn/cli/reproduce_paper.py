@@ -13,7 +13,7 @@ import sys
 import time
 from pathlib import Path
 
-from gvdn.backend import add_backend_flags, check_backend
+from gvdn.backend import add_backend_flags, check_backend, reach_cluster
 from gvdn.checkpoint import atomic_write_json, folder_lock, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, progress_bar, run_cli
 from gvdn.config import TrainConfig, as_int
@@ -49,6 +49,7 @@ def run(argv: list[str] | None = None) -> int:
     config = config_from_overrides(TrainConfig(), overrides)
     if (args.resume or args.report_only) and not args.out.is_dir():
         raise GvdnError(f"nothing to {'report' if args.report_only else 'resume'} in {args.out} (no such folder)")
+    reach_cluster(backend=args.backend, ray_address=args.ray_address)  # before anything is written
     with folder_lock(args.out):  # a second reproduce-paper on this --out gets one error line
         return _reproduce(args, argv, config, overrides)
 
@@ -58,7 +59,7 @@ def _reproduce(args: argparse.Namespace, argv: list[str] | None, config: TrainCo
     record_path = args.out / "reproduce.json"
     if (args.resume or args.report_only) and record_path.exists():
         # continue with what is stored; explicit options must agree with it
-        stored = read_json_file(record_path)
+        stored = read_json_file(record_path, follow_links=False)
         try:
             stored_config, stored_seeds = TrainConfig.from_dict(stored["config"]), as_int(stored["seeds"], "seeds")
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
@@ -91,10 +92,10 @@ def _reproduce(args: argparse.Namespace, argv: list[str] | None, config: TrainCo
             return 130
     seconds = time.perf_counter() - start
     if not args.report_only:  # keep the training time with the record, for later --report-only runs
-        record = read_json_file(record_path)
+        record = read_json_file(record_path, follow_links=False)
         record["train_seconds"] = record.get("train_seconds", 0.0) + seconds
         atomic_write_json(record_path, record)
-    seconds = read_json_file(record_path).get("train_seconds")
+    seconds = read_json_file(record_path, follow_links=False).get("train_seconds")
     scores = write_report(args.out, config, seconds)
     print(table_markdown(scores))
     print(f"\n{len(COLUMNS)} columns x {args.seeds} seeds x {config.episodes} episodes; "

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from gvdn.backend import add_backend_flags, check_backend
+from gvdn.backend import add_backend_flags, check_backend, reach_cluster
 from gvdn.checkpoint import folder_lock
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, progress_bar, run_cli
 from gvdn.config import TrainConfig
@@ -118,6 +118,7 @@ def run(argv: list[str] | None = None) -> int:
     argv_used = sys.argv[1:] if argv is None else argv
     if args.resume and not out.is_dir():
         raise GvdnError(f"nothing to resume in {out} (no such folder)")
+    reach_cluster(backend=args.backend, ray_address=args.ray_address)  # before anything is written
     with folder_lock(out):  # a second train-grid on this --out gets one error line
         if shards > 1:
             return _train_sharded(args, out, config, runs, shards, argv_used,
