@@ -24,15 +24,19 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
+import errno
 import io
 import json
 import math
 import os
 import re
 import shutil
+import stat
+import sys
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import metadata, resources
 from pathlib import Path
@@ -43,8 +47,14 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from gvdn.analysis import crossing_order
-from gvdn.checkpoint import atomic_write_bytes, atomic_write_text, sha256_file
-from gvdn.errors import GvdnError
+from gvdn.checkpoint import (
+    atomic_write_bytes,
+    atomic_write_text,
+    file_kind,
+    open_regular,
+    sha256_file,
+)
+from gvdn.errors import GvdnError, one_line
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
 from sim2real.adg import DependencyGraph, Move, build_graph
@@ -55,6 +65,9 @@ from sim2real.plan import GridPlan
 
 SCHEMA_FILE = "schedule.schema.json"
 BAG_DIR = "bag"
+BAG_FILES = ("metadata.yaml", "bag.db3")
+"""What ``write_bag`` puts in ``bag/``: nothing else there was written by this project."""
+MAX_BAG_METADATA_BYTES = 16 * 2**20
 FRAME_ID = "map"
 SCHEDULE_TOPIC = "/schedule"
 PATH_TYPE = "nav_msgs/msg/Path"
@@ -177,7 +190,7 @@ def build_schedule(
                    "sha256": None if policy_file is None else sha256_file(policy_file)},
         "layout": layout.to_dict(),
         "layout_file": {"path": None if layout_file is None else str(layout_file),
-                        "sha256": None if layout_file is None else sha256_file(layout_file)},
+                        "sha256": None if layout_file is None else sha256_file(layout_file, what="layout file")},
         "provenance": dict(provenance or {}),
         "plan": {"grid_steps": plan.n_steps, "crossing_order": list(crossing_order(plan.trace)),
                  "arrival_step": dict(plan.arrival_step),
@@ -262,6 +275,41 @@ class BagContents:
     schedule: dict[str, Any] | None
 
 
+def check_bag_folder(path: str | Path) -> Path:
+    """Refuse, with one line, a bag that is not a folder of regular files with a ``metadata.yaml``: a FIFO or
+    a device there would block ``rosbags`` (or feed it without end) instead of being read."""
+    path = Path(path)
+    if not path.is_dir():
+        raise GvdnError(f"cannot read the bag {path}: " + ("it is not a folder" if os.path.lexists(path)
+                                                            else "no such folder"))
+    try:
+        for entry in sorted(os.scandir(path), key=lambda e: e.name):
+            st = os.stat(entry.path)  # a link to a regular file is fine in an input
+            if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
+                raise GvdnError(f"cannot read the bag {path}: {entry.name} is {file_kind(st.st_mode)}, "
+                                "not a regular file")
+            if entry.name == "metadata.yaml" and st.st_size > MAX_BAG_METADATA_BYTES:
+                raise GvdnError(f"cannot read the bag {path}: its metadata.yaml is larger than "
+                                f"{MAX_BAG_METADATA_BYTES // 2**20} MiB")
+    except OSError as exc:
+        raise GvdnError(f"cannot read the bag {path}: {exc.strerror or exc}") from None
+    return path
+
+
+@contextlib.contextmanager
+def bag_reader(path: str | Path) -> Iterator[Reader]:
+    """A ``rosbags`` ``Reader`` of the bag at ``path`` (checked by ``check_bag_folder`` first); any error of
+    ``rosbags`` or of the messages read in the ``with`` block is one ``GvdnError`` line naming the bag."""
+    path = check_bag_folder(path)
+    try:
+        with Reader(path) as reader:
+            yield reader
+    except GvdnError:
+        raise
+    except Exception as exc:  # rosbags raises its own ReaderError, YAML errors and others for a broken bag
+        raise GvdnError(f"cannot read the bag {path}: {one_line(exc)}") from None
+
+
 def read_bag(path: str | Path) -> BagContents:
     """Read a schedule bag back with ``rosbags`` (e.g. to check it before a lab run)."""
     types: dict[str, str] = {}
@@ -269,37 +317,77 @@ def read_bag(path: str | Path) -> BagContents:
     plans: dict[str, list[tuple[float, float, float]]] = {}
     frames: dict[str, set[str]] = {}
     schedule = None
-    try:
-        with Reader(Path(path)) as reader:
-            for conn, _, raw in reader.messages():
-                types[conn.topic] = conn.msgtype
-                counts[conn.topic] = counts.get(conn.topic, 0) + 1
-                msg: Any = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
-                if conn.msgtype == PATH_TYPE:
-                    frames[conn.topic] = {msg.header.frame_id, *(p.header.frame_id for p in msg.poses)}
-                    plans[conn.topic] = [(p.pose.position.x, p.pose.position.y,
-                                          2 * math.atan2(p.pose.orientation.z, p.pose.orientation.w))
-                                         for p in msg.poses]
-                elif conn.topic == SCHEDULE_TOPIC:
-                    schedule = json.loads(msg.data)
-    except Exception as exc:  # rosbags raises its own ReaderError and others for a broken bag
-        raise GvdnError(f"cannot read the bag {path}: {exc}") from None
+    with bag_reader(path) as reader:
+        for conn, _, raw in reader.messages():
+            types[conn.topic] = conn.msgtype
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            msg: Any = TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            if conn.msgtype == PATH_TYPE:
+                frames[conn.topic] = {msg.header.frame_id, *(p.header.frame_id for p in msg.poses)}
+                plans[conn.topic] = [(p.pose.position.x, p.pose.position.y,
+                                      2 * math.atan2(p.pose.orientation.z, p.pose.orientation.w))
+                                     for p in msg.poses]
+            elif conn.topic == SCHEDULE_TOPIC:
+                schedule = json.loads(msg.data)
     return BagContents(types, counts, plans, frames, schedule)
 
 
+_CSV_HEADER = (",".join(CSV_COLUMNS) + "\n").encode()
+
+
+def _is_plan_csv(path: Path) -> bool:
+    """A regular file (not a link) that starts with the header ``csv_text`` writes."""
+    try:
+        with open_regular(path, follow_links=False) as f:
+            return f.read(len(_CSV_HEADER)) == _CSV_HEADER
+    except (GvdnError, OSError):
+        return False
+
+
+def foreign_entries(out: Path) -> list[str]:
+    """What in the folder ``out`` this project did not write (``out``-relative, folders with a ``/``): anything
+    but ``schedule.json``, ``schedule.schema.json``, a robot's CSV (by its header) and a ``bag/`` folder of
+    ``BAG_FILES``, each a regular file or a real folder (a link is foreign, wherever it points)."""
+    found = []
+    for entry in sorted(os.scandir(out), key=lambda e: e.name):
+        path, name = Path(entry.path), entry.name
+        mode = os.lstat(path).st_mode
+        if name == BAG_DIR and stat.S_ISDIR(mode):
+            for inner in sorted(os.scandir(path), key=lambda e: e.name):
+                if inner.name not in BAG_FILES or not stat.S_ISREG(os.lstat(inner.path).st_mode):
+                    found.append(f"{BAG_DIR}/{inner.name}" + ("/" if inner.is_dir(follow_symlinks=False) else ""))
+            continue
+        ours = stat.S_ISREG(mode) and (name in (SCHEDULE_FILE, SCHEMA_FILE) or
+                                       (name.endswith(".csv") and _is_plan_csv(path)))
+        if not ours:
+            kind = "" if stat.S_ISREG(mode) else f" ({file_kind(mode)})"
+            found.append(name + ("/" if stat.S_ISDIR(mode) else "") + kind)
+    return found
+
+
 def check_out(out: str | Path, *, force: bool = False) -> None:
-    """Refuse an ``--out`` that is a file, or a non-empty folder without ``force``."""
+    """Refuse an ``--out`` that is a file or a broken link, a non-empty folder without ``force``, and with
+    ``force`` a folder holding anything but an exported plan (``foreign_entries``): ``--force`` replaces
+    a plan as a whole and never deletes what this project did not write."""
     out = Path(out)
+    if os.path.lexists(out) and not out.exists():
+        raise GvdnError(f"--out {out} is a symbolic link to nothing")
     if out.exists() and not out.is_dir():
         raise GvdnError(f"--out {out} is a file, not a folder")
-    if out.is_dir() and not force:
-        try:
-            entries = sorted(p.name for p in out.iterdir())
-        except OSError as exc:
-            raise GvdnError(f"cannot read --out {out}: {exc.strerror or exc}") from None
-        if entries:
-            shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
-            raise GvdnError(f"--out {out} is not empty ({shown}); pass --force to overwrite the schedule's files in it")
+    if not out.is_dir():
+        return
+    try:
+        entries = sorted(p.name for p in out.iterdir())
+        foreign = foreign_entries(out) if force and entries else []
+    except OSError as exc:
+        raise GvdnError(f"cannot read --out {out}: {exc.strerror or exc}") from None
+    if entries and not force:
+        shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
+        raise GvdnError(f"--out {out} is not empty ({shown}); pass --force to replace the plan in it")
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f", ... ({len(foreign)} in all)" if len(foreign) > 5 else "")
+        raise GvdnError(f"--out {out} holds what export-schedule did not write ({shown}); --force replaces only "
+                        "an exported plan: move those away or choose another --out")
 
 
 def _missing_parents(path: Path) -> list[Path]:
@@ -312,27 +400,86 @@ def _missing_parents(path: Path) -> list[Path]:
     return missing[::-1]
 
 
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the folders ``a`` and ``b`` in one step (Linux ``renameat2(RENAME_EXCHANGE)``); False where the
+    system or file system cannot, and nothing was changed."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    renameat2.restype = ctypes.c_int
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _swap_in(stage: Path, target: Path) -> Path:
+    """Put the folder ``stage`` at ``target`` (an existing folder) as one step where the system can, else
+    by two renames (``target`` is then missing for an instant, never mixed); returns where the old folder went."""
+    if _exchange(stage, target):
+        return stage
+    old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".old"))
+    os.rmdir(old)
+    os.rename(target, old)
+    try:
+        os.rename(stage, target)
+    except BaseException:
+        os.rename(old, target)
+        raise
+    return old
+
+
+def _remove_plan(folder: Path) -> list[str]:
+    """Delete an old plan's folder, file by file, deleting only what ``foreign_entries`` calls ours; returns
+    what was left (something made since the check), the folder then kept."""
+    left = foreign_entries(folder)
+    if left:
+        return left
+    for entry in os.scandir(folder):
+        path = Path(entry.path)
+        if entry.name == BAG_DIR and entry.is_dir(follow_symlinks=False):
+            for name in BAG_FILES:
+                (path / name).unlink(missing_ok=True)
+            path.rmdir()
+        else:
+            path.unlink()
+    folder.rmdir()
+    return []
+
+
 def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool = False,
                    stamp_ns: int | None = None) -> list[Path]:
     """Write ``schedule.json``, ``schedule.schema.json``, ``<namespace>.csv`` per robot and ``bag/`` into ``out``.
 
-    Everything is written into a hidden folder beside ``out`` first and moved in when complete,
-    so a failure leaves nothing behind (folders this made included). An existing ``out`` must be
-    empty unless ``force``: then the schedule's files in it are replaced, and other files stay.
-    Returns the paths written.
+    The plan is written into a hidden folder beside ``out`` and put in its place when complete, as
+    one step (``renameat2`` exchange on Linux), so a failure leaves nothing behind (folders this
+    made included) and ``out`` never holds a mix of two plans. An existing ``out`` must be empty
+    unless ``force``; with ``force`` it may hold only an exported plan (``check_out``), which the
+    new one replaces. Returns the paths written.
     """
     out = Path(out)
     check_out(out, force=force)
     text = json.dumps(schedule, indent=2) + "\n"
-    created = _missing_parents(out)
+    target = Path(os.path.realpath(out)) if out.exists() else out  # a link to a folder: swap the folder
+    created = _missing_parents(target)
     stage: Path | None = None
+    old: Path | None = None
+    names = [SCHEDULE_FILE, SCHEMA_FILE]
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+        target.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"))
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(stage, 0o777 & ~umask)  # mkdtemp's folder is private; the schedule is for sharing
-        names = [SCHEDULE_FILE, SCHEMA_FILE]
+        mode = stat.S_IMODE(os.stat(target).st_mode) if target.exists() else 0o777 & ~umask
+        os.chmod(stage, mode)  # mkdtemp's folder is private; the schedule is for sharing (or as --out was)
         atomic_write_text(stage / SCHEDULE_FILE, text)
         atomic_write_bytes(stage / SCHEMA_FILE, schema_text().encode())
         for robot in schedule["robots"].values():
@@ -341,28 +488,32 @@ def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool 
             names.append(name)
         write_bag(stage / BAG_DIR, schedule, text, stamp_ns=stamp_ns)
         names.append(BAG_DIR)
-        if not out.exists():
-            os.rename(stage, out)
-            stage = None
+        if target.exists():
+            check_out(target, force=force)  # again, just before the swap
+            old = _swap_in(stage, target)
         else:
-            for name in names:
-                target, trash = out / name, stage / f".old-{name}"
-                if target.is_dir() and not target.is_symlink():
-                    os.rename(target, trash)  # a folder (an old bag) cannot be replaced in one step
-                os.replace(stage / name, target)
+            os.rename(stage, target)
+        stage = None
     except OSError as exc:
         raise GvdnError(f"cannot write {out}: {exc.strerror or exc}") from None
     except Exception as exc:
         if type(exc).__module__.startswith("rosbags"):
-            raise GvdnError(f"cannot write the bag in {out}: {exc}") from None
+            raise GvdnError(f"cannot write the bag in {out}: {one_line(exc)}") from None
         raise
     finally:
         if stage is not None:
             shutil.rmtree(stage, ignore_errors=True)
-        if not out.exists():
+        if not target.exists():
             for folder in reversed(created):
                 with contextlib.suppress(OSError):
                     folder.rmdir()
+    if old is not None:
+        try:
+            left = _remove_plan(old)
+        except OSError as exc:
+            left = [f"({exc.strerror or exc})"]
+        if left:
+            print(f"warning: the replaced plan is kept in {old}: it holds {', '.join(left[:5])}", file=sys.stderr)
     return [out / name for name in names]
 
 

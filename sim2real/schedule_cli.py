@@ -41,7 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--namespace", action="append", default=[], metavar="COLOUR=NS",
                    help="a robot's ROS 2 namespace, e.g. red=robot1 (repeatable; default: its colour)")
     p.add_argument("--out", required=True, help="output folder (must be empty or new, unless --force)")
-    p.add_argument("--force", action="store_true", help="write into a non-empty --out, replacing the schedule's files")
+    p.add_argument("--force", action="store_true",
+                   help="replace the plan in a non-empty --out as a whole (a folder holding only an exported plan; "
+                        "anything else in it is refused, never deleted)")
     return p
 
 

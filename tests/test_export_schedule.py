@@ -7,12 +7,14 @@ Regenerate the golden file (after checking the change by eye against the depende
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
 import hashlib
 import json
 import math
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -235,21 +237,78 @@ def test_namespaces_name_topics_and_files(tmp_path: Path) -> None:
                                                 "/schedule"}
 
 
-def test_force_writes_into_a_non_empty_folder(tmp_path: Path, exported: tuple[Path, dict[str, Any]]) -> None:
+def _tree(folder: Path) -> dict[str, bytes | str]:
+    """Every entry under ``folder``: a file's bytes, a link's target, a folder as ``/``."""
+    out: dict[str, bytes | str] = {}
+    for p in sorted(folder.rglob("*")):
+        rel = str(p.relative_to(folder))
+        out[rel] = f"-> {os.readlink(p)}" if p.is_symlink() else "/" if p.is_dir() else p.read_bytes()
+    return out
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two-renames"])
+def test_force_replaces_an_old_plan_as_a_whole(tmp_path: Path, exported: tuple[Path, dict[str, Any]],
+                                               monkeypatch: pytest.MonkeyPatch, exchange: bool) -> None:
+    if not exchange:  # a system without renameat2: the fallback swap
+        monkeypatch.setattr("sim2real.schedule._exchange", lambda a, b: False)
     out = tmp_path / "plan"
-    out.mkdir()
-    (out / "notes.txt").write_text("keep me", encoding="utf-8")
-    (out / "bag").mkdir()
-    (out / "bag" / "old.db3").write_bytes(b"old")
+    _export(out, "--namespace", "red=robot1")  # an old plan, with another CSV name
     doc = _export(out, "--force")
-    assert (out / "notes.txt").read_text(encoding="utf-8") == "keep me"
-    assert not (out / "bag" / "old.db3").exists() and read_bag(out / "bag").schedule == doc
-    assert _portable(doc) == _portable(exported[1])
-    assert {p.name for p in tmp_path.iterdir()} == {"plan"}  # no staging folder left
+    assert {p.name for p in out.iterdir()} == FILES  # robot1.csv was the old plan's: gone with it
+    assert read_bag(out / "bag").schedule == doc and _portable(doc) == _portable(exported[1])
+    assert {p.name for p in tmp_path.iterdir()} == {"plan"}  # no staging folder or old plan left
     empty = tmp_path / "empty"
     empty.mkdir()
     _export(empty)  # an empty folder needs no --force
     assert {p.name for p in empty.iterdir()} == FILES
+
+
+@pytest.mark.parametrize("case", ["notes", "lab recording in bag", "bag is a link", "schedule.json is a link"])
+def test_force_refuses_what_export_schedule_did_not_write(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                          case: str) -> None:
+    """--force replaces a plan as a whole: a folder holding anything else is refused, naming it, and
+    nothing in it (or where its links point) is changed or deleted."""
+    out, victim = tmp_path / "plan", tmp_path / "victim"
+    _export(out)
+    victim.mkdir()
+    (victim / "keep.txt").write_text("keep me", encoding="utf-8")
+    if case == "notes":
+        (out / "NOTES.txt").write_text("lab notes", encoding="utf-8")
+        named = "NOTES.txt"
+    elif case == "lab recording in bag":
+        (out / "bag" / "bag_0.db3").write_bytes(b"a real run")
+        (out / "bag" / "NOTES.txt").write_text("run 3: red slipped", encoding="utf-8")
+        named = "bag/NOTES.txt, bag/bag_0.db3"
+    elif case == "bag is a link":
+        shutil.rmtree(out / "bag")
+        (out / "bag").symlink_to(victim, target_is_directory=True)
+        named = "bag (a symbolic link)"
+    else:
+        (out / "schedule.json").unlink()
+        (out / "schedule.json").symlink_to(victim / "keep.txt")
+        named = "schedule.json (a symbolic link)"
+    before, kept = _tree(out), _tree(victim)
+    assert _main(["--graph", "fig2i", "--out", str(out), "--force"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and named in err and "did not write" in err, err
+    assert _tree(out) == before and _tree(victim) == kept
+    assert {p.name for p in tmp_path.iterdir()} == {"plan", "victim"}
+
+
+def test_a_failure_while_replacing_a_plan_keeps_the_old_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "plan"
+    _export(out, "--namespace", "red=robot1")
+    before = _tree(out)
+
+    def broken(*_: object, **__: object) -> None:  # after the new schedule.json and CSVs were written
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("sim2real.schedule.write_bag", broken)
+    assert _main(["--graph", "fig2i", "--out", str(out), "--force"]) == 2
+    assert capsys.readouterr().err == f"error: cannot write {out}: No space left on device\n"
+    assert _tree(out) == before  # the old plan, whole: never a mix of two
+    assert {p.name for p in tmp_path.iterdir()} == {"plan"}
 
 
 def _bad_layout(tmp_path: Path, text: str | None) -> str:
@@ -333,3 +392,27 @@ def test_cell_size_scales_the_default_layout(tmp_path: Path) -> None:
     doc = _export(tmp_path / "plan", "--cell-size", "1.0")
     blue3 = doc["robots"]["blue"]["waypoints"][3]
     assert doc["layout"]["cell_size"] == 1.0 and (blue3["x"], blue3["y"]) == (2.0, -1.0)
+
+
+@pytest.mark.parametrize("case", ["bad yaml", "fifo metadata", "not a folder", "missing"])
+def test_a_broken_bag_is_one_error_line(tmp_path: Path, exported: tuple[Path, dict[str, Any]], case: str) -> None:
+    from test_reliability import fifo
+
+    from gvdn.errors import GvdnError
+
+    bag = tmp_path / "bag"
+    if case in ("bad yaml", "fifo metadata"):
+        shutil.copytree(exported[0] / "bag", bag)
+        (bag / "metadata.yaml").unlink()
+    context = fifo(bag / "metadata.yaml") if case == "fifo metadata" else contextlib.nullcontext()
+    with context:
+        if case == "bad yaml":
+            (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: [\n  x: : :\n")
+        elif case == "not a folder":
+            bag.write_text("x")
+        with pytest.raises(GvdnError) as excinfo:
+            read_bag(bag)
+    message = str(excinfo.value)
+    assert message.startswith(f"cannot read the bag {bag}: ") and "\n" not in message, message
+    assert {"bad yaml": "YAML", "fifo metadata": "FIFO", "not a folder": "not a folder",
+            "missing": "no such folder"}[case] in message
