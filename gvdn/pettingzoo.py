@@ -39,12 +39,22 @@ def _require_pettingzoo() -> None:
         raise GvdnError(f"the PettingZoo Switch needs PettingZoo: pip install gvdn[pettingzoo] ({_IMPORT_ERROR})")
 
 
+def _action(agent: str, action: Any) -> int:
+    """One agent's action as a Python int: a Python or numpy integer of any dtype (or a 0-d integer array)
+    in 0..4; anything else (a float, a bool, an array of several) is one ``GvdnError`` naming the agent."""
+    if isinstance(action, np.ndarray) and action.ndim == 0:
+        action = action[()]
+    if (type(action) is int or isinstance(action, np.integer)) and 0 <= action < N_ACTIONS:
+        return int(action)
+    raise GvdnError(f"the action for {agent} must be one integer in 0..{N_ACTIONS - 1}, got {action!r:.60}")
+
+
 class SwitchParallelEnv(_ParallelEnv):  # type: ignore[misc,valid-type]
     """``gvdn.Switch`` behind PettingZoo's parallel API (see the module docstring).
 
-    ``step(actions)`` needs an action for every agent in ``agents``; actions for agents
-    that have already left are ignored (Switch ignores a done agent's action), and
-    unknown names raise ``KeyError``.
+    ``step(actions)`` needs an action for every agent in ``agents``: one integer in 0..4 (a Python
+    int or a numpy integer of any dtype), else ``GvdnError``; actions for agents that have already
+    left are ignored (Switch ignores a done agent's action), and unknown names raise ``KeyError``.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"], "name": "gvdn_switch_v0",
@@ -113,8 +123,8 @@ class SwitchParallelEnv(_ParallelEnv):  # type: ignore[misc,valid-type]
             raise KeyError(f"no action for live agents {missing}")
         joint = [NOOP] * self.n_agents
         for agent in self.agents:
-            joint[self._index[agent]] = actions[agent]
-        obs, rewards, terminated, truncated, info = self._switch.step(np.asarray(joint))
+            joint[self._index[agent]] = _action(agent, actions[agent])
+        obs, rewards, terminated, truncated, info = self._switch.step(joint)
         live = self.agents
         ids = [self._index[a] for a in live]
         result = (

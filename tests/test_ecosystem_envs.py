@@ -134,6 +134,24 @@ def test_pettingzoo_agents_leave_on_goal_and_time_limit(pz):
         env.step({"red": N, "blue": N, "green": N})
 
 
+def test_pettingzoo_takes_any_integer_dtype_and_refuses_other_actions_in_one_line(pz):
+    env, ref = pz.parallel_env(n_agents=2), Switch(n_agents=2)
+    env.reset()
+    ref.reset()
+    mixes = [(np.int8(3), np.uint64(4)), (np.uint8(3), 4), (np.array(3, dtype=np.int16), np.int64(4)),
+             (3, np.uint32(4))]
+    for red, blue in mixes:  # every dtype mix moves as plain ints do
+        _, rewards, _, _, infos = env.step({"red": red, "blue": blue})
+        _, ref_rewards, _, _, ref_info = ref.step([int(red), int(blue)])
+        assert [rewards["red"], rewards["blue"]] == list(ref_rewards)
+        assert [infos["red"]["position"], infos["blue"]["position"]] == list(ref_info["positions"])
+    for bad in (np.array([1, 2]), [1], 1.0, np.float32(1), True, np.bool_(True), 5, -1, "1", None):
+        with pytest.raises(GvdnError) as excinfo:
+            env.step({"red": bad, "blue": 4})
+        message = str(excinfo.value)
+        assert "\n" not in message and message.startswith("the action for red must be one integer in 0..4")
+
+
 def test_pettingzoo_render(pz):
     env = pz.parallel_env(n_agents=2, render_mode="ansi")
     env.reset()
