@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import math
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -25,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from gvdn.checkpoint import atomic_write_text
+from gvdn.checkpoint import MAX_INPUT_BYTES, atomic_write_text, check_output_file, read_bytes_file
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, is_open
-from sim2real.layout import DEFAULT_CELL_SIZE, SHARED, GridLayout, MapFrame, parse_layout
+from sim2real.layout import DEFAULT_CELL_SIZE, MAX_COORDINATE, SHARED, GridLayout, MapFrame, parse_layout
 
 COLUMNS = ("robot", "row", "col", "x", "y")
 DEFAULT_THRESHOLD = 0.05
@@ -49,13 +51,13 @@ class Measurement:
 def read_measurements(path: str | Path) -> list[Measurement]:
     """Read and validate a measurements CSV (header ``robot,row,col,x,y`` in any order)."""
     path = Path(path)
+    data = read_bytes_file(path, what="measurements file", max_bytes=MAX_INPUT_BYTES)  # a FIFO, /dev/zero: one line
     try:
-        with path.open(encoding="utf-8-sig", newline="") as f:
-            rows = list(csv.reader(f))
-    except OSError as exc:
-        raise GvdnError(f"cannot read measurements file {path}: {exc.strerror or exc}") from None
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise GvdnError(f"measurements file {path} is not a UTF-8 text file (byte {exc.start}); expected CSV") from None
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
     except csv.Error as exc:
         raise GvdnError(f"measurements file {path} is not valid CSV: {exc}") from None
     numbered = [(k, row) for k, row in enumerate(rows, start=1) if any(cell.strip() for cell in row)]
@@ -96,12 +98,16 @@ def _integer(text: str, where: str) -> int:
 
 
 def _finite(text: str, where: str) -> float:
+    """A map coordinate: finite and within ``MAX_COORDINATE`` m of zero (the bound ``origin`` has)."""
     try:
         value = float(text)
     except ValueError:
-        raise GvdnError(f"{where}: expected a number of metres, got {text!r}") from None
+        raise GvdnError(f"{where}: expected a number of metres, got {text!r:.40}") from None
     if not math.isfinite(value):
-        raise GvdnError(f"{where}: expected a finite number of metres, got {text!r}")
+        raise GvdnError(f"{where}: expected a finite number of metres, got {text!r:.40}")
+    if abs(value) > MAX_COORDINATE:
+        raise GvdnError(f"{where}: {value:.4g} m is not within {MAX_COORDINATE:g} m of the map's origin "
+                        "(wrong units?)")
     return value
 
 
@@ -247,6 +253,10 @@ def run(argv: list[str] | None = None) -> int:
         raise GvdnError("--out must name a file")
     if Path(args.out).resolve() == Path(args.measured).resolve():
         raise GvdnError(f"--out {args.out} is the measurements file; write the layout elsewhere")
+    if os.path.isdir(args.out) and not os.path.islink(args.out):
+        raise GvdnError(f"--out {args.out} is a folder; name the layout file to write, e.g. "
+                        f"{os.path.join(args.out, 'lab.toml')}")
+    check_output_file(args.out, what=f"--out {args.out}")  # a link, a device or a FIFO: refused, never replaced
     GridLayout(cell_size=args.cell_size)  # refuses a bad --cell-size before reading
     fit = fit_layout(read_measurements(args.measured), per_robot=args.per_robot, similarity=args.similarity,
                      cell_size=args.cell_size, origin=args.origin, source=args.measured)

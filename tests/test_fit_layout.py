@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import re
 import subprocess
 import sys
@@ -211,6 +212,8 @@ GOOD = "".join(f"red,{r},{c},{0.8 * c:g},{-0.8 * r:g}\n" for r, c in CELLS)
         (HEADER + "red,1,1,abc,-0.8\n", [], "x: expected a number"),
         (HEADER + "red,1,1,nan,-0.8\n", [], "finite"),
         (HEADER + "red,1,1,0.8,inf\n", [], "finite"),
+        (HEADER + "red,1,1,1e308,-0.8\n" + GOOD[GOOD.index("\n") + 1:], [], "not within 1000 m"),
+        (HEADER + GOOD.replace("red,1,3,2.4", "red,1,3,-2400"), [], "not within 1000 m"),
         (HEADER + "red,1.5,1,0.8,-0.8\n", [], "row: expected an integer"),
         (HEADER + "purple,1,1,0.8,-0.8\n", [], "unknown robot 'purple'"),
         (HEADER + "red,0,3,2.4,0\n", [], "wall or off the 3x7 grid"),
@@ -264,3 +267,49 @@ def test_the_example_measurements_script_feeds_fit_layout(tmp_path: Path, capsys
     frame = load_layout(tmp_path / "lab.toml").frames[SHARED]
     assert frame.rotation_deg == pytest.approx(-25.0, abs=0.5)
     np.testing.assert_allclose(frame.translation, (3.0, -1.5), atol=0.025)
+
+
+def test_out_that_is_a_folder_is_named_as_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cells = tmp_path / "cells.csv"
+    cells.write_text(HEADER + GOOD, encoding="utf-8")
+    folder = tmp_path / "layouts"
+    folder.mkdir()
+    assert _main(["--measured", str(cells), "--out", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"error: --out {folder} is a folder; name the layout file to write, e.g. {folder / 'lab.toml'}\n")
+    assert list(folder.iterdir()) == []
+
+
+@pytest.mark.parametrize("kind", ["link", "fifo"])
+def test_out_that_is_a_link_or_fifo_is_refused_not_replaced(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                            kind: str) -> None:
+    cells = tmp_path / "cells.csv"
+    cells.write_text(HEADER + GOOD, encoding="utf-8")
+    out, kept = tmp_path / "lab.toml", tmp_path / "kept.toml"
+    kept.write_text("# theirs\n", encoding="utf-8")
+    if kind == "link":
+        out.symlink_to(kept)
+    else:
+        os.mkfifo(out)
+    mode = os.lstat(out).st_mode
+    assert _main(["--measured", str(cells), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: cannot write --out {out}: it is ") and err.count("\n") == 1, err
+    assert os.lstat(out).st_mode == mode and kept.read_text(encoding="utf-8") == "# theirs\n"
+
+
+@pytest.mark.parametrize("source", ["fifo", "/dev/zero"])
+def test_measured_that_is_a_fifo_or_a_device_is_refused_without_reading(tmp_path: Path, source: str) -> None:
+    from test_reliability import _run_bounded, fifo, one_error_line
+
+    argv = ["--measured", "", "--out", str(tmp_path / "lab.toml")]
+    if source == "/dev/zero":
+        argv[1] = source
+        result = _run_bounded("sim2real.fit_layout", argv)
+        assert result.returncode == 2 and "character device" in one_error_line(result.stderr)
+    else:
+        with fifo(tmp_path / "cells.csv") as pipe:
+            argv[1] = str(pipe)
+            result = _run_bounded("sim2real.fit_layout", argv)
+        assert result.returncode == 2 and "FIFO" in one_error_line(result.stderr)
+    assert not (tmp_path / "lab.toml").exists()
