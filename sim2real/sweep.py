@@ -17,6 +17,7 @@ is off, ``worst-<mode>-<level>.rrd``: the worst trial of each cell re-run with a
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -738,8 +739,11 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
     del policy, probe
     ray_backend.reach_cluster(backend=config.backend, ray_address=config.ray_address)
     _check_folder(config, out)  # the refusals that need no folder come before one is made
-    with folder_lock(out):  # a second sweep-physics on this --out gets one error line
-        return _sweep(config, out, graph, argv)
+    with contextlib.ExitStack() as stack:
+        if config.backend == "ray":  # joined (or started) before the folder is made; the runner uses this Ray
+            stack.enter_context(ray_backend.session(address=config.ray_address))
+        with folder_lock(out):  # a second sweep-physics on this --out gets one error line
+            return _sweep(config, out, graph, argv)
 
 
 def _sweep(config: SweepConfig, out: Path, graph: str, argv: Sequence[str] | None) -> int:
