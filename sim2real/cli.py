@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gvdn import load_policy
-from gvdn.checkpoint import atomic_write_json, read_json_file
+from gvdn.checkpoint import atomic_write_json, check_output_file, read_json_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
@@ -186,6 +186,7 @@ def refuse_another_runs_outputs(out: Path | None, report_path: Path, *, command:
 
 def _check_writable(path: Path) -> None:
     """Fail early, with one line, when ``path`` cannot be written; creates nothing that stays behind."""
+    check_output_file(path)  # a link, a device or a FIFO is refused, never replaced
     if path.is_dir() or not path.name:
         raise GvdnError(f"cannot write {path}: it is a folder")
     try:

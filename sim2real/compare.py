@@ -41,7 +41,6 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-from rosbags.rosbag2 import Reader
 
 from gvdn.analysis import crossing_order
 from gvdn.checkpoint import atomic_write_json
@@ -57,7 +56,7 @@ from sim2real.pose_bag import AMCL_TYPE, TF_TOPIC, TF_TYPE, TOPICS, amcl_topic, 
 from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb, viewer_hint
 from sim2real.report import RolloutReport
 from sim2real.rollout import RolloutConfig, run_schedule
-from sim2real.schedule import TYPESTORE
+from sim2real.schedule import TYPESTORE, bag_reader
 
 LAB_MARGIN = 1.0
 """m outside the grid's outer edge beyond which a pose cannot be a robot in the fenced lab (a broken
@@ -112,38 +111,33 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
     layout = layout_of(schedule)
     ns = {name: str(r["namespace"]) for name, r in schedule["robots"].items()}
     raw: dict[str, list[tuple[float, float, float, float]]] = {name: [] for name in ns}
-    try:
-        with Reader(bag) as reader:
-            have = {c.topic: c.msgtype for c in reader.connections}
-            if topic == "auto":
-                topic = pick_topic(have, schedule)
+    with bag_reader(bag) as reader:
+        have = {c.topic: c.msgtype for c in reader.connections}
+        if topic == "auto":
+            topic = pick_topic(have, schedule)
+        if topic == "amcl":
+            want = {amcl_topic(n): name for name, n in ns.items()}
+            missing = [t for t in want if have.get(t) != AMCL_TYPE]
+        else:
+            want = {TF_TOPIC: ""}
+            missing = [TF_TOPIC] if have.get(TF_TOPIC) != TF_TYPE else []
+        if missing:
+            raise GvdnError(f"the bag {bag} lacks {', '.join(missing)} "
+                            f"({AMCL_TYPE if topic == 'amcl' else TF_TYPE}); it has "
+                            f"{', '.join(sorted(have)) or 'no topics'}")
+        frames = {base_frame(n): name for name, n in ns.items()}
+        conns = [c for c in reader.connections if c.topic in want]
+        for conn, _, data in reader.messages(connections=conns):
+            msg: Any = TYPESTORE.deserialize_cdr(data, conn.msgtype)
             if topic == "amcl":
-                want = {amcl_topic(n): name for name, n in ns.items()}
-                missing = [t for t in want if have.get(t) != AMCL_TYPE]
-            else:
-                want = {TF_TOPIC: ""}
-                missing = [TF_TOPIC] if have.get(TF_TOPIC) != TF_TYPE else []
-            if missing:
-                raise GvdnError(f"the bag {bag} lacks {', '.join(missing)} "
-                                f"({AMCL_TYPE if topic == 'amcl' else TF_TYPE}); it has "
-                                f"{', '.join(sorted(have)) or 'no topics'}")
-            frames = {base_frame(n): name for name, n in ns.items()}
-            conns = [c for c in reader.connections if c.topic in want]
-            for conn, _, data in reader.messages(connections=conns):
-                msg: Any = TYPESTORE.deserialize_cdr(data, conn.msgtype)
-                if topic == "amcl":
-                    p = msg.pose.pose
-                    raw[want[conn.topic]].append((_stamp(msg.header), p.position.x, p.position.y, _yaw(p.orientation)))
-                    continue
-                for tf in msg.transforms:
-                    name = frames.get(tf.child_frame_id.lstrip("/"))
-                    if name is not None and tf.header.frame_id.lstrip("/") == "map":
-                        tr = tf.transform
-                        raw[name].append((_stamp(tf.header), tr.translation.x, tr.translation.y, _yaw(tr.rotation)))
-    except GvdnError:
-        raise
-    except Exception as exc:  # rosbags raises its own errors for a broken bag
-        raise GvdnError(f"cannot read the bag {bag}: {exc}") from None
+                p = msg.pose.pose
+                raw[want[conn.topic]].append((_stamp(msg.header), p.position.x, p.position.y, _yaw(p.orientation)))
+                continue
+            for tf in msg.transforms:
+                name = frames.get(tf.child_frame_id.lstrip("/"))
+                if name is not None and tf.header.frame_id.lstrip("/") == "map":
+                    tr = tf.transform
+                    raw[name].append((_stamp(tf.header), tr.translation.x, tr.translation.y, _yaw(tr.rotation)))
     unseen = [name for name, rows in raw.items() if not rows]
     if unseen:
         where = (", ".join(f"/{ns[n]}/amcl_pose" for n in unseen) + " has no messages" if topic == "amcl"

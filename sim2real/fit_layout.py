@@ -258,6 +258,9 @@ def run(argv: list[str] | None = None) -> int:
                         f"{os.path.join(args.out, 'lab.toml')}")
     check_output_file(args.out, what=f"--out {args.out}")  # a link, a device or a FIFO: refused, never replaced
     GridLayout(cell_size=args.cell_size)  # refuses a bad --cell-size before reading
+    if not os.path.lexists(args.measured):
+        raise GvdnError(f"--measured {args.measured}: no such file (measure each robot's cell centres on its map, "
+                        f"or, to try without a lab: python scripts/example_cells.py --out {args.measured})")
     fit = fit_layout(read_measurements(args.measured), per_robot=args.per_robot, similarity=args.similarity,
                      cell_size=args.cell_size, origin=args.origin, source=args.measured)
     report, flagged = format_fit(fit, threshold=args.threshold)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -168,3 +169,15 @@ def test_example_bag_refuses_bad_input(lab: tuple[Path, dict[str, Any]], tmp_pat
         made = example_bag(tmp_path / "b", root / "plan", *extra)
         assert made.returncode == 2 and needle in made.stderr and made.stderr.count("\n") == 1, made.stderr
     assert example_bag(root / "bag", root / "plan").returncode == 2  # exists: never overwritten
+
+
+def test_a_bag_whose_metadata_is_a_fifo_is_one_error_line(lab: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
+    root, _ = lab
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    os.mkfifo(bag / "metadata.yaml")
+    done = subprocess.run([sys.executable, "-m", "sim2real.compare", "--bag", str(bag), "--schedule",
+                           str(root / "plan"), "--no-record", "--report", str(tmp_path / "r.json")],
+                          capture_output=True, text=True, timeout=60)  # a reader that opened the FIFO would hang
+    assert done.returncode == 2 and done.stderr.startswith("error: ") and done.stderr.count("\n") == 1, done.stderr
+    assert "metadata.yaml" in done.stderr

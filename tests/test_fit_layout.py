@@ -201,7 +201,8 @@ GOOD = "".join(f"red,{r},{c},{0.8 * c:g},{-0.8 * r:g}\n" for r, c in CELLS)
 @pytest.mark.parametrize(
     ("content", "extra", "message"),
     [
-        (None, [], "cannot read measurements file"),
+        (None, [], "no such file (measure each robot's cell centres on its map, or, to try without a lab: "
+                   "python scripts/example_cells.py --out"),
         ("", [], "is empty"),
         (HEADER, [], "is empty"),
         (b"\xff\xfe\x00robot", [], "not a UTF-8 text file"),

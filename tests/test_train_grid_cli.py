@@ -1,13 +1,16 @@
 """``train-grid`` end to end: outputs, refusals as one-line errors, Ctrl-C and --resume."""
 
+import fcntl
 import json
 import os
 import pty
 import re
 import shutil
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import time
 from pathlib import Path
 
@@ -149,6 +152,7 @@ def _train_grid(*args: str) -> subprocess.Popen:
     """train-grid in a subprocess whose stderr is a terminal (a pty), so that it draws its progress bar;
     read it with ``_read_terminal``."""
     terminal, child = pty.openpty()
+    fcntl.ioctl(child, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # a 0-column pty hides the bar
     proc = subprocess.Popen([sys.executable, "-m", "gvdn.cli.train_grid", *args], stdout=subprocess.PIPE,
                             stderr=child, text=True)
     os.close(child)
