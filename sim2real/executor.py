@@ -30,6 +30,7 @@ from gvdn.switch import AGENT_NAMES, NOOP
 from sim2real.adg import has_left
 from sim2real.layout import GridLayout, parse_layout
 from sim2real.plan import GridPlan
+from sim2real.schedule_check import verify_schedule
 
 IDLE, ACTIVE, SUCCEEDED, FAILED = "idle", "active", "succeeded", "failed"
 SCHEMA, SCHEDULE_FILE = "gvdn.schedule/1", "schedule.json"
@@ -87,7 +88,8 @@ def layout_of(schedule: Mapping[str, Any]) -> GridLayout:
 
 def load_schedule(path: str | Path) -> dict[str, Any]:
     """``schedule.json`` in the folder ``path`` (or the file ``path`` itself), checked to be a whole
-    ``gvdn.schedule/1`` (its plan, layout and network read back); anything else is one ``GvdnError`` line."""
+    ``gvdn.schedule/1`` exactly as export-schedule makes it of its own plan and layout
+    (``sim2real.schedule_check``); anything else is one ``GvdnError`` line."""
     path = Path(path)
     file = path / SCHEDULE_FILE if path.is_dir() else path
     if not file.is_file():
@@ -96,13 +98,13 @@ def load_schedule(path: str | Path) -> dict[str, Any]:
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         raise GvdnError(f"{file} is not a {SCHEMA} schedule (export-schedule writes one)")
     try:
-        plan_of(doc)
-        layout_of(doc)
+        layout = layout_of(doc)
         RelationalNetwork(doc["network"]["weights"], doc["network"]["names"], warn=False)
     except GvdnError:
         raise
     except (KeyError, TypeError, ValueError) as exc:
-        raise GvdnError(f"{file}: malformed schedule ({exc!r})") from None
+        raise GvdnError(f"{file}: malformed schedule ({exc!r:.80})") from None
+    verify_schedule(doc, layout, source=str(file))
     return doc
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -217,6 +217,22 @@ class GridLayout:
         for robot, table in self.calibration.items():
             lines += ["", f"[robots.{robot}]", *(f'"{r},{c}" = {_toml_pair(xy)}' for (r, c), xy in table.items())]
         return "\n".join(lines) + "\n"
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` (rad) in (-pi, pi]: west is pi (180 degrees), never -pi."""
+    wrapped = math.atan2(math.sin(a), math.cos(a))
+    return math.pi if wrapped <= -math.pi + 1e-12 else wrapped
+
+
+def move_yaw(layout: GridLayout, robot: str, src: Sequence[int], dst: Sequence[int]) -> float:
+    """Heading (rad, counter-clockwise from the map's x axis) of a move from ``src`` to ``dst`` in ``robot``'s map.
+
+    The grid direction (world frame: x east = columns, y north = decreasing rows) rotated by the
+    robot's map frame rotation.
+    """
+    dx, dy = dst[1] - src[1], src[0] - dst[0]
+    return wrap_angle(math.atan2(dy, dx) + math.radians(layout.frame(robot).rotation_deg))
 
 
 def _toml_pair(xy: tuple[float, float]) -> str:

@@ -60,7 +60,7 @@ from gvdn.switch import AGENT_NAMES
 from sim2real.adg import DependencyGraph, Move, build_graph
 from sim2real.executor import SCHEDULE_FILE, SCHEMA
 from sim2real.lab import start_yaw
-from sim2real.layout import GridLayout
+from sim2real.layout import GridLayout, move_yaw, wrap_angle
 from sim2real.plan import GridPlan
 
 SCHEMA_FILE = "schedule.schema.json"
@@ -92,22 +92,6 @@ def schema_text() -> str:
 def _clean(value: float, digits: int) -> float:
     """Rounded, and never ``-0.0``."""
     return round(float(value), digits) + 0.0
-
-
-def wrap_angle(a: float) -> float:
-    """``a`` (rad) in (-pi, pi]: west is pi (180 degrees), never -pi."""
-    wrapped = math.atan2(math.sin(a), math.cos(a))
-    return math.pi if wrapped <= -math.pi + 1e-12 else wrapped
-
-
-def move_yaw(layout: GridLayout, robot: str, src: Sequence[int], dst: Sequence[int]) -> float:
-    """Heading (rad, counter-clockwise from the map's x axis) of a move from ``src`` to ``dst`` in ``robot``'s map.
-
-    The grid direction (world frame: x east = columns, y north = decreasing rows) rotated by the
-    robot's map frame rotation.
-    """
-    dx, dy = dst[1] - src[1], src[0] - dst[0]
-    return wrap_angle(math.atan2(dy, dx) + math.radians(layout.frame(robot).rotation_deg))
 
 
 def resolve_namespaces(robots: Sequence[str], namespaces: Mapping[str, str] | None = None) -> dict[str, str]:

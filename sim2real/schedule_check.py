@@ -1,0 +1,181 @@
+"""Verifying an exported schedule before anything drives it: a schedule is run only if it is exactly
+what ``export-schedule`` makes of its own plan and layout.
+
+A schedule file travels (to the lab, through editors); whatever reads it back checks, in order:
+1. its form against the shipped JSON Schema (``sim2real/schemas/schedule.schema.json``) where
+   ``jsonschema`` is installed, and in any case the types this module reads (integers are integers,
+   coordinates finite numbers), with bounded sizes (``MAX_GRID_STEPS``);
+2. the plan: each robot's waypoints chain from its start cell, one open neighbouring cell per move,
+   at increasing grid steps, with indices and ids in order;
+3. the waits: equal, waypoint for waypoint, to the Action Dependency Graph rebuilt from that plan
+   (``sim2real.adg.build_graph``, which refuses a cyclic plan): none missing, none extra, no unknown
+   waypoint, no wait on oneself;
+4. the poses: every waypoint (and start) within ``POSE_TOLERANCE`` of where the schedule's layout
+   puts that cell in that robot's map, heading within ``YAW_TOLERANCE`` of the move's direction.
+
+Each failure is one ``GvdnError`` line naming the robot, the waypoint and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from gvdn.errors import GvdnError
+from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
+from sim2real.adg import build_graph
+from sim2real.layout import GridLayout, move_yaw, wrap_angle
+
+MAX_GRID_STEPS = 10_000
+"""The longest plan a schedule may hold (the grid env's own episode limit)."""
+POSE_TOLERANCE = 0.05
+"""m: how far a waypoint may lie from its cell's centre in the layout (fit-layout's residual threshold)."""
+YAW_TOLERANCE = 0.05
+"""rad: how far a waypoint's heading may lie from its move's direction."""
+
+
+def _where(robot: str, w: Mapping[str, Any] | None = None, key: str | None = None) -> str:
+    wid = w.get("id", "?") if isinstance(w, Mapping) else None
+    return f"{robot}" + (f"'s waypoint {wid}" if wid is not None else "") + (f" {key}" if key else "")
+
+
+def _int(value: Any, where: str, *, lo: int = 0, hi: int = MAX_GRID_STEPS) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise GvdnError(f"schedule: {where} must be an integer in {lo}..{hi}, got {value!r:.40}")
+    return value
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise GvdnError(f"schedule: {where} must be a finite number, got {value!r:.40}")
+    return float(value)
+
+
+def _cell(value: Any, where: str) -> tuple[int, int]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise GvdnError(f"schedule: {where} must be a [row, col] cell, got {value!r:.40}")
+    cell = (_int(value[0], f"{where} row", hi=ROWS - 1), _int(value[1], f"{where} col", hi=COLS - 1))
+    if not is_open(*cell):
+        raise GvdnError(f"schedule: {where} {list(cell)} is a wall cell")
+    return cell
+
+
+def check_form(doc: Any, *, source: str) -> None:
+    """The JSON Schema's verdict, as one line, where ``jsonschema`` is importable (the lab's plain Python
+    may lack it: the checks below read every field they use with its type)."""
+    try:
+        import jsonschema
+    except ImportError:
+        return
+    from sim2real.schedule import schema_text
+
+    schema = json.loads(schema_text())
+    error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
+    if error is not None:
+        raise GvdnError(f"{source}: {error.json_path}: {error.message:.200}")
+
+
+def _plan_trace(doc: Mapping[str, Any]) -> tuple[np.ndarray, list[str]]:
+    """(T + 1, n, 2) the cells of each robot after each grid step, from the waypoints, checked as a plan."""
+    robots = list(doc["robots"])
+    if tuple(robots) != AGENT_NAMES[: len(robots)] or not 2 <= len(robots) <= len(AGENT_NAMES):
+        raise GvdnError(f"schedule: robots {robots} are not the first 2-4 of {list(AGENT_NAMES)}")
+    steps = _int(doc["plan"]["grid_steps"], "plan grid_steps")
+    trace = np.zeros((steps + 1, len(robots), 2), dtype=np.int64)
+    for i, robot in enumerate(robots):
+        r = doc["robots"][robot]
+        cell = _cell(r["start"]["cell"], _where(robot, None, "start cell"))
+        waypoints = r["waypoints"]
+        if not isinstance(waypoints, list) or len(waypoints) > steps:
+            raise GvdnError(f"schedule: {robot}'s waypoints must be a list of at most grid_steps ({steps}) moves")
+        arrival = r["arrival_step"]
+        if arrival is not None:
+            _int(arrival, _where(robot, None, "arrival_step"), hi=steps)
+        if doc["plan"]["arrival_step"].get(robot) != arrival:
+            raise GvdnError(f"schedule: {robot}'s arrival_step {arrival!r:.20} differs from the plan's "
+                            f"{doc['plan']['arrival_step'].get(robot)!r:.20}")
+        last_step, k = 0, 0
+        for t in range(steps + 1):
+            if k < len(waypoints):
+                w = waypoints[k]
+                if not isinstance(w, Mapping):
+                    raise GvdnError(f"schedule: {robot}'s waypoint {k} is not an object")
+                step = _int(w["step"], _where(robot, w, "step"), lo=1, hi=steps)
+                if step <= last_step:
+                    raise GvdnError(f"schedule: {_where(robot, w)} is at step {step}, not after step {last_step}")
+                if t == step:
+                    if w["id"] != f"{robot}#{k}" or _int(w["index"], _where(robot, w, "index")) != k:
+                        raise GvdnError(f"schedule: {robot}'s waypoint {k} has id {w['id']!r:.30} and index "
+                                        f"{w['index']!r:.10}; expected {robot}#{k} and {k}")
+                    src, dst = _cell(w["from"], _where(robot, w, "from")), _cell(w["to"], _where(robot, w, "to"))
+                    if abs(src[0] - dst[0]) + abs(src[1] - dst[1]) != 1:
+                        raise GvdnError(f"schedule: {_where(robot, w)} goes from {list(src)} to {list(dst)}, not to a "
+                                        "neighbouring cell")
+                    if src != cell:
+                        raise GvdnError(f"schedule: {_where(robot, w)} starts at {list(src)}, but {robot} is at "
+                                        f"{list(cell)} then")
+                    cell, last_step, k = dst, step, k + 1
+            trace[t, i] = cell
+    return trace, robots
+
+
+def check_waits(doc: Mapping[str, Any], trace: np.ndarray, robots: list[str]) -> None:
+    """Every waypoint's ``wait_for`` equals the dependency graph rebuilt from the plan."""
+    graph = build_graph(trace)
+    for i, robot in enumerate(robots):
+        for move, w in zip(graph.moves[i], doc["robots"][robot]["waypoints"], strict=True):
+            waits = w["wait_for"]
+            if not isinstance(waits, list) or not all(isinstance(d, Mapping) for d in waits):
+                raise GvdnError(f"schedule: {_where(robot, w, 'wait_for')} must be a list of waits")
+            want = {(d.before.name, d.cell) for d in graph.deps.get((i, move.index), ())}
+            got = set()
+            for d in waits:
+                cell = _cell(d.get("cell"), _where(robot, w, "wait_for cell"))
+                wid = d.get("waypoint")
+                if wid == w["id"] or (isinstance(wid, str) and wid.split("#")[0] == robot):
+                    raise GvdnError(f"schedule: {_where(robot, w)} waits on itself ({wid})")
+                got.add((wid, cell))
+            for wid, cell in sorted(got - want, key=str):
+                raise GvdnError(f"schedule: {_where(robot, w)} waits for {wid!r:.30} to leave {cell}, which the "
+                                "plan does not require (an unknown waypoint, or waits not from this plan)")
+            for wid, cell in sorted(want - got):
+                raise GvdnError(f"schedule: {_where(robot, w)} must wait until {wid} has left {cell} (the plan's "
+                                "dependency graph), but its wait_for lacks it")
+
+
+def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
+    """Every waypoint and start pose at its cell's centre in the robot's map, facing along its move."""
+    for robot, r in doc["robots"].items():
+        items = [(r["start"], tuple(r["start"]["cell"]), None)]
+        items += [(w, tuple(w["to"]), (tuple(w["from"]), tuple(w["to"]))) for w in r["waypoints"]]
+        for w, cell, move in items:
+            where = _where(robot, w if move else None, None if move else "start")
+            x, y = _number(w["x"], f"{where} x"), _number(w["y"], f"{where} y")
+            yaw = _number(w["yaw"], f"{where} yaw")
+            want = layout.cell_to_map(*cell, robot=robot)
+            off = math.hypot(x - want[0], y - want[1])
+            if off > POSE_TOLERANCE:
+                raise GvdnError(f"schedule: {where} is at ({x:.3f}, {y:.3f}), {off:.3f} m from cell {list(cell)}'s "
+                                f"centre ({want[0]:.3f}, {want[1]:.3f}) in {robot}'s map (more than "
+                                f"{POSE_TOLERANCE:g} m): re-export it from the layout")
+            if move is not None:
+                heading = move_yaw(layout, robot, *move)
+                if abs(wrap_angle(yaw - heading)) > YAW_TOLERANCE:
+                    raise GvdnError(f"schedule: {where} yaw {yaw:.4g} rad is not its move's heading {heading:.3f} rad")
+
+
+def verify_schedule(doc: Any, layout: GridLayout, *, source: str) -> np.ndarray:
+    """Check ``doc`` (the parsed JSON of ``schedule.json``, whose ``layout`` is ``layout``) as the module
+    docstring says; returns its plan's cell trace (T + 1, n, 2)."""
+    check_form(doc, source=source)
+    try:
+        trace, robots = _plan_trace(doc)
+        check_waits(doc, trace, robots)
+        check_poses(doc, layout)
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise GvdnError(f"{source}: malformed schedule (missing or mistyped {exc!s:.60})") from None
+    return trace

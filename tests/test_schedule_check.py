@@ -1,0 +1,135 @@
+"""A schedule is driven only if it is exactly what export-schedule makes of its own plan and layout: each
+kind of tampering is one ``error:`` line and exit status 2 from the commands that read schedules."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gvdn.errors import GvdnError
+from gvdn.policy import load_policy
+from sim2real.cli import main as rollout_physics
+from sim2real.executor import load_schedule
+from sim2real.layout import GridLayout
+from sim2real.plan import play_grid
+from sim2real.schedule import build_schedule
+
+
+@pytest.fixture(scope="module")
+def fig2i() -> dict[str, Any]:
+    policy = load_policy("fig2i")
+    return build_schedule(play_grid(policy), GridLayout(), network=policy.network, graph_name="fig2i",
+                          policy_label="shipped", policy_file=None)
+
+
+def _red(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    return doc["robots"]["red"]["waypoints"]
+
+
+def _with_wait(doc: dict[str, Any], robot: str, k: int, wait: dict[str, Any]) -> None:
+    doc["robots"][robot]["waypoints"][k]["wait_for"].append(wait)
+
+
+def _first_waiting(doc: dict[str, Any]) -> tuple[str, int]:
+    return next((r, k) for r, rb in doc["robots"].items() for k, w in enumerate(rb["waypoints"]) if w["wait_for"])
+
+
+def _move_north(doc: dict[str, Any]) -> None:
+    for w in _red(doc):
+        w["y"] += 0.39
+
+
+def _empty_waits(doc: dict[str, Any]) -> None:
+    for rb in doc["robots"].values():
+        for w in rb["waypoints"]:
+            w["wait_for"] = []
+
+
+def _cyclic(doc: dict[str, Any]) -> None:
+    """A wait of a robot's first move on a later move of a robot that itself waits for it: a cycle."""
+    robot, k = _first_waiting(doc)
+    leader = doc["robots"][robot]["waypoints"][k]["wait_for"][0]
+    other = doc["robots"][leader["robot"]]["waypoints"]
+    _with_wait(doc, leader["robot"], 0, {"robot": robot, "waypoint": f"{robot}#{k}",
+                                          "cell": doc["robots"][robot]["waypoints"][k]["from"], "text": "cycle"})
+    assert other
+
+
+def _self_wait(doc: dict[str, Any]) -> None:
+    _with_wait(doc, "red", 1, {"robot": "red", "waypoint": "red#0", "cell": _red(doc)[0]["from"], "text": "self"})
+
+
+def _unknown_waypoint(doc: dict[str, Any]) -> None:
+    robot, k = _first_waiting(doc)
+    doc["robots"][robot]["waypoints"][k]["wait_for"][0]["waypoint"] = "blue#99"
+
+
+TAMPERED: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
+    "moved waypoints": (_move_north, "m from cell"),
+    "emptied waits": (_empty_waits, "must wait until"),
+    "a cyclic wait": (_cyclic, "not require"),
+    "a wait on itself": (_self_wait, "waits on itself"),
+    "an unknown waypoint": (_unknown_waypoint, "blue#99"),
+    "a NaN x": (lambda d: _red(d)[0].update(x=math.nan), "finite"),
+    "a yaw of 1e308": (lambda d: _red(d)[0].update(yaw=1e308), "yaw"),
+    "x as text": (lambda d: _red(d)[0].update(x="abc"), "x"),
+    "a list as arrival_step": (lambda d: d["robots"]["red"].update(arrival_step=[1]), "arrival_step"),
+    "a non-integral step": (lambda d: _red(d)[0].update(step=2.5), "step"),
+    "10^7 grid steps": (lambda d: d["plan"].update(grid_steps=10**7), "grid_steps"),
+    "a diagonal move": (lambda d: _red(d)[0].update(to=[_red(d)[0]["from"][0] + 1, _red(d)[0]["from"][1] + 1]),
+                        "not to a neighbouring cell"),
+}
+
+
+def test_an_exported_schedule_passes(fig2i: dict[str, Any], tmp_path: Path) -> None:
+    (tmp_path / "schedule.json").write_text(json.dumps(fig2i), encoding="utf-8")
+    assert load_schedule(tmp_path) == json.loads(json.dumps(fig2i))
+
+
+@pytest.mark.parametrize("case", list(TAMPERED))
+def test_a_tampered_schedule_is_refused_in_one_line(fig2i: dict[str, Any], tmp_path: Path, case: str) -> None:
+    tamper, needle = TAMPERED[case]
+    doc = copy.deepcopy(fig2i)
+    tamper(doc)
+    (tmp_path / "schedule.json").write_text(json.dumps(doc), encoding="utf-8")
+    with pytest.raises(GvdnError) as caught:
+        load_schedule(tmp_path)
+    message = str(caught.value)
+    assert "\n" not in message and needle in message, message
+
+
+@pytest.mark.parametrize("case", ["moved waypoints", "emptied waits"])
+def test_rollout_physics_refuses_a_tampered_schedule(fig2i: dict[str, Any], tmp_path: Path, capsys,
+                                                     case: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    doc = copy.deepcopy(fig2i)
+    TAMPERED[case][0](doc)
+    (tmp_path / "plan").mkdir()
+    (tmp_path / "plan" / "schedule.json").write_text(json.dumps(doc), encoding="utf-8")
+    assert rollout_physics(["--schedule", "plan", "--strict", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+    assert list(tmp_path.iterdir()) == [tmp_path / "plan"]  # nothing written
+
+
+def test_the_checks_hold_without_jsonschema(fig2i: dict[str, Any], tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """The lab's Python may lack jsonschema: the plan, wait and pose checks still refuse on their own."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "jsonschema", None)
+    for case in ("moved waypoints", "a NaN x", "x as text", "a non-integral step", "an unknown waypoint",
+                 "a list as arrival_step", "a yaw of 1e308", "10^7 grid steps"):
+        tamper, _ = TAMPERED[case]
+        doc = copy.deepcopy(fig2i)
+        tamper(doc)
+        (tmp_path / "schedule.json").write_text(json.dumps(doc), encoding="utf-8")
+        with pytest.raises(GvdnError) as caught:
+            load_schedule(tmp_path)
+        assert "\n" not in str(caught.value), case
