@@ -156,6 +156,7 @@ class SweepConfig:
     cell_size: float | None = None
     controller: str = "create3"
     min_clearance: float = DEFAULT_MIN_CLEARANCE
+    step_timeout: float = RolloutConfig.step_timeout
     trials: int = 200
     modes: tuple[Mode, ...] = (Mode("barrier"), Mode("adg"))
     levels: tuple[Level, ...] = ()
@@ -203,7 +204,8 @@ class SweepConfig:
         """The rollout options of one trial (seed ``seed + trial``)."""
         return RolloutConfig(execution=mode.execution, step_period=mode.step_period,
                              disturbances=level.disturbances, seed=self.seed + trial,
-                             controller=self.controller, min_clearance=self.min_clearance)
+                             controller=self.controller, min_clearance=self.min_clearance,
+                             step_timeout=self.step_timeout)
 
     def identity(self) -> dict[str, Any]:
         """Everything a trial's result or the table depends on, as JSON data (the resume check)."""

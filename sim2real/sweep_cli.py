@@ -15,11 +15,12 @@ import argparse
 import os
 
 from gvdn.backend import add_backend_flags
-from gvdn.cli.common import ArgumentParser, run_cli
+from gvdn.cli.common import ArgumentParser, field_docs, run_cli
 from gvdn.errors import GvdnError
 from sim2real.cli import add_plan_flags
 from sim2real.controller import PROFILES
 from sim2real.lab import warn_if_untested_mujoco
+from sim2real.rollout import RolloutConfig
 from sim2real.safety import DEFAULT_MIN_CLEARANCE
 from sim2real.sweep import SweepConfig, parse_level, parse_mode, run_sweep, split_list
 
@@ -47,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=sorted(PROFILES), default="create3", help="controller profile")
     p.add_argument("--min-clearance", type=float, default=DEFAULT_MIN_CLEARANCE,
                    help=f"clearance (m) below which a trial is unsafe (default {DEFAULT_MIN_CLEARANCE:g})")
+    p.add_argument("--step-timeout", type=float, default=RolloutConfig.step_timeout,
+                   help=f"{field_docs(RolloutConfig)['step_timeout']} (default {RolloutConfig.step_timeout:g})")
     p.add_argument("--workers", type=int, default=_cores(),
                    help="worker processes (default: all cores); with --backend ray the trials go in four Ray "
                         "tasks per CPU of the cluster instead")
@@ -70,6 +73,7 @@ def run(argv: list[str] | None = None) -> int:
         raise GvdnError("--out must name a folder")
     config = SweepConfig(out=args.out, graph=args.graph, policy=args.policy, layout=args.layout,
                          cell_size=args.cell_size, controller=args.controller, min_clearance=args.min_clearance,
+                         step_timeout=args.step_timeout,
                          trials=args.trials, modes=modes, levels=levels, seed=args.seed, workers=args.workers,
                          resume=args.resume, record=not args.no_record, backend=args.backend,
                          ray_address=args.ray_address)

@@ -386,3 +386,17 @@ def test_a_bad_or_unreachable_ray_address_is_one_line_before_anything_is_written
     rc, _, err = _run(capsys, *QUICK, "--backend", "ray", "--ray-address", address, "--out", str(tmp_path / "s"))
     assert rc == 2 and err.count("\n") == 1 and err.startswith("error:") and says in err, err
     assert not (tmp_path / "s").exists() and time.monotonic() - start < 10
+
+
+def test_step_timeout_reaches_every_trial_and_is_checked_first(tmp_path: Path, capsys) -> None:
+    """--step-timeout is each trial's no-progress limit: with 1 s a trial whose robots wait longer stalls,
+    and a bad value is refused before the folder exists."""
+    rc, _, err = _run(capsys, "--graph", "fig2i", "--trials", "1", "--execution", "adg", "--disturb", "nominal",
+                      "--step-timeout", "0", "--out", str(tmp_path / "bad"), "--no-record")
+    assert rc == 2 and "--step-timeout" in err and not (tmp_path / "bad").exists()
+    out = tmp_path / "s"
+    assert _run(capsys, "--graph", "fig2i", "--trials", "1", "--execution", "adg", "--disturb", "nominal",
+                "--step-timeout", "1", "--out", str(out), "--no-record", "--workers", "1")[0] == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["sweep"]["rollout"]["step_timeout"] == 1.0
+    assert _cells(out)[0]["stall"]["count"] == 1  # red waits 25 s in its room: stalled with a 1 s limit
