@@ -5,19 +5,27 @@ waypoints for differential-drive robots in a lab replica, checks timing and coll
 writes a Rerun recording. Entry point: the ``rollout-physics`` command (``sim2real.cli``).
 """
 
-from sim2real.controller import DriveLimits, WaypointConfig, WaypointController
-from sim2real.lab import Lab, LabConfig, build_lab_spec, build_robot_spec
-from sim2real.layout import GridLayout, MapFrame, load_layout
+import importlib
+from typing import Any
 
-__all__ = [
-    "DriveLimits",
-    "GridLayout",
-    "Lab",
-    "LabConfig",
-    "MapFrame",
-    "WaypointConfig",
-    "WaypointController",
-    "build_lab_spec",
-    "build_robot_spec",
-    "load_layout",
-]
+_EXPORTS = {
+    "DriveLimits": "sim2real.controller",
+    "WaypointConfig": "sim2real.controller",
+    "WaypointController": "sim2real.controller",
+    "Lab": "sim2real.lab",
+    "LabConfig": "sim2real.lab",
+    "build_lab_spec": "sim2real.lab",
+    "build_robot_spec": "sim2real.lab",
+    "GridLayout": "sim2real.layout",
+    "MapFrame": "sim2real.layout",
+    "load_layout": "sim2real.layout",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """The names above, imported on first use: ``import sim2real.executor`` (the lab side) must not pull in
+    MuJoCo through this package's ``__init__``."""
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'sim2real' has no attribute {name!r}")

@@ -19,7 +19,7 @@ import numpy as np
 
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
-from sim2real.safety import capsule_clearance, square_clearance
+from sim2real.geometry import capsule_clearance, square_clearance
 
 Cell = tuple[int, int]
 

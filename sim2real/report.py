@@ -17,8 +17,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from gvdn.switch import ACTION_NAMES, AGENT_NAMES
+from sim2real.geometry import DEFAULT_MIN_CLEARANCE
 from sim2real.plan import GridPlan
-from sim2real.safety import DEFAULT_MIN_CLEARANCE, Interval, SafetyMonitor
+from sim2real.safety import Interval, SafetyMonitor
 
 LAB_MODE = "lab"
 """The report's mode for a run on real robots (``sim2real.lab_run``)."""

@@ -41,6 +41,7 @@ from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
 from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of, plan_of
 from sim2real.executor import IDLE as NAV_IDLE
+from sim2real.geometry import DEFAULT_MIN_CLEARANCE
 from sim2real.lab import Lab, LabConfig, start_yaw
 from sim2real.layout import GridLayout
 from sim2real.plan import GridPlan, PolicyLike, play_grid
@@ -54,11 +55,7 @@ from sim2real.report import (
     send_steps,
     step_records,
 )
-from sim2real.safety import (
-    DEFAULT_MIN_CLEARANCE,
-    SafetyMonitor,
-    wall_rects,
-)
+from sim2real.safety import SafetyMonitor, wall_rects
 from sim2real.schedule import build_schedule
 
 EXECUTIONS = ("barrier", "period", "adg")

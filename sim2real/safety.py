@@ -19,10 +19,9 @@ import numpy as np
 
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
+from sim2real.geometry import wall_clearance
 from sim2real.lab import HULL_BIT, LabConfig, build_lab_spec
 from sim2real.layout import GridLayout
-
-DEFAULT_MIN_CLEARANCE = 0.05
 
 
 @dataclass
@@ -88,27 +87,6 @@ def lab_wall_rects(layout: GridLayout) -> np.ndarray:
     such as a lab run judged on the robots' reported poses)."""
     config = LabConfig(n_robots=1, cell_size=layout.cell_size, origin=layout.origin)
     return wall_rects(build_lab_spec(config).compile())
-
-
-def wall_clearance(xy: np.ndarray, rects: np.ndarray, radius: float) -> np.ndarray:
-    """(n,) distance from each robot's shell (circle at xy (n, 2)) to the nearest wall."""
-    d = np.abs(xy[:, None, :] - rects[None, :, :2]) - rects[None, :, 2:]
-    return np.hypot(*np.maximum(d, 0.0).transpose(2, 0, 1)).min(axis=1) - radius
-
-
-def square_clearance(xy: np.ndarray, centre: np.ndarray, half: float, radius: float) -> float:
-    """Distance from a shell of ``radius`` at ``xy`` (2,) to the square of half-side ``half`` at ``centre``."""
-    d = np.maximum(np.abs(xy - centre) - half, 0.0)
-    return float(math.hypot(d[0], d[1])) - radius
-
-
-def capsule_clearance(xy: np.ndarray, start: np.ndarray, end: np.ndarray, radius: float) -> float:
-    """Distance between a shell at ``xy`` (2,) and the region a shell sweeps from ``start`` to ``end`` (2,)."""
-    seg = end - start
-    length2 = float(seg @ seg)
-    u = 0.0 if length2 == 0 else min(1.0, max(0.0, float((xy - start) @ seg) / length2))
-    nearest = start + u * seg
-    return float(math.hypot(*(xy - nearest))) - 2 * radius
 
 
 class _Intervals:

@@ -38,7 +38,7 @@ import tempfile
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from importlib import metadata, resources
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -62,8 +62,8 @@ from sim2real.executor import SCHEDULE_FILE, SCHEMA
 from sim2real.lab import start_yaw
 from sim2real.layout import GridLayout, move_yaw, wrap_angle
 from sim2real.plan import GridPlan
+from sim2real.schedule_check import SCHEMA_FILE, schema_text
 
-SCHEMA_FILE = "schedule.schema.json"
 BAG_DIR = "bag"
 BAG_FILES = ("metadata.yaml", "bag.db3")
 """What ``write_bag`` puts in ``bag/``: nothing else there was written by this project."""
@@ -82,11 +82,6 @@ _LATCHED = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.T
                QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 """ROS 2 Humble's message types (TurtleBot4's distribution)."""
-
-
-def schema_text() -> str:
-    """The shipped JSON Schema (draft 2020-12) of ``gvdn.schedule/1``."""
-    return resources.files("sim2real.schemas").joinpath(SCHEMA_FILE).read_text(encoding="utf-8")
 
 
 def _clean(value: float, digits: int) -> float:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
+from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,7 @@ from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
 from sim2real.adg import build_graph
 from sim2real.layout import GridLayout, move_yaw, wrap_angle
 
+SCHEMA_FILE = "schedule.schema.json"
 MAX_GRID_STEPS = 10_000
 """The longest plan a schedule may hold (the grid env's own episode limit)."""
 POSE_TOLERANCE = 0.05
@@ -64,6 +66,11 @@ def _cell(value: Any, where: str) -> tuple[int, int]:
     return cell
 
 
+def schema_text() -> str:
+    """The shipped JSON Schema (draft 2020-12) of ``gvdn.schedule/1``."""
+    return resources.files("sim2real.schemas").joinpath(SCHEMA_FILE).read_text(encoding="utf-8")
+
+
 def check_form(doc: Any, *, source: str) -> None:
     """The JSON Schema's verdict, as one line, where ``jsonschema`` is importable (the lab's plain Python
     may lack it: the checks below read every field they use with its type)."""
@@ -71,8 +78,6 @@ def check_form(doc: Any, *, source: str) -> None:
         import jsonschema
     except ImportError:
         return
-    from sim2real.schedule import schema_text
-
     schema = json.loads(schema_text())
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
     if error is not None:

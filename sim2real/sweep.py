@@ -52,11 +52,11 @@ from gvdn.cli.common import progress_bar
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from sim2real.disturbances import LEVELS, Disturbances, load_disturbances
+from sim2real.geometry import DEFAULT_MIN_CLEARANCE
 from sim2real.lab import Lab, LabConfig
 from sim2real.layout import GridLayout, layout_from
 from sim2real.plan import PolicyLike
 from sim2real.rollout import RolloutConfig, check_passable, run_rollout
-from sim2real.safety import DEFAULT_MIN_CLEARANCE
 
 Z95 = 1.959963984540054
 """The standard normal quantile of 0.975."""

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from sim2real.controller import DriveLimits, WaypointController
+from sim2real.geometry import wall_clearance
 from sim2real.lab import (
     MODELS_DIR,
     ROBOT_XML,
@@ -20,7 +21,7 @@ from sim2real.lab import (
     build_robot_spec,
     mujoco_version_note,
 )
-from sim2real.safety import lab_wall_rects, wall_clearance, wall_rects
+from sim2real.safety import lab_wall_rects, wall_rects
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 SCENE = MODELS / "turtlebot4" / "scene.xml"

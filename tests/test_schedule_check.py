@@ -133,3 +133,30 @@ def test_the_checks_hold_without_jsonschema(fig2i: dict[str, Any], tmp_path: Pat
         with pytest.raises(GvdnError) as caught:
             load_schedule(tmp_path)
         assert "\n" not in str(caught.value), case
+
+
+def test_the_lab_side_reads_and_checks_a_schedule_without_mujoco(fig2i: dict[str, Any], tmp_path: Path) -> None:
+    """The executor, the schedule check and their geometry import with MuJoCo absent (the lab's machine)."""
+    import subprocess
+    import sys
+
+    (tmp_path / "schedule.json").write_text(json.dumps(fig2i), encoding="utf-8")
+    bad = copy.deepcopy(fig2i)
+    _move_north(bad)
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "schedule.json").write_text(json.dumps(bad), encoding="utf-8")
+    code = (
+        "import sys; sys.modules['mujoco'] = None\n"
+        "from sim2real.executor import ScheduleExecutor, load_schedule\n"
+        "from gvdn.errors import GvdnError\n"
+        f"doc = load_schedule({str(tmp_path)!r})\n"
+        "try:\n"
+        f"    load_schedule({str(tmp_path / 'bad')!r})\n"
+        "except GvdnError as exc:\n"
+        "    print('refused:', exc)\n"
+        "assert 'mujoco' not in [m for m in sys.modules if sys.modules[m] is not None]\n"
+        "print(len(doc['robots']), 'robots')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "refused: schedule: red's waypoint red#0" in done.stdout and "4 robots" in done.stdout

@@ -1,0 +1,32 @@
+"""Clearances of round robots from cells, paths and walls: plain geometry, no MuJoCo, so that the lab side
+(the executor's release rule) and the judge measure with the same functions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+DEFAULT_MIN_CLEARANCE = 0.05
+"""m: the clearance below which a run is unsafe, and the margin by which a robot must have left a cell."""
+
+
+def wall_clearance(xy: np.ndarray, rects: np.ndarray, radius: float) -> np.ndarray:
+    """(n,) distance from each robot's shell (circle at xy (n, 2)) to the nearest wall."""
+    d = np.abs(xy[:, None, :] - rects[None, :, :2]) - rects[None, :, 2:]
+    return np.hypot(*np.maximum(d, 0.0).transpose(2, 0, 1)).min(axis=1) - radius
+
+
+def square_clearance(xy: np.ndarray, centre: np.ndarray, half: float, radius: float) -> float:
+    """Distance from a shell of ``radius`` at ``xy`` (2,) to the square of half-side ``half`` at ``centre``."""
+    d = np.maximum(np.abs(xy - centre) - half, 0.0)
+    return float(math.hypot(d[0], d[1])) - radius
+
+
+def capsule_clearance(xy: np.ndarray, start: np.ndarray, end: np.ndarray, radius: float) -> float:
+    """Distance between a shell at ``xy`` (2,) and the region a shell sweeps from ``start`` to ``end`` (2,)."""
+    seg = end - start
+    length2 = float(seg @ seg)
+    u = 0.0 if length2 == 0 else min(1.0, max(0.0, float((xy - start) @ seg) / length2))
+    nearest = start + u * seg
+    return float(math.hypot(*(xy - nearest))) - 2 * radius
