@@ -55,6 +55,12 @@ def _pooled(cells: list[dict[str, Any]], key: str) -> str:
     return f"{k} of {n} trials (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
 
 
+def _span(values: list[float]) -> str:
+    """'11' or '11-14': the range of percentages, rounded."""
+    lo, hi = f"{min(values):.0f}", f"{max(values):.0f}"
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
 def _sweep_table(sweep: dict[str, Any]) -> str:
     lines = (PHYSICS / Path(sweep["config"]["out"]).name / "sweep.md").read_text(encoding="utf-8").splitlines()
     return "\n".join(line for line in lines if line.startswith("|"))
@@ -79,7 +85,7 @@ def block_headline() -> str:
         "\n".join(rows), "",
         f"With `adg`, robots collided in {_pooled(adg, 'collision')}, came within 5 cm of each other or a wall in "
         f"{_pooled(adg, 'near_miss')} and stalled in {_pooled(adg, 'stall')}; the dependency graph needs no clock "
-        f"and its median makespan is {min(speedup):.0f}-{max(speedup):.0f} % below the barrier's. "
+        f"and its median makespan is {_span(speedup)} % below the barrier's. "
         + made_by(sweep["provenance"], "results/physics/fig2i/trials.jsonl"),
     ]
     return "\n".join(text)
@@ -116,7 +122,7 @@ def block_nominal() -> str:
         f"- adg's makespan is {min(sooner):.0f} % ({worst['preset']}) to {max(sooner):.0f} % ({best['preset']}) "
         "below the barrier's: it starts each move as soon as the cells it needs are free, where the barrier "
         "waits for every robot's previous move.",
-        f"- tb4-nav2 is {min(slower):.0f}-{max(slower):.0f} % slower than create3 with adg (lower limits, the final "
+        f"- tb4-nav2 is {_span(slower)} % slower than create3 with adg (lower limits, the final "
         "heading, the pause and the planning time per goal) and stops up to 0.25 m short of a cell's centre, "
         "which shrinks the robot-robot clearance where one robot follows another.",
         "",
@@ -140,7 +146,8 @@ def block_sweep(name: str) -> Callable[[], str]:
                        "p5 " + ", ".join(f"{c['min_clearance_p5']:.3f} m ({c['level']})" for c in cs) + ".")
         safe = sweep.get("smallest_safe_period") or {}
         if safe:
-            out.append("- The smallest safe period (no contact, near miss or stall in any trial) of those tried: "
+            out.append("- The smallest safe period (no contact, no clearance below the minimum and no stall in any "
+                       "trial) of those tried: "
                        + ", ".join(f"{lv} {'none' if s is None else f'{s:g} s'}" for lv, s in safe.items()) + ".")
         timing = sweep["timing"]
         out += ["", made_by(sweep["provenance"], f"results/physics/{name}/trials.jsonl")
