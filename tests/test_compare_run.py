@@ -100,6 +100,7 @@ def test_compare_run_recovers_the_known_offsets(lab: tuple[Path, dict[str, Any]]
     assert "holds another run" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a few seconds: the full tier runs it
 def test_compare_run_reads_tf_when_the_bag_has_no_amcl(lab: tuple[Path, dict[str, Any]], tmp_path: Path,
                                                        capsys) -> None:
     root, _ = lab
@@ -162,6 +163,7 @@ def test_bad_input_is_one_error_line(lab: tuple[Path, dict[str, Any]], tmp_path:
     assert not (tmp_path / "r.json").exists()
 
 
+@pytest.mark.slow  # a few seconds: the full tier runs it
 def test_example_bag_refuses_bad_input(lab: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     root, _ = lab
     for extra, needle in ((("--shift", "purple:1,0"), "no robot purple"), (("--delay", "green:x"), "--delay"),

@@ -77,6 +77,7 @@ def _same_training(a: Path, b: Path, n_runs: int) -> None:
 # ---- without Ray, and bad flags: one error line ------------------------------------------------------
 
 
+@pytest.mark.slow  # a few seconds: the full tier runs it
 @pytest.mark.parametrize("module", ["gvdn.cli.train_grid", "gvdn.cli.reproduce_paper", "sim2real.sweep_cli"])
 def test_backend_ray_without_ray_installed_is_one_error_line(module, tmp_path):
     code = ("import sys; sys.modules['ray'] = None\n"  # a Python where `import ray` fails

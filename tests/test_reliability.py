@@ -117,6 +117,7 @@ def _parse_in_subprocess(spec: str, tmp_path) -> subprocess.CompletedProcess:
                           timeout=60)
 
 
+@pytest.mark.slow  # a few seconds: the full tier runs it
 @pytest.mark.parametrize("kind", ["device", "fifo"])
 def test_graph_that_is_not_a_regular_file_is_refused(tmp_path, kind):
     if kind == "device":

@@ -226,6 +226,7 @@ def test_strict_fails_a_near_miss_and_names_the_robot(tmp_path: Path, capsys) ->
     assert doc["summary"]["unsafe"] and doc["violations"][0]["who"] == ["blue"]
 
 
+@pytest.mark.slow  # a few seconds: the full tier runs it
 def test_execution_modes_controllers_and_disturbances_from_the_command_line(tmp_path: Path, capsys) -> None:
     custom = tmp_path / "slow.toml"
     custom.write_text('base = "moderate"\nslowdown = 0.25\n')
@@ -255,6 +256,7 @@ def test_a_failed_rollout_leaves_no_files(tmp_path: Path, capsys, monkeypatch: p
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow  # a few seconds: the full tier runs it
 def test_piping_into_head_ends_quietly(tmp_path: Path) -> None:
     result = subprocess.run(f"'{CLI}' --graph fig2i --no-record --report r.json | head -1", shell=True,
                             capture_output=True, text=True, check=False, cwd=tmp_path)

@@ -327,6 +327,7 @@ def test_disturbances_at_zero_change_nothing() -> None:
         assert da == db
 
 
+@pytest.mark.slow  # a few seconds: the full tier runs it
 def test_disturbances_are_drawn_from_the_seed_and_slow_the_robots() -> None:
     policy = load_policy("fig2i")
     config = RolloutConfig(disturbances=LEVELS["moderate"], seed=11)

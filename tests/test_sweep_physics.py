@@ -98,6 +98,7 @@ def test_smallest_safe_period() -> None:
 
 
 # --- the lab reused across trials -----------------------------------------------------------------------------
+@pytest.mark.slow  # a few seconds: the full tier runs it
 def test_reused_lab_is_bit_identical_to_a_fresh_one() -> None:
     """The sweep reuses one compiled lab per process; the rollout scales its floor friction, so the lab's
     model must be put back each trial. Harsh, then nominal (no friction change), then moderate."""
