@@ -54,3 +54,19 @@ def test_the_hand_off_runs_as_the_readme_writes_it(tmp_path: Path) -> None:
     for made in ("cells.csv", "lab.toml", "plan/schedule.json", "fig2i-schedule.json", "fig2i-schedule.rrd",
                  "lab_bag/metadata.yaml", "compare-lab_bag.json", "compare-lab_bag.rrd"):
         assert (tmp_path / made).exists(), made
+
+
+@pytest.mark.slow
+def test_the_quick_start_prints_what_the_readme_shows(tmp_path: Path) -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8").split("## Quick start", 1)[1]
+    shown = next(body for lang, body in re.findall(r"```(\w*)\n(.*?)```", text, re.S) if not lang).splitlines()
+    done = subprocess.run([str(Path(sys.executable).with_name("rollout-physics")), "--graph", "fig2i"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    printed = done.stdout.splitlines()
+    for line in shown:
+        if line == "...":
+            continue
+        if line.startswith("recording: "):  # the viewer hint depends on the display
+            line = line.split("   ")[0]
+        assert any(p.startswith(line) for p in printed), line
