@@ -31,6 +31,7 @@ from gvdn.relational import RelationalNetwork
 from sim2real.controller import PROFILES
 from sim2real.disturbances import LEVELS, load_disturbances
 from sim2real.executor import layout_of, load_schedule
+from sim2real.facts import DEFAULT_CELL_SIZE
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.layout import layout_from
 from sim2real.plan import PolicyLike
@@ -59,7 +60,8 @@ def add_plan_flags(p: argparse.ArgumentParser) -> None:
                    "'R->R, B->B' (default: the --policy file's network, else fig2i)")
     p.add_argument("--policy", help="trained policy file from train-grid (default: the preset's shipped policy)")
     p.add_argument("--layout", help="layout TOML: cell size, origin, map frames, measured cell centres per robot")
-    p.add_argument("--cell-size", type=float, help="grid cell size in metres (default 0.8, or the layout file's)")
+    p.add_argument("--cell-size", type=float,
+                   help=f"grid cell size in metres (default {DEFAULT_CELL_SIZE:g}, or the layout file's)")
 
 
 def build_parser() -> argparse.ArgumentParser:

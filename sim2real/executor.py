@@ -28,6 +28,7 @@ from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
 from sim2real.adg import has_left
+from sim2real.facts import DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from sim2real.layout import GridLayout, parse_layout
 from sim2real.plan import GridPlan
 from sim2real.schedule_check import verify_schedule
@@ -57,8 +58,8 @@ class ExecutorConfig:
     """``min_clearance``: the margin by which a robot must have left a cell; ``radius``: the robot's shell (m);
     ``goal_timeout``: seconds a goal may stay active; ``retries``: sends of a failed goal before aborting."""
 
-    min_clearance: float = 0.05
-    radius: float = 0.171
+    min_clearance: float = DEFAULT_MIN_CLEARANCE
+    radius: float = ROBOT_RADIUS
     goal_timeout: float = 120.0
     retries: int = 2
 

@@ -31,10 +31,11 @@ from gvdn.checkpoint import MAX_INPUT_BYTES, atomic_write_text, check_output_fil
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, is_open
-from sim2real.layout import DEFAULT_CELL_SIZE, MAX_COORDINATE, SHARED, GridLayout, MapFrame, parse_layout
+from sim2real.facts import CALIBRATION_TOLERANCE, DEFAULT_CELL_SIZE
+from sim2real.layout import MAX_COORDINATE, SHARED, GridLayout, MapFrame, parse_layout
 
 COLUMNS = ("robot", "row", "col", "x", "y")
-DEFAULT_THRESHOLD = 0.05
+DEFAULT_THRESHOLD = CALIBRATION_TOLERANCE
 
 
 @dataclass(frozen=True)

@@ -7,9 +7,6 @@ import math
 
 import numpy as np
 
-DEFAULT_MIN_CLEARANCE = 0.05
-"""m: the clearance below which a run is unsafe, and the margin by which a robot must have left a cell."""
-
 
 def wall_clearance(xy: np.ndarray, rects: np.ndarray, radius: float) -> np.ndarray:
     """(n,) distance from each robot's shell (circle at xy (n, 2)) to the nearest wall."""

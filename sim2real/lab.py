@@ -23,6 +23,7 @@ import numpy as np
 from gvdn.checkpoint import atomic_write_text
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, GOALS, ROWS, STARTS, is_open
+from sim2real.facts import DEFAULT_CELL_SIZE
 from sim2real.layout import GridLayout
 
 try:  # the repository's top-level models/, installed as the package gvdn_models (editable or not)
@@ -50,7 +51,7 @@ class LabConfig:
     """Scene options. ``timestep`` is MuJoCo's (s); ``n_robots`` takes the first 2-4 agents."""
 
     n_robots: int = 4
-    cell_size: float = 0.8
+    cell_size: float = DEFAULT_CELL_SIZE
     origin: tuple[float, float] = (0.0, 0.0)
     wall_height: float = 0.3
     timestep: float = 0.01

@@ -38,8 +38,8 @@ import numpy as np
 from gvdn.checkpoint import MAX_INPUT_BYTES, parse_toml, read_bytes_file
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
+from sim2real.facts import DEFAULT_CELL_SIZE, ROBOT_RADIUS
 
-DEFAULT_CELL_SIZE = 0.8
 MAX_CELL_SIZE = 5.0  # m: a lab, not a stadium
 MAX_COORDINATE = 1000.0  # m: any map a lab's SLAM makes
 SHARED = "*"
@@ -116,8 +116,8 @@ class GridLayout:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.cell_size) and self.cell_size > 0):
             raise GvdnError(f"cell size must be a positive number of metres, got {self.cell_size}")
-        if self.cell_size < 0.4:
-            raise GvdnError(f"cell size {self.cell_size} m is too small for a 0.342 m robot plus clearance; use >= 0.4")
+        if self.cell_size < 2 * ROBOT_RADIUS:
+            raise GvdnError(f"cell size {self.cell_size} m is too small: smaller than a {2 * ROBOT_RADIUS:g} m robot")
         if self.cell_size > MAX_CELL_SIZE:
             raise GvdnError(f"cell size {self.cell_size:g} m is larger than a lab ({MAX_CELL_SIZE:g} m at most)")
         if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in self.origin):

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from gvdn.switch import ACTION_NAMES, AGENT_NAMES
-from sim2real.geometry import DEFAULT_MIN_CLEARANCE
+from sim2real.facts import DEFAULT_MIN_CLEARANCE, NEAR_MISS
 from sim2real.plan import GridPlan
 from sim2real.safety import Interval, SafetyMonitor
 
@@ -202,7 +202,7 @@ class RolloutReport:
             "collisions": self.collisions,
             "robot_robot_collisions": self.robot_collisions,
             "clearance_violations": len(self.violations),
-            "near_miss": self.min_robot_clearance < DEFAULT_MIN_CLEARANCE or self.min_wall < DEFAULT_MIN_CLEARANCE,
+            "near_miss": self.min_robot_clearance < NEAR_MISS or self.min_wall < NEAR_MISS,
             "divergences": self.divergences,
             "late_moves": self.late_moves,
             "retries": sum(m.retries for m in self.moves),

@@ -41,7 +41,7 @@ from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
 from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of, plan_of
 from sim2real.executor import IDLE as NAV_IDLE
-from sim2real.geometry import DEFAULT_MIN_CLEARANCE
+from sim2real.facts import DEFAULT_MIN_CLEARANCE, SETTLED_SPEED
 from sim2real.lab import Lab, LabConfig, start_yaw
 from sim2real.layout import GridLayout
 from sim2real.plan import GridPlan, PolicyLike, play_grid
@@ -696,7 +696,7 @@ class _Execution:
             if self.next_move[i] < len(self.moves[i]) or self.nav[i] != IDLE:
                 continue
             r, c = map(int, final[i])
-            moving = abs(vel[i, 0]) > 0.05
+            moving = abs(vel[i, 0]) > SETTLED_SPEED
             if int(cells[i]) != r * COLS + c or moving:
                 reason = "not settled at the end" if int(cells[i]) == r * COLS + c else f"not in {(r, c)} at the end"
                 off = float(np.hypot(*(poses[i, :2] - self.true_xy(i, (r, c)))))

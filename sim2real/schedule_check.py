@@ -29,13 +29,14 @@ import numpy as np
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
 from sim2real.adg import build_graph
+from sim2real.facts import CALIBRATION_TOLERANCE
 from sim2real.layout import GridLayout, move_yaw, wrap_angle
 
 SCHEMA_FILE = "schedule.schema.json"
 MAX_GRID_STEPS = 10_000
 """The longest plan a schedule may hold (the grid env's own episode limit)."""
-POSE_TOLERANCE = 0.05
-"""m: how far a waypoint may lie from its cell's centre in the layout (fit-layout's residual threshold)."""
+POSE_TOLERANCE = CALIBRATION_TOLERANCE
+"""m: how far a waypoint may lie from its cell's centre in the layout."""
 YAW_TOLERANCE = 0.05
 """rad: how far a waypoint's heading may lie from its move's direction."""
 

@@ -248,3 +248,31 @@ def test_a_pose_beyond_the_fence_is_never_clear_of_it(cell_size: float, origin: 
     beyond += [(hi[0] + 0.5, hi[1] + 0.5), (lo[0] - 3.0, lo[1] - 3.0), (hi[0] + 0.1, lo[1] - 0.1)]
     clearance = wall_clearance(np.array(beyond), rects, lab.hull_radius)
     assert (clearance <= -lab.hull_radius + 1e-9).all(), dict(zip(beyond, clearance, strict=True))
+
+
+def test_each_shared_fact_is_defined_once() -> None:
+    """The robot's radius is the MJCF hull's; the configs' defaults are the facts; no module but
+    sim2real/facts.py spells the shell's figures as numbers."""
+    import io
+    import tokenize
+
+    from sim2real import facts
+    from sim2real.executor import ExecutorConfig
+    from sim2real.layout import GridLayout
+    from sim2real.rollout import RolloutConfig
+
+    model = mujoco.MjModel.from_xml_path(str(ROBOT_XML))
+    assert model.geom("hull").size[0] == pytest.approx(facts.ROBOT_RADIUS, abs=1e-12)
+    assert ExecutorConfig().radius == facts.ROBOT_RADIUS
+    assert ExecutorConfig().min_clearance == RolloutConfig().min_clearance == facts.DEFAULT_MIN_CLEARANCE
+    assert LabConfig().cell_size == GridLayout().cell_size == facts.DEFAULT_CELL_SIZE
+    passable = round(2 * (facts.ROBOT_RADIUS + facts.DEFAULT_MIN_CLEARANCE), 3)
+    shell = {facts.ROBOT_RADIUS, 2 * facts.ROBOT_RADIUS, passable}
+    stray = []
+    for path in sorted((MODELS.parent / "sim2real").rglob("*.py")):
+        if path.name == "facts.py":
+            continue
+        for tok in tokenize.generate_tokens(io.StringIO(path.read_text(encoding="utf-8")).readline):
+            if tok.type == tokenize.NUMBER and "." in tok.string and float(tok.string.replace("_", "")) in shell:
+                stray.append(f"{path.name}:{tok.start[0]} {tok.string}")
+    assert not stray, f"the shell's figures belong in sim2real/facts.py: {stray}"
