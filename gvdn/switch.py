@@ -19,33 +19,30 @@ import gymnasium as gym
 import numpy as np
 
 from gvdn.errors import GvdnError
+from gvdn_lab.grid import (  # noqa: F401  (the game's grid, re-exported: gvdn.switch is its public home)
+    ACTION_DELTAS,
+    ACTION_NAMES,
+    AGENT_NAMES,
+    BRIDGE,
+    COLS,
+    DOWN,
+    GOALS,
+    LEFT,
+    N_ACTIONS,
+    N_CELLS,
+    NOOP,
+    RIGHT,
+    ROWS,
+    STARTS,
+    UP,
+    cell_index,
+    cell_rc,
+    is_open,
+)
 
-ROWS, COLS = 3, 7
-N_CELLS = ROWS * COLS
-AGENT_NAMES = ("red", "blue", "green", "yellow")
-STARTS = ((0, 1), (0, 5), (2, 1), (2, 5))
-GOALS = ((0, 6), (0, 0), (2, 6), (2, 0))
-ACTION_NAMES = ("DOWN", "LEFT", "UP", "RIGHT", "NOOP")
-ACTION_DELTAS = ((1, 0), (0, -1), (-1, 0), (0, 1), (0, 0))
-DOWN, LEFT, UP, RIGHT, NOOP = range(5)
-N_ACTIONS = 5
-BRIDGE = ((1, 2), (1, 3), (1, 4))
 GOAL_REWARD = 5.0
 MAX_STEPS_LIMIT = 10_000
 """Replay memory stores step counts as int16; no Switch episode needs more."""
-
-
-def is_open(row: int, col: int) -> bool:
-    """Whether a cell is walkable: the middle row, and the two outer columns on each side."""
-    return 0 <= row < ROWS and 0 <= col < COLS and (row == ROWS // 2 or col in (0, 1, COLS - 2, COLS - 1))
-
-
-def cell_index(row: int, col: int) -> int:
-    return row * COLS + col
-
-
-def cell_rc(index: int) -> tuple[int, int]:
-    return divmod(int(index), COLS)
 
 
 def _next_cell_table() -> np.ndarray:

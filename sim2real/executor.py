@@ -3,7 +3,7 @@ navigator protocol: send a goal pose, is it done, did it fail, cancel, where are
 
 Each robot drives its own waypoints in order; a waypoint is sent once every ``wait_for`` of it is
 satisfied: the other robot's waypoint out of that cell was sent and its shell, as its navigator
-reports its pose, has left the cell (``sim2real.adg.has_left``). A goal that fails or outlasts
+reports its pose, has left the cell (``gvdn_lab.adg.has_left``). A goal that fails or outlasts
 ``goal_timeout`` is sent again up to ``retries`` times; after that the executor aborts cleanly:
 every navigator is cancelled and nothing more is sent. Poses and goals are in each robot's map
 frame; the schedule's layout says where each map lies (``GridLayout.from_map``).
@@ -27,8 +27,8 @@ from gvdn.checkpoint import read_json_file
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
-from sim2real.adg import has_left
-from sim2real.facts import DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
+from gvdn_lab.adg import has_left
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from sim2real.layout import GridLayout, parse_layout
 from sim2real.plan import GridPlan
 from sim2real.schedule_check import verify_schedule

@@ -31,7 +31,7 @@ from gvdn.checkpoint import MAX_INPUT_BYTES, atomic_write_text, check_output_fil
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, is_open
-from sim2real.facts import CALIBRATION_TOLERANCE, DEFAULT_CELL_SIZE
+from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_CELL_SIZE
 from sim2real.layout import MAX_COORDINATE, SHARED, GridLayout, MapFrame, parse_layout
 
 COLUMNS = ("robot", "row", "col", "x", "y")

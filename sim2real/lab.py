@@ -23,7 +23,7 @@ import numpy as np
 from gvdn.checkpoint import atomic_write_text
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, GOALS, ROWS, STARTS, is_open
-from sim2real.facts import DEFAULT_CELL_SIZE
+from gvdn_lab.facts import DEFAULT_CELL_SIZE
 from sim2real.layout import GridLayout
 
 try:  # the repository's top-level models/, installed as the package gvdn_models (editable or not)

@@ -38,7 +38,7 @@ import numpy as np
 from gvdn.checkpoint import MAX_INPUT_BYTES, parse_toml, read_bytes_file
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
-from sim2real.facts import DEFAULT_CELL_SIZE, ROBOT_RADIUS
+from gvdn_lab.facts import DEFAULT_CELL_SIZE, ROBOT_RADIUS
 
 MAX_CELL_SIZE = 5.0  # m: a lab, not a stadium
 MAX_COORDINATE = 1000.0  # m: any map a lab's SLAM makes

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from gvdn.switch import ACTION_NAMES, AGENT_NAMES
-from sim2real.facts import DEFAULT_MIN_CLEARANCE, NEAR_MISS
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, NEAR_MISS
 from sim2real.plan import GridPlan
 from sim2real.safety import Interval, SafetyMonitor
 

@@ -10,7 +10,7 @@ one of three ways of deciding when a robot may start its next move:
 - ``period``: time-triggered; each robot starts its move of step k at (k - 1) x ``step_period`` on its
   own clock (skewed by its start delay), once its earlier moves are done and no other robot is
   within ``2 r + min_clearance`` of its target (the follow lock). Late moves are reported.
-- ``adg``: the Action Dependency Graph (``sim2real.adg``); no clock: a robot starts a move as soon
+- ``adg``: the Action Dependency Graph (``gvdn_lab.adg``); no clock: a robot starts a move as soon
   as every robot that occupies the target cell earlier in the plan has left it, i.e. its shell (as
   its localization reports it) is clear of the cell by ``min_clearance``.
 
@@ -36,12 +36,12 @@ from gvdn.analysis import crossing_order
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, COLS, GOALS
-from sim2real.adg import DependencyGraph, Move, build_graph, has_left
+from gvdn_lab.adg import DependencyGraph, Move, build_graph, has_left
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, SETTLED_SPEED
 from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
 from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of, plan_of
 from sim2real.executor import IDLE as NAV_IDLE
-from sim2real.facts import DEFAULT_MIN_CLEARANCE, SETTLED_SPEED
 from sim2real.lab import Lab, LabConfig, start_yaw
 from sim2real.layout import GridLayout
 from sim2real.plan import GridPlan, PolicyLike, play_grid
@@ -574,7 +574,7 @@ class _Execution:
                 if (dep.before.robot, dep.before.index, i, move.index) not in self.satisfied]
 
     def _satisfy(self, seen: np.ndarray) -> None:
-        """Barrier: mark the departures that have happened (``sim2real.adg.has_left``), for each robot
+        """Barrier: mark the departures that have happened (``gvdn_lab.adg.has_left``), for each robot
         whose next move waits for one (a follower in the step its leader leaves the cell)."""
         for j in range(self.n):
             m = self.next_move[j]

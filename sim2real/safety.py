@@ -19,7 +19,7 @@ import numpy as np
 
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
-from sim2real.geometry import wall_clearance
+from gvdn_lab.geometry import wall_clearance
 from sim2real.lab import HULL_BIT, LabConfig, build_lab_spec
 from sim2real.layout import GridLayout
 

@@ -1,7 +1,7 @@
 """A grid plan as a schedule for a real lab: per-robot waypoints in each robot's map frame, who waits for whom.
 
 The grid is the source of truth (``sim2real.plan.play_grid``); its Action Dependency Graph
-(``sim2real.adg``) says what each move waits for. ``build_schedule`` turns both into one JSON
+(``gvdn_lab.adg``) says what each move waits for. ``build_schedule`` turns both into one JSON
 document (``gvdn.schedule/1``, its JSON Schema shipped as ``sim2real/schemas/schedule.schema.json``):
 
 - per robot, its ROS 2 ``namespace`` and its ordered waypoints: the move's grid step and cells, the
@@ -57,7 +57,7 @@ from gvdn.checkpoint import (
 from gvdn.errors import GvdnError, one_line
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
-from sim2real.adg import DependencyGraph, Move, build_graph
+from gvdn_lab.adg import DependencyGraph, Move, build_graph
 from sim2real.executor import SCHEDULE_FILE, SCHEMA
 from sim2real.lab import start_yaw
 from sim2real.layout import GridLayout, move_yaw, wrap_angle

@@ -8,7 +8,7 @@ A schedule file travels (to the lab, through editors); whatever reads it back ch
 2. the plan: each robot's waypoints chain from its start cell, one open neighbouring cell per move,
    at increasing grid steps, with indices and ids in order;
 3. the waits: equal, waypoint for waypoint, to the Action Dependency Graph rebuilt from that plan
-   (``sim2real.adg.build_graph``, which refuses a cyclic plan): none missing, none extra, no unknown
+   (``gvdn_lab.adg.build_graph``, which refuses a cyclic plan): none missing, none extra, no unknown
    waypoint, no wait on oneself;
 4. the poses: every waypoint (and start) within ``POSE_TOLERANCE`` of where the schedule's layout
    puts that cell in that robot's map, heading within ``YAW_TOLERANCE`` of the move's direction.
@@ -28,8 +28,8 @@ import numpy as np
 
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
-from sim2real.adg import build_graph
-from sim2real.facts import CALIBRATION_TOLERANCE
+from gvdn_lab.adg import build_graph
+from gvdn_lab.facts import CALIBRATION_TOLERANCE
 from sim2real.layout import GridLayout, move_yaw, wrap_angle
 
 SCHEMA_FILE = "schedule.schema.json"

@@ -22,8 +22,8 @@ from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
 from gvdn.provenance import provenance
 from gvdn.switch import AGENT_NAMES
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.cli import add_plan_flags, resolve_policy
-from sim2real.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.lab import robot_outline
 from sim2real.layout import layout_from
 from sim2real.plan import play_grid

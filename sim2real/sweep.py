@@ -51,8 +51,8 @@ from gvdn.checkpoint import (
 from gvdn.cli.common import progress_bar
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.disturbances import LEVELS, Disturbances, load_disturbances
-from sim2real.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.lab import Lab, LabConfig
 from sim2real.layout import GridLayout, layout_from
 from sim2real.plan import PolicyLike

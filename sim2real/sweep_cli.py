@@ -17,9 +17,9 @@ import os
 from gvdn.backend import add_backend_flags
 from gvdn.cli.common import ArgumentParser, field_docs, run_cli
 from gvdn.errors import GvdnError
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.cli import add_plan_flags
 from sim2real.controller import PROFILES
-from sim2real.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.lab import warn_if_untested_mujoco
 from sim2real.rollout import RolloutConfig
 from sim2real.sweep import SweepConfig, parse_level, parse_mode, run_sweep, split_list

@@ -9,7 +9,7 @@ import pytest
 from gvdn import RelationalNetwork, load_policy
 from gvdn.errors import GvdnError
 from gvdn.relational import PRESETS
-from sim2real.adg import build_graph
+from gvdn_lab.adg import build_graph
 from sim2real.plan import PlanPolicy, play_grid
 
 

@@ -25,7 +25,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from gvdn.policy import shipped_policy_path
-from sim2real.adg import DependencyGraph, build_graph
+from gvdn_lab.adg import DependencyGraph, build_graph
 from sim2real.cli import resolve_policy
 from sim2real.layout import GridLayout, MapFrame
 from sim2real.plan import play_grid

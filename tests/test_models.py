@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from gvdn_lab.geometry import wall_clearance
 from sim2real.controller import DriveLimits, WaypointController
-from sim2real.geometry import wall_clearance
 from sim2real.lab import (
     MODELS_DIR,
     ROBOT_XML,
@@ -227,7 +227,7 @@ def test_models_are_packaged_as_gvdn_models() -> None:
     setuptools = tomllib.loads((root / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
     assert setuptools["package-dir"]["gvdn_models"] == "models"
     listed = set(setuptools["packages"])
-    on_disk = {".".join(p.parent.relative_to(root).parts) for top in ("gvdn", "sim2real")
+    on_disk = {".".join(p.parent.relative_to(root).parts) for top in ("gvdn", "gvdn_lab", "sim2real")
                for p in (root / top).rglob("__init__.py")}
     on_disk |= {"gvdn_models." + p.name for p in MODELS.iterdir() if p.is_dir() and not p.name.startswith("_")}
     assert on_disk | {"gvdn_models"} == listed, "pyproject.toml's packages must list every package folder"
@@ -252,11 +252,11 @@ def test_a_pose_beyond_the_fence_is_never_clear_of_it(cell_size: float, origin: 
 
 def test_each_shared_fact_is_defined_once() -> None:
     """The robot's radius is the MJCF hull's; the configs' defaults are the facts; no module but
-    sim2real/facts.py spells the shell's figures as numbers."""
+    gvdn_lab/facts.py spells the shell's figures as numbers."""
     import io
     import tokenize
 
-    from sim2real import facts
+    from gvdn_lab import facts
     from sim2real.executor import ExecutorConfig
     from sim2real.layout import GridLayout
     from sim2real.rollout import RolloutConfig
@@ -269,10 +269,10 @@ def test_each_shared_fact_is_defined_once() -> None:
     passable = round(2 * (facts.ROBOT_RADIUS + facts.DEFAULT_MIN_CLEARANCE), 3)
     shell = {facts.ROBOT_RADIUS, 2 * facts.ROBOT_RADIUS, passable}
     stray = []
-    for path in sorted((MODELS.parent / "sim2real").rglob("*.py")):
+    for path in sorted([*(MODELS.parent / "sim2real").rglob("*.py"), *(MODELS.parent / "gvdn_lab").rglob("*.py")]):
         if path.name == "facts.py":
             continue
         for tok in tokenize.generate_tokens(io.StringIO(path.read_text(encoding="utf-8")).readline):
             if tok.type == tokenize.NUMBER and "." in tok.string and float(tok.string.replace("_", "")) in shell:
                 stray.append(f"{path.name}:{tok.start[0]} {tok.string}")
-    assert not stray, f"the shell's figures belong in sim2real/facts.py: {stray}"
+    assert not stray, f"the shell's figures belong in gvdn_lab/facts.py: {stray}"

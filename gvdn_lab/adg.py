@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gvdn.errors import GvdnError
-from gvdn.switch import AGENT_NAMES
-from sim2real.geometry import capsule_clearance, square_clearance
+from gvdn_lab.errors import GvdnError
+from gvdn_lab.geometry import capsule_clearance, square_clearance
+from gvdn_lab.grid import AGENT_NAMES
 
 Cell = tuple[int, int]
 

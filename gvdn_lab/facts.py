@@ -1,5 +1,4 @@
-"""The facts every part of sim2real shares, each defined once here (plain numbers, no MuJoCo: the lab side
-imports them too).
+"""The facts the simulation and the lab share, each defined once here (plain numbers).
 
 The robot's shell is the real Create 3's (342 mm across; ``tests/test_models.py`` holds ``ROBOT_RADIUS``
 equal to the collision hull of ``models/turtlebot4``); the cell size is the paper's lab's; the other
