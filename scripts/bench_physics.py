@@ -28,9 +28,9 @@ import numpy as np
 
 from gvdn import RelationalNetwork
 from gvdn.errors import GvdnError
+from gvdn_lab.layout import GridLayout
 from sim2real.cli import ResolvedPolicy, resolve_policy
 from sim2real.lab import Lab, LabConfig
-from sim2real.layout import GridLayout
 from sim2real.plan import PlanPolicy
 from sim2real.recording import Recorder
 from sim2real.rollout import RolloutConfig, run_rollout

@@ -22,7 +22,7 @@ import numpy as np
 
 from gvdn.checkpoint import atomic_write_text
 from gvdn.switch import AGENT_NAMES
-from sim2real.layout import GridLayout, MapFrame
+from gvdn_lab.layout import GridLayout, MapFrame
 
 
 def example_cells(*, rotation_deg: float, offset: tuple[float, float], noise: float, seed: int,

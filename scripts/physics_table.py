@@ -17,7 +17,7 @@ from gvdn import load_policy
 from gvdn.checkpoint import atomic_write_json, atomic_write_text
 from gvdn.provenance import provenance
 from gvdn.relational import PRESETS
-from sim2real.layout import GridLayout
+from gvdn_lab.layout import GridLayout
 from sim2real.report import RolloutReport
 from sim2real.rollout import RolloutConfig, run_rollout
 

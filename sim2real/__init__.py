@@ -16,8 +16,8 @@ _EXPORTS = {
     "LabConfig": "sim2real.lab",
     "build_lab_spec": "sim2real.lab",
     "build_robot_spec": "sim2real.lab",
-    "GridLayout": "sim2real.layout",
-    "MapFrame": "sim2real.layout",
+    "GridLayout": "gvdn_lab.layout",
+    "MapFrame": "gvdn_lab.layout",
     "load_layout": "sim2real.layout",
 }
 __all__ = sorted(_EXPORTS)

@@ -29,7 +29,7 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
 from gvdn_lab.adg import has_left
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
-from sim2real.layout import GridLayout, parse_layout
+from gvdn_lab.layout import GridLayout, parse_layout
 from sim2real.plan import GridPlan
 from sim2real.schedule_check import verify_schedule
 

@@ -32,7 +32,7 @@ from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, is_open
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_CELL_SIZE
-from sim2real.layout import MAX_COORDINATE, SHARED, GridLayout, MapFrame, parse_layout
+from gvdn_lab.layout import MAX_COORDINATE, SHARED, GridLayout, MapFrame, parse_layout
 
 COLUMNS = ("robot", "row", "col", "x", "y")
 DEFAULT_THRESHOLD = CALIBRATION_TOLERANCE

@@ -24,7 +24,7 @@ from gvdn.checkpoint import atomic_write_text
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, GOALS, ROWS, STARTS, is_open
 from gvdn_lab.facts import DEFAULT_CELL_SIZE
-from sim2real.layout import GridLayout
+from gvdn_lab.layout import GridLayout
 
 try:  # the repository's top-level models/, installed as the package gvdn_models (editable or not)
     MODELS_DIR = Path(str(resources.files("gvdn_models")))

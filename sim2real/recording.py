@@ -30,8 +30,8 @@ from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import ACTION_DELTAS, AGENT_NAMES, COLS, GOALS, ROWS, is_open
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
+from gvdn_lab.layout import GridLayout
 from sim2real.lab import COLOURS, LabConfig, forward_speed, quat_yaw, robot_outline, scenery
-from sim2real.layout import GridLayout
 from sim2real.safety import Interval, SafetyMonitor, lab_wall_rects
 
 APP_ID = "gvdn_sim2real"

@@ -20,8 +20,8 @@ import numpy as np
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
 from gvdn_lab.geometry import wall_clearance
+from gvdn_lab.layout import GridLayout
 from sim2real.lab import HULL_BIT, LabConfig, build_lab_spec
-from sim2real.layout import GridLayout
 
 
 @dataclass

@@ -30,7 +30,7 @@ from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
 from gvdn_lab.adg import build_graph
 from gvdn_lab.facts import CALIBRATION_TOLERANCE
-from sim2real.layout import GridLayout, move_yaw, wrap_angle
+from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 
 SCHEMA_FILE = "schedule.schema.json"
 MAX_GRID_STEPS = 10_000

@@ -52,9 +52,10 @@ from gvdn.cli.common import progress_bar
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
+from gvdn_lab.layout import GridLayout
 from sim2real.disturbances import LEVELS, Disturbances, load_disturbances
 from sim2real.lab import Lab, LabConfig
-from sim2real.layout import GridLayout, layout_from
+from sim2real.layout import layout_from
 from sim2real.plan import PolicyLike
 from sim2real.rollout import RolloutConfig, check_passable, run_rollout
 

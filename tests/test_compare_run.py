@@ -17,8 +17,8 @@ import pytest
 from rerun.chunk import RrdReader
 
 from gvdn.policy import load_policy
+from gvdn_lab.layout import GridLayout
 from sim2real.compare import main
-from sim2real.layout import GridLayout
 from sim2real.plan import play_grid
 from sim2real.pose_bag import AMCL_TYPE, TF_TYPE, pick_topic, record_command, write_pose_bag
 from sim2real.schedule import build_schedule

@@ -26,8 +26,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from gvdn.policy import shipped_policy_path
 from gvdn_lab.adg import DependencyGraph, build_graph
+from gvdn_lab.layout import GridLayout, MapFrame
 from sim2real.cli import resolve_policy
-from sim2real.layout import GridLayout, MapFrame
 from sim2real.plan import play_grid
 from sim2real.schedule import CSV_COLUMNS, read_bag, schema_text
 from sim2real.schedule_cli import main

@@ -16,8 +16,9 @@ from scipy.optimize import least_squares
 
 from gvdn import load_policy
 from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
+from gvdn_lab.layout import SHARED, GridLayout, MapFrame
 from sim2real.fit_layout import Measurement, fit_frame, fit_layout, main, read_measurements
-from sim2real.layout import SHARED, GridLayout, MapFrame, load_layout
+from sim2real.layout import load_layout
 from sim2real.rollout import run_rollout
 
 CELLS = [(r, c) for r in range(ROWS) for c in range(COLS) if is_open(r, c)]

@@ -14,9 +14,9 @@ import pytest
 
 from gvdn.errors import GvdnError
 from gvdn.policy import load_policy
+from gvdn_lab.layout import GridLayout
 from sim2real.cli import main as rollout_physics
 from sim2real.executor import load_schedule
-from sim2real.layout import GridLayout
 from sim2real.plan import play_grid
 from sim2real.schedule import build_schedule
 

@@ -13,7 +13,8 @@ import pytest
 
 from gvdn.errors import GvdnError
 from gvdn.switch import COLS, ROWS, is_open
-from sim2real.layout import GridLayout, MapFrame, load_layout, parse_layout
+from gvdn_lab.layout import GridLayout, MapFrame, parse_layout
+from sim2real.layout import load_layout
 
 
 def test_nominal_grid_round_trip() -> None:

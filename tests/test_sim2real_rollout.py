@@ -19,10 +19,10 @@ from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy
 from gvdn.relational import PRESETS
 from gvdn.switch import AGENT_NAMES, NOOP, Switch, SwitchOptions
+from gvdn_lab.layout import GridLayout, parse_layout
 from sim2real.controller import PROFILES, WaypointConfig
 from sim2real.disturbances import LEVELS, Disturbances
 from sim2real.lab import Lab, LabConfig
-from sim2real.layout import GridLayout, parse_layout
 from sim2real.plan import PlanPolicy
 from sim2real.recording import Recorder
 from sim2real.rollout import RolloutConfig, run_rollout

@@ -19,8 +19,8 @@ import pytest
 from scipy.stats import binomtest
 
 from gvdn.errors import GvdnError
+from gvdn_lab.layout import GridLayout
 from sim2real import sweep
-from sim2real.layout import GridLayout
 from sim2real.rollout import RolloutConfig, run_rollout
 from sim2real.sweep_cli import main
 
