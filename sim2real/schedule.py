@@ -48,6 +48,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from gvdn.analysis import crossing_order
 from gvdn.checkpoint import (
+    MAX_INPUT_BYTES,
     atomic_write_bytes,
     atomic_write_text,
     file_kind,
@@ -311,36 +312,82 @@ def read_bag(path: str | Path) -> BagContents:
     return BagContents(types, counts, plans, frames, schedule)
 
 
-_CSV_HEADER = (",".join(CSV_COLUMNS) + "\n").encode()
-
-
-def _is_plan_csv(path: Path) -> bool:
-    """A regular file (not a link) that starts with the header ``csv_text`` writes."""
+def _read_regular(path: Path, max_bytes: int = MAX_INPUT_BYTES) -> bytes | None:
+    """The bytes of a regular file (not a link), or None."""
     try:
         with open_regular(path, follow_links=False) as f:
-            return f.read(len(_CSV_HEADER)) == _CSV_HEADER
+            return f.read(max_bytes + 1)
     except (GvdnError, OSError):
+        return None
+
+
+def _old_schedule(out: Path) -> dict[str, Any] | None:
+    """The schedule an earlier export wrote into ``out``, if ``schedule.json`` is one."""
+    data = _read_regular(out / SCHEDULE_FILE)
+    try:
+        doc = json.loads(data) if data is not None else None
+    except ValueError:
+        return None
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA or not isinstance(doc.get("robots"), dict):
+        return None
+    return doc
+
+
+def _our_csvs(old: dict[str, Any] | None) -> dict[str, bytes]:
+    """name -> the bytes export-schedule wrote for each robot of the old plan (``<namespace>.csv``)."""
+    out = {}
+    for robot in (old or {}).get("robots", {}).values():
+        try:
+            out[f"{robot['namespace']}.csv"] = csv_text(robot).encode()
+        except (KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
+def _is_plan_bag(path: Path, old: dict[str, Any] | None) -> bool:
+    """A bag holding nothing but the old plan's topics (each robot's ``/<ns>/plan`` and ``/schedule``)."""
+    if old is None:
+        return False
+    topics = {SCHEDULE_TOPIC} | {str(r.get("plan_topic")) for r in old["robots"].values() if isinstance(r, dict)}
+    try:
+        return set(read_bag(path).types) <= topics
+    except GvdnError:
         return False
 
 
 def foreign_entries(out: Path) -> list[str]:
     """What in the folder ``out`` this project did not write (``out``-relative, folders with a ``/``): anything
-    but ``schedule.json``, ``schedule.schema.json``, a robot's CSV (by its header) and a ``bag/`` folder of
-    ``BAG_FILES``, each a regular file or a real folder (a link is foreign, wherever it points)."""
-    found = []
+    but ``schedule.json`` (a schedule), ``schedule.schema.json`` (the shipped schema), each robot's CSV
+    exactly as the old schedule makes it and a ``bag/`` of ``BAG_FILES`` holding only the old plan's topics,
+    each a regular file or a real folder (a link is foreign, wherever it points). An edited CSV, a lab
+    recording kept as ``bag/``, or a folder whose ``schedule.json`` is not a schedule: foreign."""
+    found, old = [], _old_schedule(out)
+    csvs = _our_csvs(old)
     for entry in sorted(os.scandir(out), key=lambda e: e.name):
         path, name = Path(entry.path), entry.name
         mode = os.lstat(path).st_mode
         if name == BAG_DIR and stat.S_ISDIR(mode):
+            inner_foreign = []
             for inner in sorted(os.scandir(path), key=lambda e: e.name):
                 if inner.name not in BAG_FILES or not stat.S_ISREG(os.lstat(inner.path).st_mode):
-                    found.append(f"{BAG_DIR}/{inner.name}" + ("/" if inner.is_dir(follow_symlinks=False) else ""))
+                    folder = "/" if inner.is_dir(follow_symlinks=False) else ""
+                    inner_foreign.append(f"{BAG_DIR}/{inner.name}{folder}")
+            if inner_foreign:
+                found += inner_foreign
+            elif not _is_plan_bag(path, old):
+                found.append(f"{BAG_DIR}/ (not this plan's bag: a recording?)")
             continue
-        ours = stat.S_ISREG(mode) and (name in (SCHEDULE_FILE, SCHEMA_FILE) or
-                                       (name.endswith(".csv") and _is_plan_csv(path)))
+        if not stat.S_ISREG(mode):
+            found.append(name + ("/" if stat.S_ISDIR(mode) else "") + f" ({file_kind(mode)})")
+            continue
+        if name == SCHEDULE_FILE:
+            ours = old is not None
+        elif name == SCHEMA_FILE:
+            ours = _read_regular(path) == schema_text().encode()
+        else:
+            ours = name in csvs and _read_regular(path) == csvs[name]
         if not ours:
-            kind = "" if stat.S_ISREG(mode) else f" ({file_kind(mode)})"
-            found.append(name + ("/" if stat.S_ISDIR(mode) else "") + kind)
+            found.append(name + (" (edited)" if name.endswith(".csv") and name in csvs else ""))
     return found
 
 

@@ -29,6 +29,7 @@ from gvdn_lab.adg import DependencyGraph, build_graph
 from gvdn_lab.layout import GridLayout, MapFrame
 from sim2real.cli import resolve_policy
 from sim2real.plan import play_grid
+from sim2real.pose_bag import write_pose_bag
 from sim2real.schedule import CSV_COLUMNS, read_bag, schema_text
 from sim2real.schedule_cli import main
 
@@ -263,7 +264,8 @@ def test_force_replaces_an_old_plan_as_a_whole(tmp_path: Path, exported: tuple[P
     assert {p.name for p in empty.iterdir()} == FILES
 
 
-@pytest.mark.parametrize("case", ["notes", "lab recording in bag", "bag is a link", "schedule.json is a link"])
+@pytest.mark.parametrize("case", ["notes", "lab recording in bag", "bag is a link", "schedule.json is a link",
+                                  "an edited copy of a CSV", "an edited CSV", "a pose recording as bag"])
 def test_force_refuses_what_export_schedule_did_not_write(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                           case: str) -> None:
     """--force replaces a plan as a whole: a folder holding anything else is refused, naming it, and
@@ -283,6 +285,19 @@ def test_force_refuses_what_export_schedule_did_not_write(tmp_path: Path, capsys
         shutil.rmtree(out / "bag")
         (out / "bag").symlink_to(victim, target_is_directory=True)
         named = "bag (a symbolic link)"
+    elif case == "an edited copy of a CSV":
+        (out / "red-edited.csv").write_bytes((out / "red.csv").read_bytes() + b"# my note\n")
+        named = "red-edited.csv"
+    elif case == "an edited CSV":
+        (out / "red.csv").write_bytes((out / "red.csv").read_bytes() + b"# my note\n")
+        named = "red.csv (edited)"
+    elif case == "a pose recording as bag":
+        shutil.rmtree(out / "bag")
+        poses = {r: np.zeros((3, 3)) for r in ("red", "blue", "green", "yellow")}
+        write_pose_bag(out / "bag", json.loads((out / "schedule.json").read_text()), times=[0.0, 0.1, 0.2],
+                       map_poses=poses, start_ns=10**18)
+        assert sorted(p.name for p in (out / "bag").iterdir()) == ["bag.db3", "metadata.yaml"]  # as a plan's bag
+        named = "bag/ (not this plan's bag"
     else:
         (out / "schedule.json").unlink()
         (out / "schedule.json").symlink_to(victim / "keep.txt")
