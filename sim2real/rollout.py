@@ -59,6 +59,8 @@ from sim2real.safety import SafetyMonitor, wall_rects
 from sim2real.schedule import build_schedule
 
 EXECUTIONS = ("barrier", "period", "adg")
+MAX_STEP_TIMEOUT = 600.0
+"""s: the longest no-progress limit (as long as the longest period), so a stalled run always ends."""
 DEFAULT_EXECUTION = "adg"
 
 
@@ -112,8 +114,8 @@ class RolloutConfig:
             raise GvdnError(f"--step-period is the period of --execution period, not of {self.execution}")
         if self.step_period is not None and not (math.isfinite(self.step_period) and 0.1 <= self.step_period <= 600):
             raise GvdnError(f"--step-period must be 0.1-600 s, got {self.step_period}")
-        if not (math.isfinite(self.step_timeout) and self.step_timeout > 0):
-            raise GvdnError(f"--step-timeout must be a positive number of seconds, got {self.step_timeout}")
+        if not (math.isfinite(self.step_timeout) and 0 < self.step_timeout <= MAX_STEP_TIMEOUT):
+            raise GvdnError(f"--step-timeout must be in (0, {MAX_STEP_TIMEOUT:g}] s, got {self.step_timeout:.6g}")
         if self.controller not in PROFILES:
             raise GvdnError(f"--controller must be one of {', '.join(PROFILES)}, got {self.controller!r}")
         if not (math.isfinite(self.min_clearance) and 0 <= self.min_clearance < 0.5):

@@ -280,7 +280,8 @@ def test_a_policy_files_label_never_chooses_where_outputs_go(tmp_path: Path, mon
 
 
 @pytest.mark.parametrize(("args", "message"), [(["--cell-size", "1e300"], "larger than a lab"),
-                                               (["--step-period", "1e6"], "0.1-600 s")])
+                                               (["--step-period", "1e6"], "0.1-600 s"),
+                                               (["--step-timeout", "1e6"], "(0, 600] s")])
 def test_physical_quantities_are_bounded(args: list[str], message: str, capsys, tmp_path: Path,
                                          monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)

@@ -395,6 +395,9 @@ def test_step_timeout_reaches_every_trial_and_is_checked_first(tmp_path: Path, c
     rc, _, err = _run(capsys, "--graph", "fig2i", "--trials", "1", "--execution", "adg", "--disturb", "nominal",
                       "--step-timeout", "0", "--out", str(tmp_path / "bad"), "--no-record")
     assert rc == 2 and "--step-timeout" in err and not (tmp_path / "bad").exists()
+    rc, _, err = _run(capsys, "--graph", "fig2i", "--trials", "1", "--execution", "period:4", "--disturb", "harsh",
+                      "--step-timeout", "1e6", "--out", str(tmp_path / "bad"), "--no-record")
+    assert rc == 2 and "(0, 600] s" in err and not (tmp_path / "bad").exists()  # a stalled trial would never end
     out = tmp_path / "s"
     assert _run(capsys, "--graph", "fig2i", "--trials", "1", "--execution", "adg", "--disturb", "nominal",
                 "--step-timeout", "1", "--out", str(out), "--no-record", "--workers", "1")[0] == 0
