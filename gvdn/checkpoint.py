@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from gvdn.errors import GvdnError
+from gvdn.errors import GvdnError, one_line
 
 META_KEY = "__meta__"
 FORMAT = "gvdn"
@@ -126,12 +126,24 @@ def read_text_file(path: str | Path, *, what: str = "file", max_bytes: int = MAX
         raise GvdnError(f"{what} {path} is not a text file (not UTF-8, byte {exc.start})") from None
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are all different (``json`` would silently keep the last of a repeated key)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"the key {key!r:.40} appears twice in one object")
+        out[key] = value
+    return out
+
+
 def parse_json(text: str | bytes, *, what: str, **kwargs: Any) -> Any:
-    """``json.loads``, with bad or absurdly nested JSON as ``GvdnError``."""
+    """``json.loads``, with bad JSON (a repeated key, an integer of more digits than Python converts,
+    absurd nesting) as one ``GvdnError`` line."""
+    kwargs.setdefault("object_pairs_hook", _unique_keys)
     try:
         return json.loads(text, **kwargs)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise GvdnError(f"corrupted {what}: {exc}") from None
+    except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError, a repeated key, int digits limit
+        raise GvdnError(f"corrupted {what}: {one_line(exc)}") from None
     except RecursionError:
         raise GvdnError(f"corrupted {what}: nested too deeply") from None
 
@@ -140,8 +152,8 @@ def parse_toml(text: str, *, what: str) -> dict[str, Any]:
     """``tomllib.loads``, with bad or absurdly nested TOML as one ``GvdnError`` line naming ``what``."""
     try:
         return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise GvdnError(f"{what} is not valid TOML: {exc}") from None
+    except ValueError as exc:  # TOMLDecodeError, or an integer of more digits than Python converts
+        raise GvdnError(f"{what} is not valid TOML: {one_line(exc)}") from None
     except RecursionError:
         raise GvdnError(f"{what} is not valid TOML: nested too deeply") from None
 
@@ -298,8 +310,8 @@ def load_npz(path: str | Path, *, kind: str, header_only: bool = False,
         raise GvdnError(f"{path} is not a gvdn {kind} file (no header)")
     try:
         meta = json.loads(arrays.pop(META_KEY).tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise GvdnError(f"corrupted header in {path}: {exc}") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise GvdnError(f"corrupted header in {path}: {one_line(exc)}") from None
     except RecursionError:
         raise GvdnError(f"corrupted header in {path}: nested too deeply") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:

@@ -7,16 +7,14 @@ with ``c_j = sum_i w_ij`` (``team_weights``), so G-VDN is VDN trained on that re
 
 from __future__ import annotations
 
-import json
 import re
-import tomllib
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from gvdn.checkpoint import read_text_file
+from gvdn.checkpoint import parse_json, parse_toml, read_text_file
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
 
@@ -239,12 +237,8 @@ class RelationalNetwork:
         """
         path = Path(path)
         text = read_text_file(path, what="network file", max_bytes=MAX_NETWORK_FILE_BYTES)
-        try:
-            data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
-        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise GvdnError(f"bad network file {path}: {exc}") from None
-        except RecursionError:
-            raise GvdnError(f"bad network file {path}: nested too deeply") from None
+        what = f"network file {path}"
+        data = parse_json(text, what=what) if path.suffix.lower() == ".json" else parse_toml(text, what=what)
         if not isinstance(data, dict) or ("weights" in data) == ("edges" in data):
             raise GvdnError(f"network file {path} must have exactly one of 'weights' or 'edges'")
         unknown = sorted(set(data) - {"weights", "names", "edges"})

@@ -418,3 +418,37 @@ def test_the_readers_refuse_links_in_output_folders_and_never_open_fifos(tmp_pat
         f.truncate(2**30)  # sparse: a GiB that is never read
     with pytest.raises(GvdnError, match="larger than"):
         read_bytes_file(big, max_bytes=2**20)
+
+
+HUGE = "9" * 5000  # more digits than Python turns into an int
+
+
+@pytest.mark.slow  # four subprocesses
+@pytest.mark.parametrize(("name", "text", "flag"), [
+    ("d.toml", f'base = "moderate"\nslowdown = {HUGE}\n', "--disturb"),
+    ("l.toml", f"cell_size = {HUGE}\n", "--layout"),
+    ("n.json", f'{{"weights": [[{HUGE}]]}}', "--graph"),
+    ("n2.json", '{"weights": [[1, 0], [0, 1]], "weights": [[0, 0], [0, 0]]}', "--graph"),
+])
+def test_huge_integers_and_repeated_keys_are_one_line(tmp_path, name, text, flag):
+    """An integer literal past Python's digit limit, or a key given twice (JSON keeps the last silently)."""
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    done = subprocess.run([sys.executable, "-c", "import sys; from sim2real.cli import main; "
+                           f"sys.exit(main([{flag!r}, {str(path)!r}, '--no-record', '--quiet', '--report', "
+                           f"{str(tmp_path / 'r.json')!r}]))"], capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.startswith("error: ") and done.stderr.count("\n") == 1, done.stderr
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_huge_integers_and_repeated_keys_are_one_gvdn_error():
+    from gvdn.checkpoint import parse_json, parse_toml
+
+    with pytest.raises(GvdnError, match="appears twice"):
+        parse_json('{"robots": {"red": 1, "red": 2}}', what="schedule")
+    for parse, text in ((parse_json, f'{{"grid_steps": {HUGE}}}'), (parse_toml, f"slowdown = {HUGE}")):
+        with pytest.raises(GvdnError) as caught:
+            parse(text, what="input")
+        assert "\n" not in str(caught.value) and len(str(caught.value)) < 400
