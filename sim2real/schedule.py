@@ -30,7 +30,6 @@ import io
 import json
 import math
 import os
-import re
 import shutil
 import stat
 import sys
@@ -63,7 +62,7 @@ from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 from sim2real.executor import SCHEDULE_FILE, SCHEMA
 from sim2real.lab import start_yaw
 from sim2real.plan import GridPlan
-from sim2real.schedule_check import SCHEMA_FILE, schema_text
+from sim2real.schedule_check import NAMESPACE, SCHEMA_FILE, schema_text
 
 BAG_DIR = "bag"
 BAG_FILES = ("metadata.yaml", "bag.db3")
@@ -77,7 +76,6 @@ BAG_VERSION = 8
 """rosbag2 metadata version 8 (QoS profiles as a YAML string), which Humble's rosbag2 reads; 9 is Jazzy's."""
 CSV_COLUMNS = ("index", "step", "from_row", "from_col", "to_row", "to_col", "x", "y", "yaw_rad", "yaw_deg",
                "wait_for")
-_NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 # Latched (transient local, depth 1), so a navigator that subscribes after `ros2 bag play` still gets its plan.
 _LATCHED = Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, QosTime(0, 0),
                QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
@@ -104,7 +102,7 @@ def resolve_namespaces(robots: Sequence[str], namespaces: Mapping[str, str] | No
     out = {}
     for robot in robots:
         ns = str(namespaces.get(robot, robot)).strip().lstrip("/")
-        if not _NAMESPACE.match(ns):
+        if not NAMESPACE.match(ns):
             raise GvdnError(f"namespace {ns!r} of {robot} is not a single ROS name (a letter, then letters, digits "
                             "or _)")
         out[robot] = ns

@@ -6,12 +6,14 @@ A schedule file travels (to the lab, through editors); whatever reads it back ch
    ``jsonschema`` is installed, and in any case the types this module reads (integers are integers,
    coordinates finite numbers), with bounded sizes (``MAX_GRID_STEPS``);
 2. the plan: each robot's waypoints chain from its start cell, one open neighbouring cell per move,
-   at increasing grid steps, with indices and ids in order;
+   at increasing grid steps, with indices and ids in order; its arrival step is where its waypoints
+   reach its goal, and the plan ends when the last robot arrives; namespaces and topics agree;
 3. the waits: equal, waypoint for waypoint, to the Action Dependency Graph rebuilt from that plan
    (``gvdn_lab.adg.build_graph``, which refuses a cyclic plan): none missing, none extra, no unknown
    waypoint, no wait on oneself;
-4. the poses: every waypoint (and start) within ``POSE_TOLERANCE`` of where the schedule's layout
-   puts that cell in that robot's map, heading within ``YAW_TOLERANCE`` of the move's direction.
+4. the poses: each robot's map frame is the layout's; every waypoint (and start) within
+   ``POSE_TOLERANCE`` of where the layout puts that cell in that robot's map, heading within
+   ``YAW_TOLERANCE`` of the move's direction, in radians and in degrees alike.
 
 Each failure is one ``GvdnError`` line naming the robot, the waypoint and the field.
 """
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping
 from importlib import resources
 from typing import Any
@@ -27,12 +30,14 @@ from typing import Any
 import numpy as np
 
 from gvdn.errors import GvdnError
-from gvdn.switch import AGENT_NAMES, COLS, ROWS, is_open
 from gvdn_lab.adg import build_graph
 from gvdn_lab.facts import CALIBRATION_TOLERANCE
+from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 
 SCHEMA_FILE = "schedule.schema.json"
+NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+"""A robot's ROS 2 namespace: one ROS name token (it names ``/<namespace>/plan`` and ``<namespace>.csv``)."""
 MAX_GRID_STEPS = 10_000
 """The longest plan a schedule may hold (the grid env's own episode limit)."""
 POSE_TOLERANCE = CALIBRATION_TOLERANCE
@@ -126,7 +131,24 @@ def _plan_trace(doc: Mapping[str, Any]) -> tuple[np.ndarray, list[str]]:
                                         f"{list(cell)} then")
                     cell, last_step, k = dst, step, k + 1
             trace[t, i] = cell
+        reached = waypoints[-1]["step"] if waypoints and tuple(waypoints[-1]["to"]) == GOALS[i] else None
+        if arrival != reached:
+            raise GvdnError(f"schedule: {robot}'s arrival_step is {arrival!r:.20}, but its waypoints "
+                            + (f"reach its goal at step {reached}" if reached else "never reach its goal"))
+        _check_namespace(robot, r)
+    arrivals = [doc["robots"][r]["arrival_step"] for r in robots]
+    if None not in arrivals and steps != max(arrivals):
+        raise GvdnError(f"schedule: plan grid_steps is {steps}, but the plan ends at step {max(arrivals)}, "
+                        "when the last robot reaches its goal")
     return trace, robots
+
+
+def _check_namespace(robot: str, r: Mapping[str, Any]) -> None:
+    ns = r["namespace"]
+    if not isinstance(ns, str) or not NAMESPACE.match(ns):
+        raise GvdnError(f"schedule: {robot}'s namespace {ns!r:.40} is not a single ROS name")
+    if r["plan_topic"] != f"/{ns}/plan":
+        raise GvdnError(f"schedule: {robot}'s plan_topic {r['plan_topic']!r:.40} is not /{ns}/plan")
 
 
 def check_waits(doc: Mapping[str, Any], trace: np.ndarray, robots: list[str]) -> None:
@@ -142,6 +164,9 @@ def check_waits(doc: Mapping[str, Any], trace: np.ndarray, robots: list[str]) ->
             for d in waits:
                 cell = _cell(d.get("cell"), _where(robot, w, "wait_for cell"))
                 wid = d.get("waypoint")
+                if isinstance(wid, str) and d.get("robot") != wid.split("#")[0]:
+                    raise GvdnError(f"schedule: {_where(robot, w)} waits for {wid!r:.30} but names its robot "
+                                    f"{d.get('robot')!r:.20}")
                 if wid == w["id"] or (isinstance(wid, str) and wid.split("#")[0] == robot):
                     raise GvdnError(f"schedule: {_where(robot, w)} waits on itself ({wid})")
                 got.add((wid, cell))
@@ -156,12 +181,18 @@ def check_waits(doc: Mapping[str, Any], trace: np.ndarray, robots: list[str]) ->
 def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
     """Every waypoint and start pose at its cell's centre in the robot's map, facing along its move."""
     for robot, r in doc["robots"].items():
+        frame = layout.frame(robot).to_dict()
+        if r["map_frame"] != frame:
+            raise GvdnError(f"schedule: {robot}'s map_frame {r['map_frame']!r:.80} is not the layout's {frame!r:.80}")
         items = [(r["start"], tuple(r["start"]["cell"]), None)]
         items += [(w, tuple(w["to"]), (tuple(w["from"]), tuple(w["to"]))) for w in r["waypoints"]]
         for w, cell, move in items:
             where = _where(robot, w if move else None, None if move else "start")
             x, y = _number(w["x"], f"{where} x"), _number(w["y"], f"{where} y")
             yaw = _number(w["yaw"], f"{where} yaw")
+            yaw_deg = _number(w["yaw_deg"], f"{where} yaw_deg")
+            if abs(wrap_angle(math.radians(yaw_deg) - yaw)) > 1e-4:
+                raise GvdnError(f"schedule: {where} yaw_deg {yaw_deg:.4g} is not its yaw {yaw:.4g} rad in degrees")
             want = layout.cell_to_map(*cell, robot=robot)
             off = math.hypot(x - want[0], y - want[1])
             if off > POSE_TOLERANCE:

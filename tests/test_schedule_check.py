@@ -40,6 +40,11 @@ def _first_waiting(doc: dict[str, Any]) -> tuple[str, int]:
     return next((r, k) for r, rb in doc["robots"].items() for k, w in enumerate(rb["waypoints"]) if w["wait_for"])
 
 
+def _first_wait(doc: dict[str, Any]) -> dict[str, Any]:
+    robot, k = _first_waiting(doc)
+    return doc["robots"][robot]["waypoints"][k]["wait_for"][0]
+
+
 def _move_north(doc: dict[str, Any]) -> None:
     for w in _red(doc):
         w["y"] += 0.39
@@ -82,6 +87,15 @@ TAMPERED: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
     "a list as arrival_step": (lambda d: d["robots"]["red"].update(arrival_step=[1]), "arrival_step"),
     "a non-integral step": (lambda d: _red(d)[0].update(step=2.5), "step"),
     "10^7 grid steps": (lambda d: d["plan"].update(grid_steps=10**7), "grid_steps"),
+    "a moved arrival step": (lambda d: (d["robots"]["red"].update(arrival_step=15),
+                                        d["plan"]["arrival_step"].update(red=15)), "reach its goal at step 16"),
+    "padded grid steps": (lambda d: d["plan"].update(grid_steps=10_000), "when the last robot reaches its goal"),
+    "a wait naming the wrong robot": (lambda d: _first_wait(d).update(robot="red" if _first_wait(d)["robot"] != "red"
+                                                                      else "blue"), "names its robot"),
+    "yaw_deg not the yaw": (lambda d: _red(d)[0].update(yaw_deg=_red(d)[0]["yaw_deg"] * 0.9), "yaw_deg"),
+    "a map frame not the layout's": (lambda d: d["robots"]["red"].update(
+        map_frame={"rotation_deg": 5.0, "translation": [0.0, 0.0], "scale": 1.0}), "map_frame"),
+    "a plan topic not its namespace's": (lambda d: d["robots"]["red"].update(plan_topic="/blue/plan"), "plan_topic"),
     "a diagonal move": (lambda d: _red(d)[0].update(to=[_red(d)[0]["from"][0] + 1, _red(d)[0]["from"][1] + 1]),
                         "not to a neighbouring cell"),
 }
@@ -102,6 +116,16 @@ def test_a_tampered_schedule_is_refused_in_one_line(fig2i: dict[str, Any], tmp_p
         load_schedule(tmp_path)
     message = str(caught.value)
     assert "\n" not in message and needle in message, message
+
+
+def test_a_robot_given_twice_is_refused(fig2i: dict[str, Any], tmp_path: Path) -> None:
+    """JSON keeps the last of a repeated key silently; a schedule with a robot twice is refused."""
+    text = json.dumps(fig2i)
+    red = json.dumps(fig2i["robots"]["red"])
+    (tmp_path / "schedule.json").write_text(text.replace('"robots": {', f'"robots": {{"red": {red}, ', 1),
+                                            encoding="utf-8")
+    with pytest.raises(GvdnError, match="appears twice"):
+        load_schedule(tmp_path)
 
 
 @pytest.mark.parametrize("case", ["moved waypoints", "emptied waits"])
@@ -125,7 +149,8 @@ def test_the_checks_hold_without_jsonschema(fig2i: dict[str, Any], tmp_path: Pat
 
     monkeypatch.setitem(sys.modules, "jsonschema", None)
     for case in ("moved waypoints", "a NaN x", "x as text", "a non-integral step", "an unknown waypoint",
-                 "a list as arrival_step", "a yaw of 1e308", "10^7 grid steps"):
+                 "a list as arrival_step", "a yaw of 1e308", "10^7 grid steps", "yaw_deg not the yaw",
+                 "padded grid steps", "a plan topic not its namespace's"):
         tamper, _ = TAMPERED[case]
         doc = copy.deepcopy(fig2i)
         tamper(doc)
