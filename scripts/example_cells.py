@@ -14,13 +14,15 @@ minimum; all 15 average out the noise.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
+import math
 
 import numpy as np
 
-from gvdn.checkpoint import atomic_write_text
+from gvdn.checkpoint import atomic_write_text, check_output_file
+from gvdn.cli.common import ArgumentParser, run_cli
+from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
 from gvdn_lab.layout import GridLayout, MapFrame
 
@@ -39,8 +41,8 @@ def example_cells(*, rotation_deg: float, offset: tuple[float, float], noise: fl
     return out.getvalue()
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def run(argv: list[str] | None = None) -> int:
+    p = ArgumentParser(prog="example_cells.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="the CSV to write")
     p.add_argument("--rotation", type=float, default=10.0, help="map rotation, degrees (default 10)")
     p.add_argument("--offset", type=float, nargs=2, default=(1.0, 0.5), metavar=("X", "Y"),
@@ -48,10 +50,20 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--noise", type=float, default=0.02, help="measurement noise per axis, m (default 0.02)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     args = p.parse_args(argv)
+    values = (args.rotation, *args.offset, args.noise)
+    if not all(math.isfinite(v) for v in values) or max(abs(v) for v in values[1:]) > 1000 or args.noise < 0:
+        raise GvdnError("--rotation, --offset and --noise must be finite, the offset and noise within 1000 m "
+                        "and the noise >= 0")
+    check_output_file(args.out, what=f"--out {args.out}")
     atomic_write_text(args.out, example_cells(rotation_deg=args.rotation, offset=tuple(args.offset),
                                               noise=args.noise, seed=args.seed))
     print(f"wrote {args.out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_cli(run, argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

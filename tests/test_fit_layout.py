@@ -315,3 +315,12 @@ def test_measured_that_is_a_fifo_or_a_device_is_refused_without_reading(tmp_path
             result = _run_bounded("sim2real.fit_layout", argv)
         assert result.returncode == 2 and "FIFO" in one_error_line(result.stderr)
     assert not (tmp_path / "lab.toml").exists()
+
+
+def test_example_cells_refuses_a_fifo_or_bad_numbers_in_one_line(tmp_path: Path) -> None:
+    script = Path(__file__).resolve().parents[1] / "scripts" / "example_cells.py"
+    os.mkfifo(tmp_path / "fifo")
+    for extra in (["--out", str(tmp_path / "fifo")], ["--out", str(tmp_path / "c.csv"), "--noise", "nan"]):
+        done = subprocess.run([sys.executable, str(script), *extra], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and done.stderr.startswith("error: ") and done.stderr.count("\n") == 1, done.stderr
+    assert not (tmp_path / "c.csv").exists()
