@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gvdn import load_policy
-from gvdn.checkpoint import atomic_write_json, check_output_file, read_json_file
+from gvdn.checkpoint import atomic_write_json, check_output_file, read_json_file, sha256_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
@@ -170,17 +170,43 @@ def _command_words(command: object) -> list[str]:
     return [w for w in str(command).split()[1:] if w not in PRESENTATION_FLAGS]
 
 
-def refuse_another_runs_outputs(out: Path | None, report_path: Path, *, command: str) -> None:
-    """Refuse to replace a report (and its recording) that another command made; the same command may
-    rewrite its own outputs (a rerun gives the same run). ``--force`` skips this check."""
+def input_digests(files: dict[str, str | None]) -> dict[str, str | None]:
+    """flag -> sha256 of the file it names (a folder: its ``schedule.json`` or a bag's ``metadata.yaml``), so
+    that the same command over changed inputs counts as another run; None for what is not a file."""
+    out: dict[str, str | None] = {}
+    for flag, value in files.items():
+        if value is None:
+            continue
+        path = Path(value)
+        for inner in ("schedule.json", "metadata.yaml"):
+            if path.is_dir() and (path / inner).is_file():
+                path = path / inner
+        try:
+            out[flag] = sha256_file(path) if path.is_file() else None
+        except (GvdnError, OSError):
+            out[flag] = None
+    return out
+
+
+def refuse_another_runs_outputs(out: Path | None, report_path: Path, *, command: str,
+                                inputs: dict[str, str | None] | None = None) -> None:
+    """Refuse to replace a report (and its recording) that another run made: another command, or the same
+    command over changed input files (``inputs``: ``input_digests``); the same run may rewrite its own
+    outputs (a rerun gives the same run). ``--force`` skips this check."""
     if report_path.exists():
         try:
-            made_by = read_json_file(report_path, what="report")["run"]["command"]
-        except (GvdnError, KeyError, TypeError):
-            made_by = None
+            run = read_json_file(report_path, what="report")["run"]
+            made_by, made_from = run["command"], run.get("inputs", {})
+        except (GvdnError, KeyError, TypeError, AttributeError):
+            made_by, made_from = None, None
         if made_by is None or _command_words(made_by) != _command_words(command):
             by = f" (made by: {made_by})" if made_by else ""
             raise GvdnError(f"{report_path} holds another run{by}: name this one with --out, or pass --force")
+        if made_from != (inputs or {}):
+            changed = sorted(k for k in set(made_from or {}) | set(inputs or {})
+                             if (made_from or {}).get(k) != (inputs or {}).get(k))
+            raise GvdnError(f"{report_path} holds a run of the same command over other input files "
+                            f"({', '.join(changed)} changed): name this one with --out, or pass --force")
     elif out is not None and out.exists():
         raise GvdnError(f"{out} exists without this run's report {report_path}: name this run with --out, "
                         "or pass --force")
@@ -328,8 +354,10 @@ def run(argv: list[str] | None = None) -> int:
     if out is not None and out.resolve() == report_path.resolve():
         raise GvdnError(f"the recording and the report would both be written to {out}: pass another --report")
     prov = provenance(argv)
+    inputs = input_digests({"--policy": args.policy, "--layout": args.layout, "--schedule": args.schedule,
+                            "--disturb": args.disturb if args.disturb not in LEVELS else None})
     if not args.force:
-        refuse_another_runs_outputs(out, report_path, command=prov["command"])
+        refuse_another_runs_outputs(out, report_path, command=prov["command"], inputs=inputs)
 
     print(f"rollout-physics: network {stem} ({resolved.network.n_agents} agents), policy: {resolved.label}")
     if resolved.note:
@@ -354,7 +382,7 @@ def run(argv: list[str] | None = None) -> int:
     report.recording = str(out) if out and failed_recording is None else None
     doc = report.to_dict()
     # provenance of this run; the rollout options, layout and grid env options are in doc["config"]
-    doc["run"] = {**prov, "graph": graph, "policy_file": args.policy, "layout_file": args.layout,
+    doc["run"] = {**prov, "inputs": inputs, "graph": graph, "policy_file": args.policy, "layout_file": args.layout,
                   "schedule_file": args.schedule, "network": resolved.network.to_dict()}
     atomic_write_json(report_path, doc)
     if failed_recording is not None:

@@ -49,7 +49,7 @@ from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from gvdn_lab.layout import GridLayout
-from sim2real.cli import refuse_another_runs_outputs
+from sim2real.cli import input_digests, refuse_another_runs_outputs
 from sim2real.executor import layout_of, load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.pose_bag import AMCL_TYPE, TF_TOPIC, TF_TYPE, TOPICS, amcl_topic, base_frame, pick_topic
@@ -438,8 +438,9 @@ def run(argv: list[str] | None = None) -> int:
         if path is not None and not path.absolute().parent.is_dir():
             raise GvdnError(f"{what} {path}: its folder does not exist")
     prov = provenance(argv)
+    inputs = input_digests({"--bag": args.bag, "--schedule": args.schedule})
     if not args.force:
-        refuse_another_runs_outputs(out, report_path, command=prov["command"])
+        refuse_another_runs_outputs(out, report_path, command=prov["command"], inputs=inputs)
     schedule = load_schedule(args.schedule)
     real, topic = read_tracks(args.bag, schedule, topic=args.topic)
     layout = layout_of(schedule)
@@ -448,7 +449,7 @@ def run(argv: list[str] | None = None) -> int:
     report = run_schedule(schedule=schedule, config=RolloutConfig(seed=args.seed), hooks=recorder)
     result = compare(schedule, real, recorder.sim_tracks(), report, tolerance=args.tolerance)
     result["bag"], result["schedule"], result["topic"] = str(args.bag), str(args.schedule), topic
-    result["run"] = prov
+    result["run"] = {**prov, "inputs": inputs}
     print(f"compare-run: {args.bag} against the simulation of {args.schedule} "
           f"({len(schedule['robots'])} robots, poses from {topic})")
     print("\n".join(table_lines(result)))

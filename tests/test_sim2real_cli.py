@@ -366,3 +366,18 @@ def test_outputs_of_another_run_are_not_replaced_without_force(tmp_path: Path, m
     assert json.loads((tmp_path / "x.json").read_bytes())["run"] == json.loads(made)["run"]
     assert main([*base, "--out", "x.rrd", "--seed", "3", "--force"]) == 0
     assert "--seed 3" in json.loads((tmp_path / "x.json").read_text())["run"]["command"]
+
+
+def test_the_same_command_over_a_changed_input_file_is_another_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "d.toml").write_text("slowdown = 0.0\n", encoding="utf-8")
+    args = ["--graph", "fig2a", "--policy", str(_random_policy(tmp_path / "p.npz", graph="fig2a")),
+            "--disturb", "d.toml", "--no-record", "--quiet"]
+    assert main(args) == 0 and main(args) == 0  # the same run again: rewritten
+    (tmp_path / "d.toml").write_text('base = "harsh"\n', encoding="utf-8")
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "over other input files (--disturb changed)" in err and err.count("\n") == 1
+    assert main([*args, "--force"]) == 0
