@@ -26,6 +26,7 @@ import contextlib
 import csv
 import ctypes
 import errno
+import glob
 import io
 import json
 import math
@@ -479,6 +480,28 @@ def _remove_plan(folder: Path) -> list[str]:
     return []
 
 
+STALE_AFTER = 600.0
+"""s: a staging folder this old was left by an export that was killed (an export takes about a second)."""
+
+
+def _remove_stale_stages(target: Path) -> None:
+    """Remove the hidden ``.<name>.*.tmp`` / ``.old`` folders beside ``target`` that a killed export left,
+    when they hold nothing but a plan (``foreign_entries``) and are older than ``STALE_AFTER``."""
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        return
+    now = time.time()
+    for entry in parent.glob(f".{glob.escape(target.name)}.*"):
+        try:
+            st = os.lstat(entry)
+            if (entry.suffix not in (".tmp", ".old") or not stat.S_ISDIR(st.st_mode)
+                    or now - st.st_mtime < STALE_AFTER):
+                continue
+            _remove_plan(entry)  # only what a plan is; anything else keeps the folder
+        except OSError:
+            continue
+
+
 def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool = False,
                    stamp_ns: int | None = None) -> list[Path]:
     """Write ``schedule.json``, ``schedule.schema.json``, ``<namespace>.csv`` per robot and ``bag/`` into ``out``.
@@ -493,6 +516,7 @@ def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool 
     check_out(out, force=force)
     text = json.dumps(schedule, indent=2) + "\n"
     target = Path(os.path.realpath(out)) if out.exists() else out  # a link to a folder: swap the folder
+    _remove_stale_stages(target)
     created = _missing_parents(target)
     stage: Path | None = None
     old: Path | None = None

@@ -15,6 +15,7 @@ import json
 import math
 import os
 import shutil
+import time
 from pathlib import Path
 from typing import Any
 
@@ -431,3 +432,17 @@ def test_a_broken_bag_is_one_error_line(tmp_path: Path, exported: tuple[Path, di
     assert message.startswith(f"cannot read the bag {bag}: ") and "\n" not in message, message
     assert {"bad yaml": "YAML", "fifo metadata": "FIFO", "not a folder": "not a folder",
             "missing": "no such folder"}[case] in message
+
+
+def test_a_killed_exports_staging_folder_is_removed_next_time(tmp_path: Path) -> None:
+    """A plan left in ``.plan.*.tmp`` by a killed export goes at the next export once it is old; a recent
+    one (an export running now) and one holding anything else stay."""
+    _export(tmp_path / "made")
+    stale, recent, kept = (tmp_path / f".plan.{k}.tmp" for k in ("old1", "new1", "own1"))
+    for folder in (stale, recent, kept):
+        shutil.copytree(tmp_path / "made", folder)
+    (kept / "NOTES.txt").write_text("mine", encoding="utf-8")
+    for folder in (stale, kept):
+        os.utime(folder, (time.time() - 3600, time.time() - 3600))
+    _export(tmp_path / "plan")
+    assert not stale.exists() and recent.is_dir() and (kept / "NOTES.txt").is_file()
