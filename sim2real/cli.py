@@ -157,6 +157,10 @@ def run_name(label: str | None, args: argparse.Namespace, config: RolloutConfig)
         parts.append(args.disturb if args.disturb in LEVELS else safe(Path(args.disturb).stem))
     if config.seed != RolloutConfig.seed:
         parts.append(f"s{config.seed}")
+    if config.min_clearance != RolloutConfig.min_clearance:
+        parts.append(f"clear{config.min_clearance:g}")
+    if config.step_timeout != RolloutConfig.step_timeout:
+        parts.append(f"timeout{config.step_timeout:g}")
     return "-".join(parts)
 
 

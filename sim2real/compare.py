@@ -122,9 +122,9 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
             want = {TF_TOPIC: ""}
             missing = [TF_TOPIC] if have.get(TF_TOPIC) != TF_TYPE else []
         if missing:
-            raise GvdnError(f"the bag {bag} lacks {', '.join(missing)} "
-                            f"({AMCL_TYPE if topic == 'amcl' else TF_TYPE}); it has "
-                            f"{', '.join(sorted(have)) or 'no topics'}")
+            raise GvdnError(f"the bag {bag} lacks {', '.join(missing)} as "
+                            f"{AMCL_TYPE if topic == 'amcl' else TF_TYPE}; it has "
+                            + (", ".join(f"{t} ({have[t]})" for t in sorted(have)) or "no topics"))
         frames = {base_frame(n): name for name, n in ns.items()}
         conns = [c for c in reader.connections if c.topic in want]
         for conn, _, data in reader.messages(connections=conns):
@@ -155,9 +155,10 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             where = amcl_topic(ns[name]) if topic == "amcl" else f"{TF_TOPIC} ({base_frame(ns[name])})"
-            raise GvdnError(f"{where}: {name}'s pose at {a[k, 0] - t0:.2f} s (stamp {a[k, 0]:.3f}) is "
-                            f"{'not finite' if not np.isfinite(a[k]).all() else 'not in the lab'} "
-                            f"(map x, y = {a[k, 1]:.4g}, {a[k, 2]:.4g}); {int(bad.sum())} such pose(s) in the bag")
+            what = ("not finite (map x, y, yaw = " + ", ".join(f"{v:.4g}" for v in a[k, 1:]) + ")"
+                    if not np.isfinite(a[k]).all() else f"not in the lab (map x, y = {a[k, 1]:.4g}, {a[k, 2]:.4g})")
+            raise GvdnError(f"{where}: {name}'s pose at {a[k, 0] - t0:.2f} s (stamp {a[k, 0]:.3f}) is {what}; "
+                            f"{int(bad.sum())} such pose(s) in the bag")
         tracks[name] = Track(t=a[:, 0] - t0, xy=xy, yaw=a[:, 3] - rotation)
     return tracks, topic
 

@@ -16,6 +16,7 @@ this same executor.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -93,7 +94,7 @@ def load_schedule(path: str | Path) -> dict[str, Any]:
     (``sim2real.schedule_check``); anything else is one ``GvdnError`` line."""
     path = Path(path)
     file = path / SCHEDULE_FILE if path.is_dir() else path
-    if not file.is_file():
+    if not os.path.lexists(file):
         raise GvdnError(f"no schedule at {path}" + (f" (no {SCHEDULE_FILE} in it)" if path.is_dir() else ""))
     doc = read_json_file(file, what=f"schedule {file}")
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:

@@ -63,8 +63,9 @@ def pick_topic(types: Mapping[str, str], schedule: Mapping[str, Any]) -> str:
     if types.get(TF_TOPIC) == TF_TYPE:
         return "tf"
     missing = [t for t in want if types.get(t) != AMCL_TYPE]
-    raise GvdnError(f"the bag has neither every robot's AMCL poses (missing {', '.join(missing)}) nor {TF_TOPIC}; "
-                    f"it has {', '.join(sorted(types)) or 'no topics'} (record it with: {record_command(schedule)})")
+    have = ", ".join(f"{t} ({types[t]})" for t in sorted(types)) or "no topics"
+    raise GvdnError(f"the bag has neither every robot's AMCL poses (missing {', '.join(missing)} as {AMCL_TYPE}) "
+                    f"nor {TF_TOPIC}; it has {have} (record it with: {record_command(schedule)})")
 
 
 def _time(ns: int) -> Any:

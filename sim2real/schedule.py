@@ -398,7 +398,8 @@ def check_out(out: str | Path, *, force: bool = False) -> None:
     if os.path.lexists(out) and not out.exists():
         raise GvdnError(f"--out {out} is a symbolic link to nothing")
     if out.exists() and not out.is_dir():
-        raise GvdnError(f"--out {out} is a file, not a folder")
+        mode = os.stat(out).st_mode
+        raise GvdnError(f"--out {out} is {'a file' if stat.S_ISREG(mode) else file_kind(mode)}, not a folder")
     if not out.is_dir():
         return
     try:
