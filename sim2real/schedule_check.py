@@ -38,8 +38,9 @@ from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 SCHEMA_FILE = "schedule.schema.json"
 NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 """A robot's ROS 2 namespace: one ROS name token (it names ``/<namespace>/plan`` and ``<namespace>.csv``)."""
-MAX_GRID_STEPS = 10_000
-"""The longest plan a schedule may hold (the grid env's own episode limit)."""
+MAX_GRID_STEPS = 1_000
+"""The longest plan a schedule may hold: 1000 grid steps are hours in the lab (the paper's episodes are 50
+steps), and a schedule is simulated before it is run."""
 POSE_TOLERANCE = CALIBRATION_TOLERANCE
 """m: how far a waypoint may lie from its cell's centre in the layout."""
 YAW_TOLERANCE = 0.05

@@ -89,7 +89,7 @@ TAMPERED: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
     "10^7 grid steps": (lambda d: d["plan"].update(grid_steps=10**7), "grid_steps"),
     "a moved arrival step": (lambda d: (d["robots"]["red"].update(arrival_step=15),
                                         d["plan"]["arrival_step"].update(red=15)), "reach its goal at step 16"),
-    "padded grid steps": (lambda d: d["plan"].update(grid_steps=10_000), "when the last robot reaches its goal"),
+    "padded grid steps": (lambda d: d["plan"].update(grid_steps=900), "when the last robot reaches its goal"),
     "a wait naming the wrong robot": (lambda d: _first_wait(d).update(robot="red" if _first_wait(d)["robot"] != "red"
                                                                       else "blue"), "names its robot"),
     "yaw_deg not the yaw": (lambda d: _red(d)[0].update(yaw_deg=_red(d)[0]["yaw_deg"] * 0.9), "yaw_deg"),
