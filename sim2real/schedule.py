@@ -26,7 +26,6 @@ import contextlib
 import csv
 import ctypes
 import errno
-import glob
 import io
 import json
 import math
@@ -60,10 +59,10 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
 from gvdn_lab.adg import DependencyGraph, Move, build_graph
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
-from sim2real.executor import SCHEDULE_FILE, SCHEMA
+from sim2real.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from sim2real.lab import start_yaw
 from sim2real.plan import GridPlan
-from sim2real.schedule_check import NAMESPACE, SCHEMA_FILE, schema_text
+from sim2real.schedule_check import NAMESPACE, SCHEMA_FILE, schema_text, verify_schedule
 
 BAG_DIR = "bag"
 BAG_FILES = ("metadata.yaml", "bag.db3")
@@ -321,13 +320,20 @@ def _read_regular(path: Path, max_bytes: int = MAX_INPUT_BYTES) -> bytes | None:
 
 
 def _old_schedule(out: Path) -> dict[str, Any] | None:
-    """The schedule an earlier export wrote into ``out``, if ``schedule.json`` is one."""
+    """The schedule an earlier export wrote into ``out``: ``schedule.json`` exactly as export-schedule
+    writes it (a valid schedule, byte for byte its own rendering); a hand-edited one is the user's."""
     data = _read_regular(out / SCHEDULE_FILE)
     try:
         doc = json.loads(data) if data is not None else None
     except ValueError:
         return None
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA or not isinstance(doc.get("robots"), dict):
+        return None
+    if data != (json.dumps(doc, indent=2) + "\n").encode():
+        return None
+    try:
+        verify_schedule(doc, layout_of(doc), source=str(out / SCHEDULE_FILE))
+    except (GvdnError, KeyError, TypeError, ValueError):
         return None
     return doc
 
@@ -485,20 +491,59 @@ STALE_AFTER = 600.0
 """s: a staging folder this old was left by an export that was killed (an export takes about a second)."""
 
 
+_STAGE_NAME = "abcdefghijklmnopqrstuvwxyz0123456789_"
+"""The characters of ``tempfile.mkdtemp``'s random part (8 of them)."""
+
+
+def _is_stage_name(name: str, target: str) -> bool:
+    head, tail = f".{target}.", name[len(target) + 2:]
+    return (name.startswith(head) and tail[-4:] in (".tmp", ".old") and len(tail) == 12
+            and all(ch in _STAGE_NAME for ch in tail[:8]))
+
+
+def _stage_leftovers(stage: Path) -> list[Path]:
+    """What a killed export leaves in its stage besides a plan: atomic writes' ``.<file>.*.tmp`` files and
+    the bag's SQLite journal; empty when the stage holds anything else (then it is not removed)."""
+    names = {SCHEDULE_FILE, SCHEMA_FILE}
+    out = []
+    for entry in stage.iterdir():
+        if entry.is_symlink():
+            return []
+        if entry.name == BAG_DIR and entry.is_dir():
+            for inner in entry.iterdir():
+                if inner.is_symlink() or not inner.is_file() or inner.name not in (*BAG_FILES, "bag.db3-journal"):
+                    return []
+                out.append(inner)
+            continue
+        plan_file = entry.name in names or entry.name.endswith(".csv")
+        temporary = entry.name.startswith(".") and entry.name.endswith(".tmp")
+        if not entry.is_file() or not (plan_file or temporary):
+            return []
+        out.append(entry)
+    return out
+
+
 def _remove_stale_stages(target: Path) -> None:
-    """Remove the hidden ``.<name>.*.tmp`` / ``.old`` folders beside ``target`` that a killed export left,
-    when they hold nothing but a plan (``foreign_entries``) and are older than ``STALE_AFTER``."""
+    """Remove the staging folders (``.<name>.XXXXXXXX.tmp``, made by ``tempfile.mkdtemp``) that a killed
+    export left beside ``target``: older than ``STALE_AFTER`` and holding nothing but (part of) a plan."""
     parent = target.parent if str(target.parent) else Path(".")
     if not parent.is_dir():
         return
     now = time.time()
-    for entry in parent.glob(f".{glob.escape(target.name)}.*"):
+    for entry in parent.iterdir():
         try:
             st = os.lstat(entry)
-            if (entry.suffix not in (".tmp", ".old") or not stat.S_ISDIR(st.st_mode)
+            if (not _is_stage_name(entry.name, target.name) or not stat.S_ISDIR(st.st_mode)
                     or now - st.st_mtime < STALE_AFTER):
                 continue
-            _remove_plan(entry)  # only what a plan is; anything else keeps the folder
+            files = _stage_leftovers(entry)
+            if not files and any(entry.iterdir()):
+                continue
+            for f in files:
+                f.unlink()
+            with contextlib.suppress(OSError):
+                (entry / BAG_DIR).rmdir()
+            entry.rmdir()
         except OSError:
             continue
 

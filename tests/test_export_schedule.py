@@ -435,14 +435,32 @@ def test_a_broken_bag_is_one_error_line(tmp_path: Path, exported: tuple[Path, di
 
 
 def test_a_killed_exports_staging_folder_is_removed_next_time(tmp_path: Path) -> None:
-    """A plan left in ``.plan.*.tmp`` by a killed export goes at the next export once it is old; a recent
-    one (an export running now) and one holding anything else stay."""
+    """A plan (whole or half written) left in ``.plan.XXXXXXXX.tmp`` by a killed export goes at the next
+    export once it is old; a recent one (an export running now), one holding anything else, and a hidden
+    folder of another name stay."""
     _export(tmp_path / "made")
-    stale, recent, kept = (tmp_path / f".plan.{k}.tmp" for k in ("old1", "new1", "own1"))
-    for folder in (stale, recent, kept):
+    stale, half, recent, kept, backup = (tmp_path / name for name in (
+        ".plan.abcd1234.tmp", ".plan.k_9zz000.tmp", ".plan.new12345.tmp", ".plan.own12345.tmp", ".plan.bak.old"))
+    for folder in (stale, half, recent, kept, backup):
         shutil.copytree(tmp_path / "made", folder)
+    (half / "red.csv").rename(half / ".red.csv.x1y2z3.tmp")  # killed while writing a CSV
+    (half / "bag" / "bag.db3-journal").write_bytes(b"journal")  # or while the bag was written
     (kept / "NOTES.txt").write_text("mine", encoding="utf-8")
-    for folder in (stale, kept):
+    for folder in (stale, half, kept, backup):
         os.utime(folder, (time.time() - 3600, time.time() - 3600))
     _export(tmp_path / "plan")
-    assert not stale.exists() and recent.is_dir() and (kept / "NOTES.txt").is_file()
+    assert not stale.exists() and not half.exists()
+    assert recent.is_dir() and (kept / "NOTES.txt").is_file() and backup.is_dir()
+
+
+def test_force_keeps_a_hand_edited_schedule(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A schedule.json that is not export-schedule's own rendering of a valid plan is the user's."""
+    out = tmp_path / "plan"
+    _export(out)
+    doc = json.loads((out / "schedule.json").read_text())
+    doc["robots"]["red"]["map_frame"]["translation"] = [1.5, 2.0]
+    (out / "schedule.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    before = _tree(out)
+    assert _main(["--graph", "fig2i", "--out", str(out), "--force"]) == 2
+    err = capsys.readouterr().err
+    assert "schedule.json" in err and "did not write" in err and _tree(out) == before
