@@ -4,6 +4,8 @@ the four agents' colours, starts and goals, and the five actions. Plain Python: 
 
 from __future__ import annotations
 
+import math
+
 ROWS, COLS = 3, 7
 N_CELLS = ROWS * COLS
 AGENT_NAMES = ("red", "blue", "green", "yellow")
@@ -27,3 +29,8 @@ def cell_index(row: int, col: int) -> int:
 
 def cell_rc(index: int) -> tuple[int, int]:
     return divmod(int(index), COLS)
+
+
+def start_yaw(agent: int) -> float:
+    """Initial heading (rad, world frame): each robot faces the side of the grid where its goal is."""
+    return 0.0 if GOALS[agent][1] > STARTS[agent][1] else math.pi

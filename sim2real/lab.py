@@ -24,6 +24,7 @@ from gvdn.checkpoint import atomic_write_text
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES, COLS, GOALS, ROWS, STARTS, is_open
 from gvdn_lab.facts import DEFAULT_CELL_SIZE
+from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout
 
 try:  # the repository's top-level models/, installed as the package gvdn_models (editable or not)
@@ -83,11 +84,6 @@ def warn_if_untested_mujoco() -> None:
     note = mujoco_version_note()
     if note is not None:
         warnings.warn(note.removeprefix("note: "), stacklevel=2)
-
-
-def start_yaw(agent: int) -> float:
-    """Initial heading (rad): each robot faces the side of the grid where its goal is."""
-    return 0.0 if GOALS[agent][1] > STARTS[agent][1] else math.pi
 
 
 def build_robot_spec(*, colour: str = "red") -> mujoco.MjSpec:

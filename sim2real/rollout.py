@@ -38,12 +38,13 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, COLS, GOALS
 from gvdn_lab.adg import DependencyGraph, Move, build_graph, has_left
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, SETTLED_SPEED
+from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout
 from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
 from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of, plan_of
 from sim2real.executor import IDLE as NAV_IDLE
-from sim2real.lab import Lab, LabConfig, start_yaw
+from sim2real.lab import Lab, LabConfig
 from sim2real.plan import GridPlan, PolicyLike, play_grid
 from sim2real.report import (
     Hooks,

@@ -32,7 +32,7 @@ import numpy as np
 from gvdn.errors import GvdnError
 from gvdn_lab.adg import build_graph
 from gvdn_lab.facts import CALIBRATION_TOLERANCE
-from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open
+from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open, start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 
 SCHEMA_FILE = "schedule.schema.json"
@@ -137,6 +137,10 @@ def _plan_trace(doc: Mapping[str, Any]) -> tuple[np.ndarray, list[str]]:
             raise GvdnError(f"schedule: {robot}'s arrival_step is {arrival!r:.20}, but its waypoints "
                             + (f"reach its goal at step {reached}" if reached else "never reach its goal"))
         _check_namespace(robot, r)
+    namespaces = [doc["robots"][r]["namespace"] for r in robots]
+    shared = sorted({ns for ns in namespaces if namespaces.count(ns) > 1})
+    if shared:
+        raise GvdnError(f"schedule: robots share the namespace(s) {shared}: each robot needs its own")
     arrivals = [doc["robots"][r]["arrival_step"] for r in robots]
     if None not in arrivals and steps != max(arrivals):
         raise GvdnError(f"schedule: plan grid_steps is {steps}, but the plan ends at step {max(arrivals)}, "
@@ -171,12 +175,30 @@ def check_waits(doc: Mapping[str, Any], trace: np.ndarray, robots: list[str]) ->
                 if wid == w["id"] or (isinstance(wid, str) and wid.split("#")[0] == robot):
                     raise GvdnError(f"schedule: {_where(robot, w)} waits on itself ({wid})")
                 got.add((wid, cell))
+            if len(got) != len(waits):
+                raise GvdnError(f"schedule: {_where(robot, w)} lists a wait twice")
             for wid, cell in sorted(got - want, key=str):
                 raise GvdnError(f"schedule: {_where(robot, w)} waits for {wid!r:.30} to leave {cell}, which the "
                                 "plan does not require (an unknown waypoint, or waits not from this plan)")
             for wid, cell in sorted(want - got):
                 raise GvdnError(f"schedule: {_where(robot, w)} must wait until {wid} has left {cell} (the plan's "
                                 "dependency graph), but its wait_for lacks it")
+
+
+def check_plan_summary(doc: Mapping[str, Any], trace: np.ndarray) -> None:
+    """The plan's summary (crossing order, counts) and the dispatch order are those of its own moves."""
+    from gvdn.analysis import crossing_order  # the grid layer's definition
+    from sim2real.schedule import dispatch_order  # export-schedule's own rule
+
+    graph = build_graph(trace)
+    plan = doc["plan"]
+    want = {"crossing_order": list(crossing_order(trace)), "moves": sum(len(ms) for ms in graph.moves),
+            "dependencies": len(graph.edges)}
+    for key, value in want.items():
+        if plan[key] != value:
+            raise GvdnError(f"schedule: plan {key} is {plan[key]!r:.60}, but its moves give {value!r:.60}")
+    if doc["dispatch"] != dispatch_order(graph, len(trace) - 1):
+        raise GvdnError("schedule: dispatch is not the leader-first order of the plan's moves")
 
 
 def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
@@ -200,6 +222,11 @@ def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
                 raise GvdnError(f"schedule: {where} is at ({x:.3f}, {y:.3f}), {off:.3f} m from cell {list(cell)}'s "
                                 f"centre ({want[0]:.3f}, {want[1]:.3f}) in {robot}'s map (more than "
                                 f"{POSE_TOLERANCE:g} m): re-export it from the layout")
+            if move is None:  # the start: facing the goal's side of the grid, in the robot's map
+                i = AGENT_NAMES.index(robot)
+                heading = wrap_angle(start_yaw(i) + math.radians(layout.frame(robot).rotation_deg))
+                if abs(wrap_angle(yaw - heading)) > YAW_TOLERANCE:
+                    raise GvdnError(f"schedule: {where} yaw {yaw:.4g} rad is not the start heading {heading:.3f} rad")
             if move is not None:
                 heading = move_yaw(layout, robot, *move)
                 if abs(wrap_angle(yaw - heading)) > YAW_TOLERANCE:
@@ -213,6 +240,7 @@ def verify_schedule(doc: Any, layout: GridLayout, *, source: str) -> np.ndarray:
     try:
         trace, robots = _plan_trace(doc)
         check_waits(doc, trace, robots)
+        check_plan_summary(doc, trace)
         check_poses(doc, layout)
     except (KeyError, TypeError, AttributeError) as exc:
         raise GvdnError(f"{source}: malformed schedule (missing or mistyped {exc!s:.60})") from None

@@ -40,6 +40,11 @@ def _first_waiting(doc: dict[str, Any]) -> tuple[str, int]:
     return next((r, k) for r, rb in doc["robots"].items() for k, w in enumerate(rb["waypoints"]) if w["wait_for"])
 
 
+def _first_waiting_waypoint(doc: dict[str, Any]) -> dict[str, Any]:
+    robot, k = _first_waiting(doc)
+    return doc["robots"][robot]["waypoints"][k]
+
+
 def _first_wait(doc: dict[str, Any]) -> dict[str, Any]:
     robot, k = _first_waiting(doc)
     return doc["robots"][robot]["waypoints"][k]["wait_for"][0]
@@ -96,6 +101,15 @@ TAMPERED: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
     "a map frame not the layout's": (lambda d: d["robots"]["red"].update(
         map_frame={"rotation_deg": 5.0, "translation": [0.0, 0.0], "scale": 1.0}), "map_frame"),
     "a plan topic not its namespace's": (lambda d: d["robots"]["red"].update(plan_topic="/blue/plan"), "plan_topic"),
+    "a shared namespace": (lambda d: d["robots"]["blue"].update(namespace="red", plan_topic="/red/plan"),
+                           "share the namespace"),
+    "a turned start": (lambda d: d["robots"]["red"]["start"].update(yaw=2.0, yaw_deg=math.degrees(2.0)),
+                       "start heading"),
+    "a wait listed twice": (lambda d: _first_waiting_waypoint(d)["wait_for"].append(
+        dict(_first_waiting_waypoint(d)["wait_for"][0])), "twice"),
+    "a false crossing order": (lambda d: d["plan"].update(crossing_order=["red", "green", "blue", "yellow"]),
+                               "crossing_order"),
+    "a false dispatch order": (lambda d: d["dispatch"][0]["order"].reverse(), "dispatch"),
     "a diagonal move": (lambda d: _red(d)[0].update(to=[_red(d)[0]["from"][0] + 1, _red(d)[0]["from"][1] + 1]),
                         "not to a neighbouring cell"),
 }
