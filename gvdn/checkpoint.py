@@ -126,6 +126,12 @@ def read_text_file(path: str | Path, *, what: str = "file", max_bytes: int = MAX
         raise GvdnError(f"{what} {path} is not a text file (not UTF-8, byte {exc.start})") from None
 
 
+def _reason(exc: Exception) -> str:
+    """A parser's complaint in one line; Python's integer-digits limit as what it means here."""
+    text = one_line(exc)
+    return "an integer with more digits than any quantity needs" if "int_max_str_digits" in text else text
+
+
 def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     """A JSON object whose keys are all different (``json`` would silently keep the last of a repeated key)."""
     out: dict[str, Any] = {}
@@ -143,7 +149,7 @@ def parse_json(text: str | bytes, *, what: str, **kwargs: Any) -> Any:
     try:
         return json.loads(text, **kwargs)
     except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError, a repeated key, int digits limit
-        raise GvdnError(f"corrupted {what}: {one_line(exc)}") from None
+        raise GvdnError(f"corrupted {what}: {_reason(exc)}") from None
     except RecursionError:
         raise GvdnError(f"corrupted {what}: nested too deeply") from None
 
@@ -153,7 +159,7 @@ def parse_toml(text: str, *, what: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError, or an integer of more digits than Python converts
-        raise GvdnError(f"{what} is not valid TOML: {one_line(exc)}") from None
+        raise GvdnError(f"{what} is not valid TOML: {_reason(exc)}") from None
     except RecursionError:
         raise GvdnError(f"{what} is not valid TOML: nested too deeply") from None
 
@@ -308,12 +314,7 @@ def load_npz(path: str | Path, *, kind: str, header_only: bool = False,
         raise GvdnError(f"corrupted or unreadable file {path}: {exc}") from None
     if META_KEY not in arrays:
         raise GvdnError(f"{path} is not a gvdn {kind} file (no header)")
-    try:
-        meta = json.loads(arrays.pop(META_KEY).tobytes().decode())
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise GvdnError(f"corrupted header in {path}: {one_line(exc)}") from None
-    except RecursionError:
-        raise GvdnError(f"corrupted header in {path}: nested too deeply") from None
+    meta = parse_json(arrays.pop(META_KEY).tobytes(), what=f"header in {path}")
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise GvdnError(f"{path} is not a gvdn file")
     if meta.get("kind") != kind:

@@ -237,7 +237,7 @@ class RelationalNetwork:
         """
         path = Path(path)
         text = read_text_file(path, what="network file", max_bytes=MAX_NETWORK_FILE_BYTES)
-        what = f"bad network file {path}"
+        what = f"network file {path}"
         data = parse_json(text, what=what) if path.suffix.lower() == ".json" else parse_toml(text, what=what)
         if not isinstance(data, dict) or ("weights" in data) == ("edges" in data):
             raise GvdnError(f"network file {path} must have exactly one of 'weights' or 'edges'")

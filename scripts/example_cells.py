@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 
 import numpy as np
 
@@ -49,7 +50,12 @@ def run(argv: list[str] | None = None) -> int:
                    help="map translation, m (default 1.0 0.5)")
     p.add_argument("--noise", type=float, default=0.02, help="measurement noise per axis, m (default 0.02)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--force", action="store_true", help="replace an existing --out (it may hold real measurements)")
     args = p.parse_args(argv)
+    if args.seed < 0:
+        raise GvdnError(f"--seed must be >= 0, got {args.seed}")
+    if os.path.lexists(args.out) and not args.force:
+        raise GvdnError(f"--out {args.out} exists (real measurements?): choose another name, or pass --force")
     values = (args.rotation, *args.offset, args.noise)
     if not all(math.isfinite(v) for v in values) or max(abs(v) for v in values[1:]) > 1000 or args.noise < 0:
         raise GvdnError("--rotation, --offset and --noise must be finite, the offset and noise within 1000 m "

@@ -238,7 +238,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cell-size", type=float, default=DEFAULT_CELL_SIZE,
                    help=f"grid cell size in metres (default {DEFAULT_CELL_SIZE:g})")
     p.add_argument("--origin", type=_origin, default=(0.0, 0.0), help="grid x,y of cell (0, 0) (default 0,0)")
+    p.add_argument("--force", action="store_true", help="replace an --out that fit-layout did not write")
     return p
+
+
+def _written_by_fit_layout(path: str) -> bool:
+    """Whether the layout file at ``path`` starts with the comment fit-layout writes (a refit may replace it)."""
+    try:
+        head = read_bytes_file(path, what="--out", max_bytes=MAX_INPUT_BYTES)[:40]
+    except GvdnError:
+        return False
+    return head.startswith(b"# written by: fit-layout")
 
 
 def _printable(text: str) -> str:
@@ -258,6 +268,9 @@ def run(argv: list[str] | None = None) -> int:
         raise GvdnError(f"--out {args.out} is a folder; name the layout file to write, e.g. "
                         f"{os.path.join(args.out, 'lab.toml')}")
     check_output_file(args.out, what=f"--out {args.out}")  # a link, a device or a FIFO: refused, never replaced
+    if os.path.lexists(args.out) and not args.force and not _written_by_fit_layout(args.out):
+        raise GvdnError(f"--out {args.out} exists and fit-layout did not write it (a hand-written layout?): "
+                        "choose another name, or pass --force")
     GridLayout(cell_size=args.cell_size)  # refuses a bad --cell-size before reading
     if not os.path.lexists(args.measured):
         raise GvdnError(f"--measured {args.measured}: no such file (measure each robot's cell centres on its map, "

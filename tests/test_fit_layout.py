@@ -324,3 +324,23 @@ def test_example_cells_refuses_a_fifo_or_bad_numbers_in_one_line(tmp_path: Path)
         done = subprocess.run([sys.executable, str(script), *extra], capture_output=True, text=True, timeout=60)
         assert done.returncode == 2 and done.stderr.startswith("error: ") and done.stderr.count("\n") == 1, done.stderr
     assert not (tmp_path / "c.csv").exists()
+
+
+def test_files_the_tools_did_not_write_are_not_replaced_without_force(tmp_path: Path) -> None:
+    """Real measurements and a hand-written layout stay: example_cells.py and fit-layout refuse to replace
+    them (fit-layout may replace a layout it wrote itself: a refit)."""
+    script = Path(__file__).resolve().parents[1] / "scripts" / "example_cells.py"
+    measured, mine = tmp_path / "cells.csv", tmp_path / "mine.toml"
+    measured.write_text("robot,row,col,x,y\n", encoding="utf-8")
+    mine.write_text("cell_size = 0.8\n", encoding="utf-8")
+    done = subprocess.run([sys.executable, str(script), "--out", str(measured)], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2 and "--force" in done.stderr and measured.read_text() == "robot,row,col,x,y\n"
+    made = subprocess.run([sys.executable, str(script), "--out", str(measured), "--force"], capture_output=True,
+                          text=True, timeout=60)
+    assert made.returncode == 0
+    assert main(["--measured", str(measured), "--out", str(mine)]) == 2 and mine.read_text() == "cell_size = 0.8\n"
+    lab = tmp_path / "lab.toml"
+    assert main(["--measured", str(measured), "--out", str(lab)]) == 0
+    assert main(["--measured", str(measured), "--out", str(lab)]) == 0  # its own layout: refitted
+    assert main(["--measured", str(measured), "--out", str(mine), "--force"]) == 0

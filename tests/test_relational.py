@@ -104,7 +104,7 @@ def test_refusals_name_the_problem(make, message):
 def test_bad_files_are_refused(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("edges = [")
-    with pytest.raises(GvdnError, match="bad network file"):
+    with pytest.raises(GvdnError, match="network file"):
         RelationalNetwork.from_file(bad)
     binary = tmp_path / "bin.toml"
     binary.write_bytes(b"\xff\xfe\x00")
