@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gvdn_lab.errors import GvdnError
-from gvdn_lab.geometry import capsule_clearance, square_clearance
+from gvdn_lab.facts import CONFIDENCE
+from gvdn_lab.geometry import capsule_clearance
 from gvdn_lab.grid import AGENT_NAMES
 
 Cell = tuple[int, int]
@@ -145,17 +146,24 @@ def build_graph(trace: Sequence | np.ndarray) -> DependencyGraph:
     return graph
 
 
-def has_left(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray, *, leaver_done: bool,
-             cell_size: float, radius: float, margin: float) -> bool:
-    """Whether a robot that was sent out of a cell has left it, for a robot waiting to enter it (world x, y (2,)).
+def release_clearance(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray, *,
+                      radius: float) -> float:
+    """m between a leaver's shell at ``leaver_xy`` and the region the waiting robot sweeps on its way into
+    the cell: the capsule from where it stands (``waiter_xy``) to where it will stand (``target_xy``), world
+    x, y (2,). A round robot turning in place sweeps only its own disc, so the turns at either end add nothing."""
+    return capsule_clearance(leaver_xy, waiter_xy, target_xy, radius)
 
-    Its shell, as its localization reports it (``leaver_xy``), must be clear by ``margin`` of the cell: a
-    square of ``cell_size`` centred where the waiting robot will stand (``target_xy``). Once its move is
-    done (``leaver_done``: it stopped and stands until its next goal), it is enough that its shell is
-    clear of the waiting robot's own path into the cell (the capsule from ``waiter_xy`` to ``target_xy``):
-    a navigator that stops within its goal tolerance (nav2: 0.25 m) may stand short of the next cell.
+
+def has_left(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray, *, leaver_done: bool,
+             radius: float, margin: float, sigma: float = 0.0, confidence: float = CONFIDENCE) -> bool:
+    """Whether a robot that was sent out of a cell has left it, for a robot waiting to enter it, with confidence.
+
+    ADG's rule (Hönig et al. 2019): the move out is completed (``leaver_done``: its navigator reported it
+    done), and its shell, as its localization reports it, is clear of the waiting robot's path into the
+    cell (``release_clearance``) by ``margin`` plus ``confidence`` times ``sigma``, the 1-sigma uncertainty
+    of the distance between the two robots (both position errors combined, m). A leaver that cannot be
+    confirmed clear keeps the waiter waiting: safety is never traded for progress.
     """
-    clear = square_clearance(leaver_xy, target_xy, cell_size / 2, radius)
-    if clear < margin and leaver_done:
-        clear = capsule_clearance(leaver_xy, waiter_xy, target_xy, radius)
-    return clear >= margin
+    if not leaver_done:
+        return False
+    return release_clearance(leaver_xy, waiter_xy, target_xy, radius=radius) >= margin + confidence * sigma

@@ -18,5 +18,8 @@ NEAR_MISS = 0.05
 CALIBRATION_TOLERANCE = 0.05
 """m: how far a measured cell centre may lie from the fitted map (fit-layout flags it), and how far a
 schedule's waypoint may lie from its cell's centre in the layout."""
+CONFIDENCE = 3.0
+"""sigmas: a leaver is confirmed clear of a waiter's path when its shell is clear by the margin plus this
+many standard deviations of the two robots' combined position uncertainty (one-sided: 0.13 % per release)."""
 SETTLED_SPEED = 0.05
 """m/s: a robot that has finished its moves counts as standing still in its last cell below this speed."""

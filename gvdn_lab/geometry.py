@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -27,3 +28,14 @@ def capsule_clearance(xy: np.ndarray, start: np.ndarray, end: np.ndarray, radius
     u = 0.0 if length2 == 0 else min(1.0, max(0.0, float((xy - start) @ seg) / length2))
     nearest = start + u * seg
     return float(math.hypot(*(xy - nearest))) - 2 * radius
+
+
+def position_sigma(covariance: Sequence[float]) -> float:
+    """m: the 1-sigma position uncertainty along the worst direction of a ROS pose covariance (36 values,
+    row-major x y z roll pitch yaw, as ``PoseWithCovarianceStamped`` carries it): the square root of the
+    larger eigenvalue of its x-y block. Inf when the block is not a finite covariance (trust nothing)."""
+    xx, xy, yy = float(covariance[0]), float(covariance[1]), float(covariance[7])
+    if not all(map(math.isfinite, (xx, xy, yy))) or xx < 0 or yy < 0:
+        return math.inf
+    mean, half = (xx + yy) / 2, math.hypot((xx - yy) / 2, xy)
+    return math.sqrt(max(mean + half, 0.0))

@@ -23,6 +23,7 @@ from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
+from gvdn_lab.geometry import position_sigma
 from sim2real.cli import summary_table
 from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, layout_of, load_schedule
 from sim2real.lab_run import ReportedRun
@@ -34,12 +35,13 @@ class TurtleBot4Nav:
 
     def __init__(self, namespace: str, ros: dict[str, Any]) -> None:
         self.nav = ros["TurtleBot4Navigator"](namespace=namespace)
-        self.ros, self.active, self.xy_yaw = ros, False, (math.nan, math.nan, math.nan)
+        self.ros, self.active, self.xy_yaw, self.sigma = ros, False, (math.nan, math.nan, math.nan), math.inf
         self.nav.create_subscription(ros["PoseWithCovarianceStamped"], "amcl_pose", self._on_pose, 10)
 
     def _on_pose(self, msg: Any) -> None:
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         self.xy_yaw = (p.x, p.y, math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z)))
+        self.sigma = position_sigma(msg.pose.covariance)
 
     def go_to(self, x: float, y: float, yaw: float) -> None:
         self.nav.goToPose(self.nav.getPoseStamped([x, y], math.degrees(yaw)))  # non-blocking
@@ -60,6 +62,9 @@ class TurtleBot4Nav:
 
     def pose(self) -> tuple[float, float, float]:
         return self.xy_yaw
+
+    def uncertainty(self) -> float:
+        return self.sigma
 
     def spin(self) -> None:
         self.ros["rclpy"].spin_once(self.nav, timeout_sec=0.0)

@@ -39,7 +39,8 @@ from sim2real.recording import Recorder, viewer_hint
 from sim2real.report import LAB_MODE, RolloutReport, StepRecord
 from sim2real.rollout import DEFAULT_EXECUTION, EXECUTIONS, RolloutConfig, check_passable, run_rollout, run_schedule
 
-CONFIG_FLAGS = ("execution", "step_period", "step_timeout", "controller", "min_clearance", "record_rate", "seed")
+CONFIG_FLAGS = ("execution", "step_period", "step_timeout", "controller", "min_clearance", "record_rate", "seed",
+                "goal_tolerance", "ignore_error_budget")
 """The RolloutConfig fields that are rollout-physics flags (their help is the field's docstring)."""
 
 
@@ -161,6 +162,10 @@ def run_name(label: str | None, args: argparse.Namespace, config: RolloutConfig)
         parts.append(f"clear{config.min_clearance:g}")
     if config.step_timeout != RolloutConfig.step_timeout:
         parts.append(f"timeout{config.step_timeout:g}")
+    if config.goal_tolerance is not None:
+        parts.append(f"tol{config.goal_tolerance:g}")
+    if config.ignore_error_budget:
+        parts.append("nobudget")
     return "-".join(parts)
 
 
@@ -278,10 +283,13 @@ def summary_table(report: RolloutReport) -> str:
         f"{len(report.violations)} (< {report.min_clearance:g} m)   "
         f"min robot clearance {report.min_robot_clearance:.3f} m   min wall clearance {report.min_wall:.3f} m",
         f"divergences {report.divergences}   late moves {report.late_moves}   "
-        f"goals re-sent {sum(m.retries for m in report.moves)}",
+        f"goals re-sent {sum(m.retries for m in report.moves)}   "
+        f"releases into an occupied cell {report.overlapping_releases}",
         f"crossing order: grid {', '.join(report.grid_crossing_order) or '(nobody crossed)'} | {real} "
         f"{', '.join(report.physics_crossing_order) or '(nobody crossed)'}",
     ]
+    if report.error_budget:
+        lines.append(report.error_budget["line"])
     lines += verdict_lines(report)
     if report.warnings:
         lines.append(f"MuJoCo warnings: {report.warnings}")

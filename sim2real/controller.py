@@ -69,22 +69,30 @@ class ControllerProfile:
     waypoint: WaypointConfig
     goal_latency: float = 0.0
     waypoint_pause: float = 0.0
+    tracking: float = 0.02
+    """m: how far off the straight line between cell centres it drives and stops (the error budget's
+    tracking term; ``scripts/tracking_error.py`` measures it)."""
+    tolerance_name: str = "goal tolerance"
+    """What its ``position_tolerance`` is called where a lab sets it."""
 
 
 PROFILES: dict[str, ControllerProfile] = {
     # The Create 3's own drive goals: its top speed and turn rate, a tight stop.
     "create3": ControllerProfile(name="create3", limits=DriveLimits(), waypoint=WaypointConfig()),
-    # TurtleBot4's shipped nav2 settings (turtlebot4_navigation/config/nav2.yaml): max_vel_x 0.26 m/s,
-    # max_vel_theta 1.0 rad/s, xy_goal_tolerance 0.25 m, yaw_goal_tolerance 0.25 rad, a goal heading along
-    # the move, waypoint_pause_duration 200 ms, and about 0.3 s for the planner and behaviour tree per goal.
+    # TurtleBot4's nav2 (turtlebot4_navigation/config/nav2.yaml): max_vel_x 0.26 m/s, max_vel_theta 1.0
+    # rad/s, yaw_goal_tolerance 0.25 rad, a goal heading along the move, waypoint_pause_duration 200 ms, and
+    # about 0.3 s for the planner and behaviour tree per goal; xy_goal_tolerance 0.08 m, not the shipped
+    # 0.25 m, which the error budget refuses for 0.8 m cells (--goal-tolerance 0.25 shows it).
     "tb4-nav2": ControllerProfile(
         name="tb4-nav2",
         limits=DriveLimits(max_linear=0.26, max_angular=1.0),
-        waypoint=WaypointConfig(position_tolerance=0.25, heading_tolerance=0.4, reengage_distance=0.35,
+        waypoint=WaypointConfig(position_tolerance=0.08, heading_tolerance=0.4, reengage_distance=0.35,
                                 drive_heading_gain=2.0, max_drive_heading_error=0.8, final_heading=True,
                                 yaw_tolerance=0.25),
         goal_latency=0.3,
         waypoint_pause=0.2,
+        tracking=0.04,
+        tolerance_name="nav2's xy_goal_tolerance",
     ),
 }
 

@@ -2,8 +2,11 @@
 navigator protocol: send a goal pose, is it done, did it fail, cancel, where are you.
 
 Each robot drives its own waypoints in order; a waypoint is sent once every ``wait_for`` of it is
-satisfied: the other robot's waypoint out of that cell was sent and its shell, as its navigator
-reports its pose, has left the cell (``gvdn_lab.adg.has_left``). A goal that fails or outlasts
+satisfied (ADG's rule, ``gvdn_lab.adg.has_left``): the other robot's waypoint out of that cell is
+done and its shell, as its navigator reports its pose, is clear of this robot's path into the cell
+by the margin plus ``confidence`` sigmas of the two robots' position uncertainty (each navigator's
+``uncertainty``). A leaver that cannot be confirmed clear keeps the waiter waiting, and the wait says
+why (its sigma, the clearance it has and the one it needs). A goal that fails or outlasts
 ``goal_timeout`` is sent again up to ``retries`` times; after that the executor aborts cleanly:
 every navigator is cancelled and nothing more is sent. Poses and goals are in each robot's map
 frame; the schedule's layout says where each map lies (``GridLayout.from_map``).
@@ -28,8 +31,8 @@ from gvdn.checkpoint import read_json_file
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
-from gvdn_lab.adg import has_left
-from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
+from gvdn_lab.adg import has_left, release_clearance
+from gvdn_lab.facts import CONFIDENCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout, parse_layout
 from sim2real.plan import GridPlan
 from sim2real.schedule_check import verify_schedule
@@ -53,13 +56,19 @@ class Navigator(Protocol):
     def pose(self) -> tuple[float, float, float]:
         """The robot's map-frame x, y (m) and yaw (rad), as its localization reports them."""
 
+    def uncertainty(self) -> float:
+        """The 1-sigma uncertainty (m) of the reported position along any direction (in the lab: the square
+        root of the larger eigenvalue of the localization's x-y covariance; 0 when it is exact)."""
+
 
 @dataclass(frozen=True)
 class ExecutorConfig:
     """``min_clearance``: the margin by which a robot must have left a cell; ``radius``: the robot's shell (m);
-    ``goal_timeout``: seconds a goal may stay active; ``retries``: sends of a failed goal before aborting."""
+    ``confidence``: sigmas of position uncertainty added to the margin; ``goal_timeout``: seconds a goal may
+    stay active; ``retries``: sends of a failed goal before aborting."""
 
     min_clearance: float = DEFAULT_MIN_CLEARANCE
+    confidence: float = CONFIDENCE
     radius: float = ROBOT_RADIUS
     goal_timeout: float = 120.0
     retries: int = 2
@@ -143,13 +152,15 @@ class ScheduleExecutor:
     delays a robot's first waypoint (a robot brought up late); ``log(level, text)`` hears every
     goal sent, done, failed and waited on; ``target(robot, cell)`` is where that robot will stand in
     a cell, in the world frame (default: the schedule's layout; a simulation passes where its robot
-    believes the cell is).
+    believes the cell is); ``on_release(robot, k)`` hears each waypoint released, before it is sent (a
+    simulation audits where the robots truly are).
     """
 
     def __init__(self, schedule: Mapping[str, Any], navigators: Mapping[str, Navigator], *,
                  config: ExecutorConfig | None = None, start_at: Mapping[str, float] | None = None,
                  log: Callable[[str, str], None] | None = None,
-                 target: Callable[[str, Any], np.ndarray] | None = None) -> None:
+                 target: Callable[[str, Any], np.ndarray] | None = None,
+                 on_release: Callable[[str, int], None] | None = None) -> None:
         if schedule.get("schema") != SCHEMA:
             raise GvdnError(f"not a gvdn schedule (schema {schedule.get('schema')!r}; expected {SCHEMA!r})")
         self.config = config or ExecutorConfig()
@@ -170,6 +181,7 @@ class ScheduleExecutor:
         self.aborted: str | None = None
         self._blocked: dict[str, list[str]] = {r: [] for r in self.robots}
         self.target = target or (lambda robot, cell: self.layout.cell_to_world(*cell, robot=robot))
+        self.on_release = on_release
 
     @property
     def finished(self) -> bool:
@@ -233,8 +245,7 @@ class ScheduleExecutor:
             rec = self.logs[r][k]
             if rec.ready is None:
                 rec.ready = t
-            blockers = [f"{r} waits until {dep['robot']} has left {tuple(dep['cell'])}"
-                        for dep in self.waypoints[r][k]["wait_for"] if not self._satisfy(r, k, dep, poses)]
+            blockers = [b for dep in self.waypoints[r][k]["wait_for"] if (b := self._satisfy(r, k, dep, poses))]
             if blockers:
                 if blockers != self._blocked[r]:
                     if not self._blocked[r]:
@@ -244,23 +255,32 @@ class ScheduleExecutor:
                 continue
             self._blocked[r] = []
             self.next[r] = k + 1
+            if self.on_release is not None:
+                self.on_release(r, k)
             self._send(r, k, t)
             progressed = True
         return progressed
 
-    def _satisfy(self, robot: str, k: int, dep: Mapping[str, Any], poses: Mapping[str, np.ndarray]) -> bool:
+    def _satisfy(self, robot: str, k: int, dep: Mapping[str, Any], poses: Mapping[str, np.ndarray]) -> str | None:
+        """None once ``robot``'s waypoint k may go as far as ``dep`` is concerned, else what it waits for."""
         key = (self.waypoints[robot][k]["id"], dep["waypoint"])
         if key in self.satisfied:
-            return True
+            return None
         other, j = self.index[dep["waypoint"]]
-        if self.next[other] <= j:  # its move out of the cell was not even sent
-            return False
-        target = self.target(robot, dep["cell"])
-        if has_left(poses[other], poses[robot], target, leaver_done=self.logs[other][j].done is not None,
-                    cell_size=self.layout.cell_size, radius=self.config.radius, margin=self.config.min_clearance):
+        cell = tuple(dep["cell"])
+        if self.logs[other][j].done is None:  # its move out of the cell is not completed
+            return f"{robot} waits until {other} has left {cell}"
+        cfg, target = self.config, self.target(robot, dep["cell"])
+        sigma = math.hypot(self.nav[other].uncertainty(), self.nav[robot].uncertainty())
+        if has_left(poses[other], poses[robot], target, leaver_done=True, radius=cfg.radius,
+                    margin=cfg.min_clearance, sigma=sigma, confidence=cfg.confidence):
             self.satisfied.add(key)
-            return True
-        return False
+            return None
+        clear = release_clearance(poses[other], poses[robot], target, radius=cfg.radius)
+        need = cfg.min_clearance + cfg.confidence * sigma
+        why = f"{other}'s position uncertain, sigma {sigma:.2f} m: " if sigma > 0 else ""
+        return (f"{robot} waits until {other} is confirmed clear of {cell} ({why}{clear:.2f} m clear of "
+                f"{robot}'s path, {need:.2f} m needed)")
 
     def _send(self, robot: str, k: int, t: float) -> None:
         w, rec = self.waypoints[robot][k], self.logs[robot][k]

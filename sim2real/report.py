@@ -53,6 +53,9 @@ class MoveRecord:
     """The true world x, y (m) where it stood when done."""
     late_by: float | None = None
     """Period: seconds after the end of its grid step's slot that the move was done (None: on time)."""
+    leaver_clearance: float | None = None
+    """Released after another robot left ``dst``: the true clearance (m) then between that robot's shell and
+    the cell ``dst`` (the smallest over the robots it waited for; negative: the leaver still overlapped it)."""
 
     @property
     def wait(self) -> float:
@@ -135,6 +138,8 @@ class RolloutReport:
     min_clearance: float = DEFAULT_MIN_CLEARANCE
     disturbance: dict[str, Any] = field(default_factory=dict)
     dependencies: list[dict[str, Any]] = field(default_factory=list)
+    error_budget: dict[str, Any] = field(default_factory=dict)
+    """The plan's error budget (``gvdn_lab.budget``): whether it holds, its tightest pair, the line."""
     config: dict[str, Any] = field(default_factory=dict)
     """The rollout options, the layout (with calibration tables) and the grid env's options."""
     recording: str | None = None
@@ -153,6 +158,11 @@ class RolloutReport:
     def divergences(self) -> int:
         """Moves that ended off their grid cell, and robots not settled in their final cell at the end."""
         return len(self.divergence)
+
+    @property
+    def overlapping_releases(self) -> int:
+        """Moves released into a cell whose leaver's true shell still overlapped it (must be 0: ADG's rule)."""
+        return sum(m.leaver_clearance is not None and m.leaver_clearance < 0 for m in self.moves)
 
     @property
     def late_moves(self) -> int:
@@ -205,6 +215,7 @@ class RolloutReport:
             "near_miss": self.min_robot_clearance < NEAR_MISS or self.min_wall < NEAR_MISS,
             "divergences": self.divergences,
             "late_moves": self.late_moves,
+            "overlapping_releases": self.overlapping_releases,
             "retries": sum(m.retries for m in self.moves),
             "order_agrees": self.grid_crossing_order == self.physics_crossing_order,
             "agrees_with_grid": self.agrees,

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -37,7 +37,9 @@ from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, COLS, GOALS
 from gvdn_lab.adg import DependencyGraph, Move, build_graph, has_left
+from gvdn_lab.budget import BudgetVerdict, ErrorBudget, check_error_budget
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, SETTLED_SPEED
+from gvdn_lab.geometry import square_clearance
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout
 from sim2real.controller import PROFILES, ControllerProfile, WaypointController
@@ -56,7 +58,7 @@ from sim2real.report import (
     send_steps,
     step_records,
 )
-from sim2real.safety import SafetyMonitor, wall_rects
+from sim2real.safety import Interval, SafetyMonitor, wall_rects
 from sim2real.schedule import build_schedule
 
 EXECUTIONS = ("barrier", "period", "adg")
@@ -74,7 +76,7 @@ class RolloutConfig:
     together) or period (a clock; needs --step-period). None: period with --step-period, else adg."""
     step_period: float | None = None
     """The period of --execution period: seconds per grid step."""
-    step_timeout: float = 30.0
+    step_timeout: float = 120.0
     """A run in which nothing progresses (no move starts or ends) for this many seconds is stalled."""
     controller: str = "create3"
     """create3: rotate-then-go at the Create 3 limits; tb4-nav2: TurtleBot4's shipped nav2 limits,
@@ -103,6 +105,11 @@ class RolloutConfig:
     max_time: float | None = None
     """The run's time limit (None: 30 s, or the period if longer, per grid step, plus the start delays
     and a minute)."""
+    goal_tolerance: float | None = None
+    """m: how close to a cell's centre the navigator counts a goal reached (None: the controller's)."""
+    ignore_error_budget: bool = False
+    """Run even when the error budget (``gvdn_lab.budget``) says robots side by side cannot be kept apart
+    (research: every robot-robot contact is then attributed in the report)."""
 
     def __post_init__(self) -> None:
         if self.execution is None:
@@ -128,6 +135,9 @@ class RolloutConfig:
                             f"at most), got {self.record_rate}")
         if self.seed < 0:
             raise GvdnError(f"--seed must be >= 0, got {self.seed}")
+        if self.goal_tolerance is not None and not (math.isfinite(self.goal_tolerance)
+                                                    and 0.005 <= self.goal_tolerance <= 0.4):
+            raise GvdnError(f"--goal-tolerance must be 0.005-0.4 m, got {self.goal_tolerance}")
 
     @property
     def substeps(self) -> int:
@@ -141,8 +151,13 @@ class RolloutConfig:
 
     @property
     def profile(self) -> ControllerProfile:
-        """The controller profile (``sim2real.controller.PROFILES``)."""
-        return PROFILES[self.controller]
+        """The controller profile (``sim2real.controller.PROFILES``), with ``goal_tolerance`` when given."""
+        profile = PROFILES[self.controller]
+        if self.goal_tolerance is None:
+            return profile
+        waypoint = replace(profile.waypoint, position_tolerance=self.goal_tolerance,
+                           reengage_distance=max(profile.waypoint.reengage_distance, self.goal_tolerance + 0.05))
+        return replace(profile, waypoint=waypoint)
 
     @property
     def label(self) -> str:
@@ -156,6 +171,17 @@ def check_passable(layout: GridLayout, *, radius: float, min_clearance: float) -
     if layout.cell_size < need - 1e-9:
         raise GvdnError(f"cell size {layout.cell_size:g} m is too small: a {2 * radius:.3f} m robot needs "
                         f"{need:.3f} m cells to pass the corridor with {min_clearance:g} m clearance")
+
+
+def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutConfig, cell_size: float,
+                 radius: float) -> BudgetVerdict:
+    """The error budget of a plan under ``config``: its controller's goal tolerance and tracking, and the
+    disturbances' localization and calibration error (``gvdn_lab.budget``)."""
+    profile, d = config.profile, config.disturbances
+    return check_error_budget(graph, starts, ErrorBudget(
+        cell_size=cell_size, goal_tolerance=profile.waypoint.position_tolerance, tracking=profile.tracking,
+        sigma=math.hypot(d.loc_bias, d.loc_noise, d.calibration_error), radius=radius, margin=config.min_clearance,
+        tolerance_name=profile.tolerance_name))
 
 
 def _config_dict(config: RolloutConfig, layout: GridLayout, env_kwargs: Mapping | None) -> dict[str, Any]:
@@ -253,6 +279,9 @@ class _SimNavigator:
         x, y = run.layout.to_map(run.seen[i, :2], run.names[i])
         return float(x), float(y), float(run.seen[i, 2])
 
+    def uncertainty(self) -> float:
+        return self.run.pose_sigma
+
 
 class _Execution:
     """The physics side of one rollout: the lab, the controller, each robot's navigator and
@@ -273,6 +302,12 @@ class _Execution:
         self.lab = lab
         self.radius = lab.hull_radius
         check_passable(layout, radius=self.radius, min_clearance=config.min_clearance)
+        self.budget: BudgetVerdict | None = None
+        if config.execution != "period":  # the budget is of dependency-graph execution
+            self.budget = error_budget(graph, plan.trace[0], config=config, cell_size=layout.cell_size,
+                                       radius=self.radius)
+            if not self.budget.ok and not config.ignore_error_budget:
+                raise GvdnError(f"{self.budget.describe()} (--ignore-error-budget runs it anyway)")
         self.ctrl = WaypointController(n_robots=n, limits=self.profile.limits, config=self.profile.waypoint)
         self.safety = SafetyMonitor(n=n, radius=self.radius, rects=wall_rects(lab.model),
                                     min_clearance=config.min_clearance)
@@ -324,6 +359,9 @@ class _Execution:
         lab.step(max(1, round(config.settle_time / config.timestep)))
         self.physics_trace.append(self.cells_of(lab.poses()[:, :2]))
         self.seen = lab.poses()
+        # 1-sigma of each robot's reported position along any direction: the disturbance model's stationary bias
+        # and its white noise (what a lab's localization covariance says there).
+        self.pose_sigma = math.hypot(d.loc_bias, d.loc_noise)
         self.executor: ScheduleExecutor | None = None
         if config.execution == "adg":  # the same executor that runs an exported schedule in the lab
             if schedule is None:
@@ -333,7 +371,7 @@ class _Execution:
                 schedule, {name: _SimNavigator(self, i) for i, name in enumerate(self.names)},
                 config=ExecutorConfig(min_clearance=config.min_clearance, radius=self.radius, goal_timeout=math.inf),
                 start_at={name: float(self.start_delay[i]) for i, name in enumerate(self.names)},
-                log=lambda level, text: self._event(level, text),
+                log=lambda level, text: self._event(level, text), on_release=self._audit_waypoint,
                 target=lambda robot, cell: self.believed_xy(self.names.index(robot), (int(cell[0]), int(cell[1]))))
         steps = max(plan.n_steps, 1)
         per_step = max(30.0, config.step_period or 0.0)
@@ -363,6 +401,8 @@ class _Execution:
     # --- the loop -----------------------------------------------------------------------------------
     def run(self) -> None:
         cfg, ctrl, lab = self.config, self.ctrl, self.lab
+        if self.budget is not None and not self.budget.ok:
+            self._event("WARN", f"{self.budget.describe()}; run anyway (--ignore-error-budget)")
         dt = cfg.control_dt
         while True:
             true = lab.poses()
@@ -589,9 +629,51 @@ class _Execution:
                 if key in self.satisfied or self.next_move[b.robot] <= b.index:
                     continue
                 if has_left(seen[b.robot, :2], seen[j, :2], self.believed_xy(j, dep.cell),
-                            leaver_done=self.records[(b.robot, b.index)].done is not None,
-                            cell_size=self.layout.cell_size, radius=self.radius, margin=self.config.min_clearance):
+                            leaver_done=self.records[(b.robot, b.index)].done is not None, radius=self.radius,
+                            margin=self.config.min_clearance, sigma=math.sqrt(2) * self.pose_sigma):
                     self.satisfied.add(key)
+                    self._audit_release(b, j, dep.cell)
+
+    def _audit_waypoint(self, robot: str, k: int) -> None:
+        """adg: the executor releases ``robot``'s move k; audit it against each robot it waited for."""
+        j = self.names.index(robot)
+        for dep in self.graph.deps.get((j, k), ()):
+            self._audit_release(dep.before, j, dep.cell)
+
+    def _audit_release(self, leaver: Move, j: int, cell: tuple[int, int]) -> None:
+        """Where the leaver truly is as robot j's move into ``cell`` is released: its shell's clearance from the
+        cell (``MoveRecord.leaver_clearance``), judged on the true poses as every clearance is."""
+        true = self.lab.poses()
+        clear = square_clearance(true[leaver.robot, :2], self.true_xy(j, cell), self.layout.cell_size / 2,
+                                 self.radius)
+        rec = self.records[(j, self.next_move[j])]
+        rec.leaver_clearance = clear if rec.leaver_clearance is None else min(rec.leaver_clearance, clear)
+        if clear < 0:
+            self._event("ERROR", f"{self.names[j]} released into {cell} while {self.names[leaver.robot]}'s shell "
+                                 f"still overlaps it by {-clear:.3f} m")
+
+    def _attribute(self, iv: Interval) -> str:
+        """What brought two robots of a robot-robot interval together: a released move that waited for the
+        other (which must not happen), or adjacent cells with no dependency between their moves."""
+        a, b = (self.names.index(w) for w in iv.who)
+        def move_at(i: int) -> MoveRecord | None:
+            recs = [r for (k, _), r in self.records.items() if k == i and r.released is not None
+                    and r.released <= iv.start + 1e-9]
+            return max(recs, key=lambda r: r.index) if recs else None
+        ma, mb = move_at(a), move_at(b)
+        for (w, mw), o in (((a, ma), b), ((b, mb), a)):
+            if mw is None:
+                continue
+            for dep in self.graph.deps.get((w, mw.index), ()):
+                if dep.before.robot == o:
+                    return (f"released move: {self.names[w]}'s move into {dep.cell} after {self.names[o]} left it "
+                            f"(released {mw.released:.2f} s)")
+        def where(i: int, m: MoveRecord | None) -> str:
+            if m is None:
+                return f"{self.names[i]} in its start cell"
+            return (f"{self.names[i]} into {tuple(m.dst)}" if m.done is None or m.done > iv.start
+                    else f"{self.names[i]} in {tuple(m.dst)}")
+        return f"adjacent cells, no dependency: {where(a, ma)}, {where(b, mb)}"
 
     def _step_open(self, j: int, k: int) -> bool:
         """Whether robot j still has an unfinished move of grid step k."""
@@ -709,6 +791,9 @@ class _Execution:
     # --- the report ---------------------------------------------------------------------------------
     def report(self, *, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
         cfg, n = self.config, self.n
+        for iv in (*self.safety.contacts.all(), *self.safety.violations.all()):
+            if iv.kind == "robot-robot" and not iv.cause:
+                iv.cause = self._attribute(iv)
         if self.executor is not None:  # what the moves never released waited for
             for (i, m), rec in self.records.items():
                 if rec.released is None:
@@ -740,6 +825,9 @@ class _Execution:
             min_clearance=cfg.min_clearance,
             disturbance={"ranges": cfg.disturbances.to_dict(),
                          **(self.dist.summary() if self.dist is not None else {})},
+            error_budget={} if self.budget is None else {
+                "holds": self.budget.ok, "clearance": self.budget.clearance, "need": self.budget.budget.need,
+                "where": self.budget.where, "line": self.budget.describe()},
             dependencies=[{"robot": AGENT_NAMES[d.after.robot], "step": d.after.step, "move": d.after.index,
                            "waits_for": AGENT_NAMES[d.before.robot], "leaving": list(d.cell),
                            "their_move": d.before.index} for d in self.graph.edges],

@@ -40,13 +40,17 @@ class Interval:
     position: list[float]
     steps: list[int] = field(default_factory=list)
     geoms: list[str] = field(default_factory=list)
+    cause: str = ""
+    """Robot-robot: what brought the two together (a move released after the other left its cell, or two
+    robots in adjacent cells with no dependency between their moves: the error budget's domain)."""
 
     def describe(self, what: str) -> str:
         """One console line, e.g. ``contact robot-wall: blue, 12.30-40.10 s, 4 mm deep, steps 5-9``."""
         steps = f", steps {self.steps[0]}-{self.steps[-1]}" if len(self.steps) > 1 else (
             f", step {self.steps[0]}" if self.steps else "")
         amount = (f"{1000 * self.value:.0f} mm deep" if what == "contact" else f"clearance {self.value:.3f} m")
-        return f"{what} {self.kind}: {' & '.join(self.who)}, {self.start:.2f}-{self.end:.2f} s, {amount}{steps}"
+        cause = f"; {self.cause}" if self.cause else ""
+        return f"{what} {self.kind}: {' & '.join(self.who)}, {self.start:.2f}-{self.end:.2f} s, {amount}{steps}{cause}"
 
 
 FENCE_DEPTH = 10.0

@@ -51,13 +51,14 @@ from gvdn.checkpoint import (
 from gvdn.cli.common import progress_bar
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
+from gvdn_lab.adg import build_graph
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from gvdn_lab.layout import GridLayout
 from sim2real.disturbances import LEVELS, Disturbances, load_disturbances
 from sim2real.lab import Lab, LabConfig
 from sim2real.layout import layout_from
-from sim2real.plan import PolicyLike
-from sim2real.rollout import RolloutConfig, check_passable, run_rollout
+from sim2real.plan import PolicyLike, play_grid
+from sim2real.rollout import RolloutConfig, check_passable, error_budget, run_rollout
 
 Z95 = 1.959963984540054
 """The standard normal quantile of 0.975."""
@@ -158,6 +159,8 @@ class SweepConfig:
     controller: str = "create3"
     min_clearance: float = DEFAULT_MIN_CLEARANCE
     step_timeout: float = RolloutConfig.step_timeout
+    goal_tolerance: float | None = None
+    ignore_error_budget: bool = False
     trials: int = 200
     modes: tuple[Mode, ...] = (Mode("barrier"), Mode("adg"))
     levels: tuple[Level, ...] = ()
@@ -206,7 +209,8 @@ class SweepConfig:
         return RolloutConfig(execution=mode.execution, step_period=mode.step_period,
                              disturbances=level.disturbances, seed=self.seed + trial,
                              controller=self.controller, min_clearance=self.min_clearance,
-                             step_timeout=self.step_timeout)
+                             step_timeout=self.step_timeout, goal_tolerance=self.goal_tolerance,
+                             ignore_error_budget=self.ignore_error_budget)
 
     def identity(self) -> dict[str, Any]:
         """Everything a trial's result or the table depends on, as JSON data (the resume check)."""
@@ -739,6 +743,18 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
     layout = config.make_layout()
     probe = Lab(LabConfig(n_robots=n_agents, cell_size=layout.cell_size, origin=layout.origin))
     check_passable(layout, radius=probe.hull_radius, min_clearance=config.min_clearance)
+    if not config.ignore_error_budget:  # every level's budget, before a trial runs
+        plan = play_grid(policy)
+        graph_of_plan = build_graph(plan.trace)
+        for level in config.levels:
+            for mode in config.modes:
+                if mode.execution == "period":
+                    continue
+                verdict = error_budget(graph_of_plan, plan.trace[0], config=config.rollout(mode, level, 0),
+                                       cell_size=layout.cell_size, radius=probe.hull_radius)
+                if not verdict.ok:
+                    raise GvdnError(f"{level.label}: {verdict.describe()} (--ignore-error-budget runs it anyway)")
+                break
     del policy, probe
     ray_backend.reach_cluster(backend=config.backend, ray_address=config.ray_address)
     _check_folder(config, out)  # the refusals that need no folder come before one is made

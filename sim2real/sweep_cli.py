@@ -50,6 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"clearance (m) below which a trial is unsafe (default {DEFAULT_MIN_CLEARANCE:g})")
     p.add_argument("--step-timeout", type=float, default=RolloutConfig.step_timeout,
                    help=f"{field_docs(RolloutConfig)['step_timeout']} (default {RolloutConfig.step_timeout:g})")
+    p.add_argument("--goal-tolerance", type=float, default=None,
+                   help=f"{field_docs(RolloutConfig)['goal_tolerance']}")
+    p.add_argument("--ignore-error-budget", action="store_true",
+                   help=f"{field_docs(RolloutConfig)['ignore_error_budget']}")
     p.add_argument("--workers", type=int, default=_cores(),
                    help="worker processes (default: all cores); with --backend ray the trials go in four Ray "
                         "tasks per CPU of the cluster instead")
@@ -73,7 +77,8 @@ def run(argv: list[str] | None = None) -> int:
         raise GvdnError("--out must name a folder")
     config = SweepConfig(out=args.out, graph=args.graph, policy=args.policy, layout=args.layout,
                          cell_size=args.cell_size, controller=args.controller, min_clearance=args.min_clearance,
-                         step_timeout=args.step_timeout,
+                         step_timeout=args.step_timeout, goal_tolerance=args.goal_tolerance,
+                         ignore_error_budget=args.ignore_error_budget,
                          trials=args.trials, modes=modes, levels=levels, seed=args.seed, workers=args.workers,
                          resume=args.resume, record=not args.no_record, backend=args.backend,
                          ray_address=args.ray_address)

@@ -66,8 +66,8 @@ class _Scripted:
     the goals listed in ``fail`` (every time) or never finishes those in ``hang``."""
 
     def __init__(self, start: tuple[float, float], *, ticks: int = 3, fail: tuple[str, ...] = (),
-                 hang: tuple[str, ...] = (), ids: list[str] | None = None) -> None:
-        self.xy, self.ticks, self.fail, self.hang = start, ticks, fail, hang
+                 hang: tuple[str, ...] = (), ids: list[str] | None = None, sigma: float = 0.0) -> None:
+        self.xy, self.ticks, self.fail, self.hang, self.sigma = start, ticks, fail, hang, sigma
         self.ids, self.goal, self.left, self.state = ids or [], None, 0, IDLE
         self.sent: list[tuple[float, float]] = []
         self.k = 0  # the waypoint being driven to (a retry sends the same one again)
@@ -99,6 +99,9 @@ class _Scripted:
 
     def pose(self) -> tuple[float, float, float]:
         return (*self.xy, 0.0)
+
+    def uncertainty(self) -> float:
+        return self.sigma
 
 
 def _fleet(schedule: dict, **kwargs) -> dict[str, _Scripted]:
@@ -175,3 +178,12 @@ def test_the_ros_runner_says_in_one_line_where_it_can_run(fig2i_schedule: dict, 
         assert result.stderr.startswith("error: rclpy is not importable here")
     else:  # pragma: no cover - only on a ROS 2 machine
         pytest.skip("rclpy is installed: the runner would talk to real robots")
+
+
+def test_an_uncertain_leaver_holds_the_waiter_and_the_wait_says_why(fig2i_schedule: dict) -> None:
+    ex, logs = _run(fig2i_schedule, _fleet(fig2i_schedule, sigma=0.2), limit=200)
+    assert not ex.finished  # 3 x 0.28 m is more than two robots in cells side by side can be apart
+    waits = [text for _, text in logs if "confirmed clear" in text]
+    assert waits and "position uncertain, sigma 0.28 m" in waits[0] and "m needed" in waits[0]
+    ex, _ = _run(fig2i_schedule, _fleet(fig2i_schedule, sigma=0.02))
+    assert ex.finished

@@ -46,7 +46,8 @@ class _Driving:
     fails the goals in ``fail`` on arrival."""
 
     def __init__(self, robot: dict, *, speed: float = 0.3, via: dict | None = None, fail: tuple[str, ...] = (),
-                 short: float = 0.0) -> None:
+                 short: float = 0.0, sigma: float = 0.0) -> None:
+        self.sigma = sigma
         self.xy = np.array([robot["start"]["x"], robot["start"]["y"]], dtype=float)
         self.yaw = float(robot["start"]["yaw"])
         self.ids = [w["id"] for w in robot["waypoints"]]
@@ -89,6 +90,9 @@ class _Driving:
 
     def pose(self) -> tuple[float, float, float]:
         return float(self.xy[0]), float(self.xy[1]), self.yaw
+
+    def uncertainty(self) -> float:
+        return self.sigma
 
 
 def _lab(schedule: dict, tmp_path: Path | None = None, *, interrupt_after: int | None = None,

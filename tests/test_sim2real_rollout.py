@@ -342,12 +342,14 @@ def test_disturbances_are_drawn_from_the_seed_and_slow_the_robots() -> None:
 def test_the_nav2_profile_is_slower_and_judged_on_cells_not_on_its_tolerance() -> None:
     policy = load_policy("fig2i")
     create3 = run_rollout(policy=policy)
-    nav2 = run_rollout(policy=policy, config=RolloutConfig(controller="tb4-nav2"))
+    nav2 = run_rollout(policy=policy, config=RolloutConfig(controller="tb4-nav2", goal_tolerance=0.25,
+                                                           ignore_error_budget=True))
     assert nav2.completed and nav2.agrees and not nav2.unsafe
     assert nav2.makespan > 1.1 * create3.makespan
-    # nav2 stops anywhere within 0.25 m of its goal; the check is the grid cell, not that tolerance
+    # nav2 stops anywhere within its goal tolerance (0.25 m here); the check is the grid cell, not that tolerance
     off = [math.dist(m.end_xy, GridLayout().nominal(*m.dst)) for m in nav2.moves]
     assert max(off) > 0.1 and all(m.in_cell for m in nav2.moves)
+    assert not nav2.error_budget["holds"]
 
 
 class _RandomActions:
@@ -404,7 +406,8 @@ def test_a_move_reported_done_off_its_cell_is_a_divergence(monkeypatch: pytest.M
     sloppy = replace(PROFILES["create3"], name="sloppy", waypoint=WaypointConfig(position_tolerance=0.45,
                                                                                  reengage_distance=0.5))
     monkeypatch.setitem(PROFILES, "sloppy", sloppy)
-    report = run_rollout(policy=_plan("fig2a"), config=RolloutConfig(controller="sloppy", step_timeout=10.0))
+    report = run_rollout(policy=_plan("fig2a"), config=RolloutConfig(controller="sloppy", step_timeout=10.0,
+                                                                      ignore_error_budget=True))
     assert report.divergence and not report.agrees
     first = report.divergence[0]
     assert first["robot"] in ("red", "blue") and first["reason"].startswith("ended its move off")

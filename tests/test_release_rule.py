@@ -1,0 +1,144 @@
+"""The release rule with confidence (``gvdn_lab.adg.has_left``) and the error budget (``gvdn_lab.budget``):
+a waiter goes only when the leaver's move is done and it is confirmed clear; a plan whose side-by-side
+robots cannot be kept apart is refused before anything moves."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gvdn import load_policy
+from gvdn.errors import GvdnError
+from gvdn_lab.adg import build_graph, has_left
+from gvdn_lab.budget import ErrorBudget, check_error_budget
+from gvdn_lab.facts import ROBOT_RADIUS
+from gvdn_lab.geometry import position_sigma
+from gvdn_lab.layout import GridLayout
+from sim2real.disturbances import LEVELS, Disturbances
+from sim2real.plan import play_grid
+from sim2real.rollout import RolloutConfig, _Execution, error_budget, run_rollout
+from sim2real.safety import Interval
+
+WORSE_THAN_HARSH = Disturbances(loc_bias=0.12, loc_noise=0.03, yaw_noise=0.1, calibration_error=0.05)
+PRESETS = [f"fig2{c}" for c in "abcdefghi"]
+
+
+# --- the rule --------------------------------------------------------------------------------------------
+def _left(leaver: tuple[float, float], *, done: bool = True, sigma: float = 0.0) -> bool:
+    """A waiter at (-0.8, 0) enters the cell at the origin; the leaver stands at ``leaver``."""
+    return has_left(np.array(leaver), np.array([-0.8, 0.0]), np.zeros(2), leaver_done=done, radius=ROBOT_RADIUS,
+                    margin=0.05, sigma=sigma)
+
+
+def test_a_leaver_counts_only_once_its_move_is_done() -> None:
+    assert _left((0.8, 0.0))
+    assert not _left((0.8, 0.0), done=False)  # far enough, but its move is not completed
+    assert not _left((3.0, 0.0), done=False)
+
+
+def test_a_leaver_must_be_clear_by_the_margin_plus_three_sigma() -> None:
+    gap = 0.7 - 2 * ROBOT_RADIUS  # 0.358 m between the shells at the end of the waiter's path
+    assert _left((0.7, 0.0), sigma=(gap - 0.05) / 3 - 1e-6)
+    assert not _left((0.7, 0.0), sigma=(gap - 0.05) / 3 + 1e-6)
+    assert not _left((0.7, 0.0), sigma=math.inf)  # no covariance yet: never confirmed
+
+
+def test_the_whole_path_counts_not_only_the_cell() -> None:
+    # beside the waiter's way in, clear of the cell's centre by a metre, but 0.05 m from the path itself
+    assert not _left((-0.4, 2 * ROBOT_RADIUS + 0.04))
+    assert _left((-0.4, 2 * ROBOT_RADIUS + 0.06))
+
+
+def test_position_sigma_is_the_larger_axis_of_the_covariance() -> None:
+    cov = [0.0] * 36
+    cov[0], cov[7] = 0.04**2, 0.01**2
+    assert position_sigma(cov) == pytest.approx(0.04)
+    cov[1] = cov[6] = 0.0003  # correlated: the ellipse's major axis is longer than either variance says
+    assert position_sigma(cov) > 0.04
+    assert position_sigma([math.nan] * 36) == math.inf
+
+
+# --- the budget ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("graph", PRESETS)
+def test_the_budget_holds_for_the_shipped_levels_and_both_controllers(graph: str) -> None:
+    plan = play_grid(load_policy(graph))
+    g = build_graph(plan.trace)
+    for controller in ("create3", "tb4-nav2"):
+        for name, level in LEVELS.items():
+            verdict = error_budget(g, plan.trace[0], config=RolloutConfig(controller=controller, disturbances=level),
+                                   cell_size=0.8, radius=ROBOT_RADIUS)
+            assert verdict.ok, (controller, name, verdict.describe())
+        worse = error_budget(g, plan.trace[0], config=RolloutConfig(controller=controller,
+                                                                     disturbances=WORSE_THAN_HARSH),
+                             cell_size=0.8, radius=ROBOT_RADIUS)
+        assert not worse.ok
+
+
+def test_the_budget_judges_the_plans_own_approach_directions() -> None:
+    plan = play_grid(load_policy("fig2i"))
+    g = build_graph(plan.trace)
+    tight = check_error_budget(g, plan.trace[0], ErrorBudget(cell_size=0.8, goal_tolerance=0.25, tracking=0.0,
+                                                             sigma=0.0))
+    # a robot stopped 0.25 m short beside another's way in: 0.8 - 0.25 - 2 r, not 0.8 - 2 x 0.25 - 2 r
+    assert 0.8 - 0.25 - 2 * ROBOT_RADIUS - 0.03 < tight.clearance <= 0.8 - 0.25 - 2 * ROBOT_RADIUS + 1e-9
+    assert "standing in" in tight.where and "driving" in tight.where
+
+
+def test_a_failing_budget_is_one_line_with_the_numbers_and_what_to_change() -> None:
+    plan = play_grid(load_policy("fig2i"))
+    nav2 = RolloutConfig(controller="tb4-nav2", goal_tolerance=0.25, disturbances=LEVELS["harsh"])
+    verdict = error_budget(build_graph(plan.trace), plan.trace[0], config=nav2, cell_size=0.8, radius=ROBOT_RADIUS)
+    line = verdict.describe()
+    assert not verdict.ok and "\n" not in line
+    assert "error budget fails" in line and "m between shells" in line and "m needed" in line
+    assert f"nav2's xy_goal_tolerance <= {verdict.max_tolerance:.3f} m (now 0.25 m)" in line
+    fixed = error_budget(build_graph(plan.trace), plan.trace[0], cell_size=0.8, radius=ROBOT_RADIUS,
+                         config=RolloutConfig(controller="tb4-nav2", goal_tolerance=verdict.max_tolerance,
+                                              disturbances=LEVELS["harsh"]))
+    assert fixed.ok and 0.08 <= verdict.max_tolerance < 0.12
+    worse = error_budget(build_graph(plan.trace), plan.trace[0],
+                         config=RolloutConfig(disturbances=WORSE_THAN_HARSH), cell_size=0.8, radius=ROBOT_RADIUS)
+    assert "sigma 0.133 m each" in worse.describe() and "localization sigma <=" in worse.describe()
+
+
+def test_rollout_refuses_a_failing_budget_unless_told_to_ignore_it(tmp_path) -> None:
+    cmd = [sys.executable, "-m", "sim2real.cli", "--graph", "fig2a", "--controller", "tb4-nav2",
+           "--goal-tolerance", "0.25", "--disturb", "harsh", "--no-record", "--quiet",
+           "--report", str(tmp_path / "r.json")]
+    refused = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.startswith("error: error budget fails")
+    assert len(refused.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.json").exists()
+    with pytest.raises(GvdnError, match="--ignore-error-budget runs it anyway"):
+        run_rollout(policy=load_policy("fig2a"), config=RolloutConfig(disturbances=WORSE_THAN_HARSH))
+    report = run_rollout(policy=load_policy("fig2a"),
+                         config=RolloutConfig(disturbances=WORSE_THAN_HARSH, ignore_error_budget=True, seed=1))
+    assert report.error_budget["holds"] is False and report.error_budget["line"].startswith("error budget fails")
+
+
+# --- the audit -------------------------------------------------------------------------------------------
+def test_every_release_is_audited_on_the_true_poses_and_harsh_releases_none_into_an_occupied_cell() -> None:
+    report = run_rollout(policy=load_policy("fig2i"), config=RolloutConfig(disturbances=LEVELS["harsh"], seed=3))
+    waited = {(d["robot"], d["move"]) for d in report.dependencies}
+    audited = {(m.robot, m.index) for m in report.moves if m.leaver_clearance is not None}
+    assert audited == waited and report.completed
+    assert report.overlapping_releases == 0 and report.summary()["overlapping_releases"] == 0
+    assert min(m.leaver_clearance for m in report.moves if m.leaver_clearance is not None) > 0
+
+
+def test_a_robot_robot_interval_is_attributed_to_a_released_move_or_to_adjacent_cells() -> None:
+    plan = play_grid(load_policy("fig2i"))
+    run = _Execution(plan=plan, graph=build_graph(plan.trace), config=RolloutConfig(), layout=GridLayout(),
+                     hooks=None, lab=None)
+    run.run()
+    dep = run.graph.edges[0]  # a move that waited for another robot to leave its cell
+    waiter, leaver = run.names[dep.after.robot], run.names[dep.before.robot]
+    released = run.records[(dep.after.robot, dep.after.index)].released
+    iv = Interval(kind="robot-robot", who=[waiter, leaver], start=released + 0.1, end=released + 0.2, value=0.0,
+                  position=[0.0, 0.0, 0.0])
+    assert run._attribute(iv).startswith(f"released move: {waiter}'s move into {dep.cell} after {leaver} left it")
+    iv = Interval(kind="robot-robot", who=["red", "yellow"], start=0.5, end=0.6, value=0.0, position=[0.0, 0.0, 0.0])
+    assert run._attribute(iv).startswith("adjacent cells, no dependency")
