@@ -19,7 +19,7 @@ import numpy as np
 
 from gvdn_lab.errors import GvdnError
 from gvdn_lab.facts import CONFIDENCE
-from gvdn_lab.geometry import capsule_clearance
+from gvdn_lab.geometry import capsule_clearance, square_clearance
 from gvdn_lab.grid import AGENT_NAMES
 
 Cell = tuple[int, int]
@@ -155,15 +155,20 @@ def release_clearance(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: n
 
 
 def has_left(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray, *, leaver_done: bool,
-             radius: float, margin: float, sigma: float = 0.0, confidence: float = CONFIDENCE) -> bool:
+             cell_size: float, radius: float, margin: float, sigma: float = 0.0, leaver_sigma: float = 0.0,
+             confidence: float = CONFIDENCE) -> bool:
     """Whether a robot that was sent out of a cell has left it, for a robot waiting to enter it, with confidence.
 
-    ADG's rule (Hönig et al. 2019): the move out is completed (``leaver_done``: its navigator reported it
-    done), and its shell, as its localization reports it, is clear of the waiting robot's path into the
-    cell (``release_clearance``) by ``margin`` plus ``confidence`` times ``sigma``, the 1-sigma uncertainty
-    of the distance between the two robots (both position errors combined, m). A leaver that cannot be
-    confirmed clear keeps the waiter waiting: safety is never traded for progress.
+    ADG's rule (Hönig et al. 2019), on reported poses: the move out is completed (``leaver_done``: its
+    navigator reported it done); the leaver's shell is out of the cell (a square of ``cell_size`` centred
+    on ``target_xy``) by ``confidence`` times its own position uncertainty ``leaver_sigma``; and it is clear
+    of the waiting robot's path into the cell (``release_clearance``) by ``margin`` plus ``confidence``
+    times ``sigma``, the 1-sigma uncertainty of the distance between the two robots (both position errors
+    combined, m). A leaver that cannot be confirmed keeps the waiter waiting: safety is never traded for
+    progress.
     """
     if not leaver_done:
+        return False
+    if square_clearance(leaver_xy, target_xy, cell_size / 2, radius) < confidence * leaver_sigma:
         return False
     return release_clearance(leaver_xy, waiter_xy, target_xy, radius=radius) >= margin + confidence * sigma

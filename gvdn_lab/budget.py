@@ -52,6 +52,12 @@ class ErrorBudget:
         """m between two shells (as reported) that keeps the margin with confidence."""
         return self.margin + 2 * self.tracking + self.confidence * math.sqrt(2) * self.sigma
 
+    @property
+    def out_of_cell(self) -> float:
+        """m by which the shell of a robot stopped its goal tolerance short in the next cell is out of the cell
+        it left: what the release rule has to confirm it out (else the robot waiting for that cell waits on)."""
+        return self.cell_size / 2 - self.goal_tolerance - self.radius
+
 
 @dataclass(frozen=True)
 class BudgetVerdict:
@@ -66,9 +72,20 @@ class BudgetVerdict:
     """When it fails: the largest goal tolerance (m, to 5 mm) with which it would hold (None: none would)."""
 
     @property
-    def ok(self) -> bool:
+    def apart(self) -> bool:
         """The tightest pair keeps the margin, the tracking errors and ``confidence`` sigmas."""
         return self.clearance >= self.budget.need - 1e-9
+
+    @property
+    def confirmable(self) -> bool:
+        """A leaver stopped in the next cell can be confirmed out of the cell it left (``confidence`` sigmas)."""
+        b = self.budget
+        return b.out_of_cell >= b.confidence * b.sigma - 1e-9
+
+    @property
+    def ok(self) -> bool:
+        """Robots side by side stay apart, and every leaver can be confirmed out of its cell."""
+        return self.apart and self.confirmable
 
     def describe(self) -> str:
         """One line: the numbers, and (when it fails) what to change."""
@@ -77,15 +94,19 @@ class BudgetVerdict:
                  f"{math.sqrt(2) * b.sigma:.3f} m of two robots' position error (sigma {b.sigma:.3f} m each)")
         head = (f"error budget {'holds' if self.ok else 'fails'}: {self.where}: {self.clearance:.3f} m between shells, "
                 f"{b.need:.3f} m needed ({parts})")
-        if self.ok:
+        if not self.confirmable:
+            head += (f"; a robot stopped {b.goal_tolerance:g} m short in the next cell is {b.out_of_cell:.3f} m out of "
+                     f"the cell it left, {b.confidence * b.sigma:.3f} m needed to confirm it out (the next robot "
+                     f"in would wait on)")
+        elif self.ok:
             return head
-        short = b.need - self.clearance
+        short = max(b.need - self.clearance, b.confidence * b.sigma - b.out_of_cell)
         fixes = []
         if self.max_tolerance is not None:
             fixes.append(f"{b.tolerance_name} <= {self.max_tolerance:.3f} m (now {b.goal_tolerance:g} m)")
-        room = self.clearance - b.margin - 2 * b.tracking
+        room = min((self.clearance - b.margin - 2 * b.tracking) / math.sqrt(2), b.out_of_cell) / b.confidence
         if room > 0:
-            fixes.append(f"localization sigma <= {room / (b.confidence * math.sqrt(2)):.3f} m")
+            fixes.append(f"localization sigma <= {room:.3f} m")
         fixes.append(f"cells of about {b.cell_size + short:.2f} m")
         return f"{head}: use {' or '.join(fixes)}"
 

@@ -81,12 +81,12 @@ PROFILES: dict[str, ControllerProfile] = {
     "create3": ControllerProfile(name="create3", limits=DriveLimits(), waypoint=WaypointConfig()),
     # TurtleBot4's nav2 (turtlebot4_navigation/config/nav2.yaml): max_vel_x 0.26 m/s, max_vel_theta 1.0
     # rad/s, yaw_goal_tolerance 0.25 rad, a goal heading along the move, waypoint_pause_duration 200 ms, and
-    # about 0.3 s for the planner and behaviour tree per goal; xy_goal_tolerance 0.08 m, not the shipped
+    # about 0.3 s for the planner and behaviour tree per goal; xy_goal_tolerance 0.05 m, not the shipped
     # 0.25 m, which the error budget refuses for 0.8 m cells (--goal-tolerance 0.25 shows it).
     "tb4-nav2": ControllerProfile(
         name="tb4-nav2",
         limits=DriveLimits(max_linear=0.26, max_angular=1.0),
-        waypoint=WaypointConfig(position_tolerance=0.08, heading_tolerance=0.4, reengage_distance=0.35,
+        waypoint=WaypointConfig(position_tolerance=0.05, heading_tolerance=0.4, reengage_distance=0.35,
                                 drive_heading_gain=2.0, max_drive_heading_error=0.8, final_heading=True,
                                 yaw_tolerance=0.25),
         goal_latency=0.3,

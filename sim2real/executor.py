@@ -3,10 +3,11 @@ navigator protocol: send a goal pose, is it done, did it fail, cancel, where are
 
 Each robot drives its own waypoints in order; a waypoint is sent once every ``wait_for`` of it is
 satisfied (ADG's rule, ``gvdn_lab.adg.has_left``): the other robot's waypoint out of that cell is
-done and its shell, as its navigator reports its pose, is clear of this robot's path into the cell
-by the margin plus ``confidence`` sigmas of the two robots' position uncertainty (each navigator's
-``uncertainty``). A leaver that cannot be confirmed clear keeps the waiter waiting, and the wait says
-why (its sigma, the clearance it has and the one it needs). A goal that fails or outlasts
+done, and its shell, as its navigator reports its pose, is out of the cell by ``confidence`` sigmas
+of its position uncertainty and clear of this robot's path into the cell by the margin plus
+``confidence`` sigmas of the two robots' (each navigator's ``uncertainty``). A leaver that cannot
+be confirmed keeps the waiter waiting, and the wait says why (its sigma, the clearance it has and
+the one it needs). A goal that fails or outlasts
 ``goal_timeout`` is sent again up to ``retries`` times; after that the executor aborts cleanly:
 every navigator is cancelled and nothing more is sent. Poses and goals are in each robot's map
 frame; the schedule's layout says where each map lies (``GridLayout.from_map``).
@@ -33,6 +34,7 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
 from gvdn_lab.adg import has_left, release_clearance
 from gvdn_lab.facts import CONFIDENCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
+from gvdn_lab.geometry import square_clearance
 from gvdn_lab.layout import GridLayout, parse_layout
 from sim2real.plan import GridPlan
 from sim2real.schedule_check import verify_schedule
@@ -270,12 +272,18 @@ class ScheduleExecutor:
         cell = tuple(dep["cell"])
         if self.logs[other][j].done is None:  # its move out of the cell is not completed
             return f"{robot} waits until {other} has left {cell}"
-        cfg, target = self.config, self.target(robot, dep["cell"])
-        sigma = math.hypot(self.nav[other].uncertainty(), self.nav[robot].uncertainty())
-        if has_left(poses[other], poses[robot], target, leaver_done=True, radius=cfg.radius,
-                    margin=cfg.min_clearance, sigma=sigma, confidence=cfg.confidence):
+        cfg, target, size = self.config, self.target(robot, dep["cell"]), self.layout.cell_size
+        own = self.nav[other].uncertainty()
+        sigma = math.hypot(own, self.nav[robot].uncertainty())
+        if has_left(poses[other], poses[robot], target, leaver_done=True, cell_size=size, radius=cfg.radius,
+                    margin=cfg.min_clearance, sigma=sigma, leaver_sigma=own, confidence=cfg.confidence):
             self.satisfied.add(key)
             return None
+        out = square_clearance(poses[other], target, size / 2, cfg.radius)
+        if out < cfg.confidence * own:
+            why = f"{other}'s position uncertain, sigma {own:.2f} m: " if own > 0 else ""
+            return (f"{robot} waits until {other} is confirmed out of {cell} ({why}its shell {out:.2f} m out of "
+                    f"the cell, {cfg.confidence * own:.2f} m needed)")
         clear = release_clearance(poses[other], poses[robot], target, radius=cfg.radius)
         need = cfg.min_clearance + cfg.confidence * sigma
         why = f"{other}'s position uncertain, sigma {sigma:.2f} m: " if sigma > 0 else ""

@@ -629,8 +629,9 @@ class _Execution:
                 if key in self.satisfied or self.next_move[b.robot] <= b.index:
                     continue
                 if has_left(seen[b.robot, :2], seen[j, :2], self.believed_xy(j, dep.cell),
-                            leaver_done=self.records[(b.robot, b.index)].done is not None, radius=self.radius,
-                            margin=self.config.min_clearance, sigma=math.sqrt(2) * self.pose_sigma):
+                            leaver_done=self.records[(b.robot, b.index)].done is not None,
+                            cell_size=self.layout.cell_size, radius=self.radius, margin=self.config.min_clearance,
+                            sigma=math.sqrt(2) * self.pose_sigma, leaver_sigma=self.pose_sigma):
                     self.satisfied.add(key)
                     self._audit_release(b, j, dep.cell)
 

@@ -183,7 +183,7 @@ def test_the_ros_runner_says_in_one_line_where_it_can_run(fig2i_schedule: dict, 
 def test_an_uncertain_leaver_holds_the_waiter_and_the_wait_says_why(fig2i_schedule: dict) -> None:
     ex, logs = _run(fig2i_schedule, _fleet(fig2i_schedule, sigma=0.2), limit=200)
     assert not ex.finished  # 3 x 0.28 m is more than two robots in cells side by side can be apart
-    waits = [text for _, text in logs if "confirmed clear" in text]
-    assert waits and "position uncertain, sigma 0.28 m" in waits[0] and "m needed" in waits[0]
+    waits = [text for _, text in logs if "is confirmed" in text]
+    assert waits and "position uncertain, sigma 0.20 m" in waits[0] and "m needed" in waits[0]
     ex, _ = _run(fig2i_schedule, _fleet(fig2i_schedule, sigma=0.02))
     assert ex.finished

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,8 +31,8 @@ PRESETS = [f"fig2{c}" for c in "abcdefghi"]
 # --- the rule --------------------------------------------------------------------------------------------
 def _left(leaver: tuple[float, float], *, done: bool = True, sigma: float = 0.0) -> bool:
     """A waiter at (-0.8, 0) enters the cell at the origin; the leaver stands at ``leaver``."""
-    return has_left(np.array(leaver), np.array([-0.8, 0.0]), np.zeros(2), leaver_done=done, radius=ROBOT_RADIUS,
-                    margin=0.05, sigma=sigma)
+    return has_left(np.array(leaver), np.array([-0.8, 0.0]), np.zeros(2), leaver_done=done, cell_size=0.8,
+                    radius=ROBOT_RADIUS, margin=0.05, sigma=sigma)
 
 
 def test_a_leaver_counts_only_once_its_move_is_done() -> None:
@@ -47,10 +48,18 @@ def test_a_leaver_must_be_clear_by_the_margin_plus_three_sigma() -> None:
     assert not _left((0.7, 0.0), sigma=math.inf)  # no covariance yet: never confirmed
 
 
+def test_a_leaver_must_be_out_of_the_cell_by_three_of_its_own_sigmas() -> None:
+    at = 0.4 + ROBOT_RADIUS + 0.06  # out of the cell by 0.06 m, far from the waiter's path at (-0.8, 0) -> (0, 0)
+    args = dict(leaver_done=True, cell_size=0.8, radius=ROBOT_RADIUS, margin=0.05)
+    assert has_left(np.array([at, 0.0]), np.array([-0.8, 0.0]), np.zeros(2), leaver_sigma=0.0199, **args)
+    assert not has_left(np.array([at, 0.0]), np.array([-0.8, 0.0]), np.zeros(2), leaver_sigma=0.0201, **args)
+    assert not has_left(np.array([at - 0.07, 0.0]), np.array([-0.8, 0.0]), np.zeros(2), **args)  # overlaps it
+
+
 def test_the_whole_path_counts_not_only_the_cell() -> None:
-    # beside the waiter's way in, clear of the cell's centre by a metre, but 0.05 m from the path itself
-    assert not _left((-0.4, 2 * ROBOT_RADIUS + 0.04))
-    assert _left((-0.4, 2 * ROBOT_RADIUS + 0.06))
+    # beside the waiter's way in, out of the cell it enters, but 0.04 m from the path itself
+    assert not _left((-0.65, 2 * ROBOT_RADIUS + 0.04))
+    assert _left((-0.65, 2 * ROBOT_RADIUS + 0.06))
 
 
 def test_position_sigma_is_the_larger_axis_of_the_covariance() -> None:
@@ -99,7 +108,7 @@ def test_a_failing_budget_is_one_line_with_the_numbers_and_what_to_change() -> N
     fixed = error_budget(build_graph(plan.trace), plan.trace[0], cell_size=0.8, radius=ROBOT_RADIUS,
                          config=RolloutConfig(controller="tb4-nav2", goal_tolerance=verdict.max_tolerance,
                                               disturbances=LEVELS["harsh"]))
-    assert fixed.ok and 0.08 <= verdict.max_tolerance < 0.12
+    assert fixed.ok and 0.05 <= verdict.max_tolerance < 0.08  # the profile uses 0.05 m
     worse = error_budget(build_graph(plan.trace), plan.trace[0],
                          config=RolloutConfig(disturbances=WORSE_THAN_HARSH), cell_size=0.8, radius=ROBOT_RADIUS)
     assert "sigma 0.133 m each" in worse.describe() and "localization sigma <=" in worse.describe()
@@ -142,3 +151,12 @@ def test_a_robot_robot_interval_is_attributed_to_a_released_move_or_to_adjacent_
     assert run._attribute(iv).startswith(f"released move: {waiter}'s move into {dep.cell} after {leaver} left it")
     iv = Interval(kind="robot-robot", who=["red", "yellow"], start=0.5, end=0.6, value=0.0, position=[0.0, 0.0, 0.0])
     assert run._attribute(iv).startswith("adjacent cells, no dependency")
+
+
+def test_the_readme_quotes_the_refusal_as_rollout_physics_prints_it(tmp_path) -> None:
+    text = (Path(__file__).parents[1] / "sim2real" / "README.md").read_text()
+    block = text.split("$ rollout-physics --controller tb4-nav2 --goal-tolerance 0.25 --disturb harsh\n")[1]
+    quoted = block.split("\n")[0]
+    printed = subprocess.run([sys.executable, "-m", "sim2real.cli", "--controller", "tb4-nav2", "--goal-tolerance",
+                              "0.25", "--disturb", "harsh"], capture_output=True, text=True, cwd=tmp_path)
+    assert printed.returncode == 2 and printed.stderr.strip() == quoted
