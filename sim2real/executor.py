@@ -152,16 +152,16 @@ class ScheduleExecutor:
 
     ``navigators`` maps each robot of the schedule to its ``Navigator``; ``start_at`` optionally
     delays a robot's first waypoint (a robot brought up late); ``log(level, text)`` hears every
-    goal sent, done, failed and waited on; ``target(robot, cell)`` is where that robot will stand in
-    a cell, in the world frame (default: the schedule's layout; a simulation passes where its robot
-    believes the cell is); ``on_release(robot, k)`` hears each waypoint released, before it is sent (a
-    simulation audits where the robots truly are).
+    goal sent, done, failed and waited on; ``target(robot, waypoint)`` is where that robot will stand
+    once it has reached a waypoint, in the world frame (default: the waypoint's own x, y from its map
+    frame; a simulation adds its calibration error); ``on_release(robot, k)`` hears each waypoint
+    released, before it is sent (a simulation audits where the robots truly are).
     """
 
     def __init__(self, schedule: Mapping[str, Any], navigators: Mapping[str, Navigator], *,
                  config: ExecutorConfig | None = None, start_at: Mapping[str, float] | None = None,
                  log: Callable[[str, str], None] | None = None,
-                 target: Callable[[str, Any], np.ndarray] | None = None,
+                 target: Callable[[str, Mapping[str, Any]], np.ndarray] | None = None,
                  on_release: Callable[[str, int], None] | None = None) -> None:
         if schedule.get("schema") != SCHEMA:
             raise GvdnError(f"not a gvdn schedule (schema {schedule.get('schema')!r}; expected {SCHEMA!r})")
@@ -182,7 +182,7 @@ class ScheduleExecutor:
         self.log = log or (lambda level, text: None)
         self.aborted: str | None = None
         self._blocked: dict[str, list[str]] = {r: [] for r in self.robots}
-        self.target = target or (lambda robot, cell: self.layout.cell_to_world(*cell, robot=robot))
+        self.target = target or (lambda robot, w: np.asarray(self.layout.from_map(np.array([w["x"], w["y"]]), robot)))
         self.on_release = on_release
 
     @property
@@ -272,7 +272,7 @@ class ScheduleExecutor:
         cell = tuple(dep["cell"])
         if self.logs[other][j].done is None:  # its move out of the cell is not completed
             return f"{robot} waits until {other} has left {cell}"
-        cfg, target, size = self.config, self.target(robot, dep["cell"]), self.layout.cell_size
+        cfg, target, size = self.config, self.target(robot, self.waypoints[robot][k]), self.layout.cell_size
         own = self.nav[other].uncertainty()
         sigma = math.hypot(own, self.nav[robot].uncertainty())
         if has_left(poses[other], poses[robot], target, leaver_done=True, cell_size=size, radius=cfg.radius,

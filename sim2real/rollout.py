@@ -253,14 +253,16 @@ IDLE, SENT, DRIVING, PAUSED = range(4)
 
 class _SimNavigator:
     """A MuJoCo robot behind the executor's ``Navigator`` protocol: a goal releases the robot's next move
-    of the plan (sent to where that robot believes the cell is), its status follows the move, and its
-    pose is what its localization reports, in its map frame."""
+    of the plan, driven to the goal's own pose (from its map frame, plus the robot's calibration error of
+    that cell, as the lab's robot drives a waypoint measured with that error); its status follows the
+    move, and its pose is what its localization reports, in its map frame."""
 
     def __init__(self, run: _Execution, robot: int) -> None:
         self.run, self.i = run, robot
 
     def go_to(self, x: float, y: float, yaw: float) -> None:
-        self.run._start_move(self.i)
+        run, i = self.run, self.i
+        run._start_move(i, goal=(run.waypoint_world(i, x, y, run.moves[i][run.next_move[i]].dst), yaw))
 
     def status(self) -> str:
         run, i = self.run, self.i
@@ -328,6 +330,7 @@ class _Execution:
         self.nav = [IDLE] * n
         self.nav_until = [0.0] * n  # SENT: when the goal takes effect (or is re-sent); PAUSED: end of the pause
         self.nav_lost = [False] * n
+        self.goal: list[tuple[np.ndarray, float] | None] = [None] * n  # the goal of each robot's move in progress
         self.satisfied: set[tuple[int, int, int, int]] = set()  # (robot, move, waiting robot, its move) done
         self.step_of = [0] * n  # each robot's grid step: that of its latest released move
         self.t = 0.0
@@ -372,7 +375,7 @@ class _Execution:
                 config=ExecutorConfig(min_clearance=config.min_clearance, radius=self.radius, goal_timeout=math.inf),
                 start_at={name: float(self.start_delay[i]) for i, name in enumerate(self.names)},
                 log=lambda level, text: self._event(level, text), on_release=self._audit_waypoint,
-                target=lambda robot, cell: self.believed_xy(self.names.index(robot), (int(cell[0]), int(cell[1]))))
+                target=lambda robot, w: self.waypoint_world(self.names.index(robot), w["x"], w["y"], w["to"]))
         steps = max(plan.n_steps, 1)
         per_step = max(30.0, config.step_period or 0.0)
         self.max_time = (config.max_time if config.max_time is not None
@@ -383,6 +386,13 @@ class _Execution:
     def believed_xy(self, i: int, cell: tuple[int, int]) -> np.ndarray:
         """(2,) where robot ``i`` is sent to stand in ``cell``: its measured centre (with calibration error)."""
         return self.believed[i, self.cell_index[cell]]
+
+    def waypoint_world(self, i: int, x: float, y: float, cell: Any) -> np.ndarray:
+        """(2,) where robot ``i`` drives for a map-frame goal (x, y) into ``cell``: the world point, moved by the
+        robot's calibration error of that cell (what its measured centre is off by)."""
+        k = self.cell_index[(int(cell[0]), int(cell[1]))]
+        world = np.asarray(self.layout.from_map(np.array([x, y], dtype=float), self.names[i]))
+        return world + (self.believed[i, k] - self.centres[i, k])
 
     def true_xy(self, i: int, cell: tuple[int, int]) -> np.ndarray:
         """(2,) the cell's centre for robot ``i`` as the layout declares it (where divergence is judged)."""
@@ -469,8 +479,12 @@ class _Execution:
                 self._event("WARN", f"{self.names[i]}'s goal {move.dst} was lost; sent again", move.step)
                 self._send(i, rec)
                 continue
-            yaw = math.atan2(-(move.dst[0] - move.src[0]), move.dst[1] - move.src[1])
-            self.ctrl.set_target(i, self.believed_xy(i, move.dst), yaw=yaw)
+            if self.goal[i] is not None:  # the executor's waypoint (adg)
+                xy, yaw = self.goal[i]
+            else:
+                xy, yaw = self.believed_xy(i, move.dst), math.atan2(-(move.dst[0] - move.src[0]),
+                                                                    move.dst[1] - move.src[1])
+            self.ctrl.set_target(i, xy, yaw=yaw)
             self.nav[i] = DRIVING
             rec.started = self.t
             arrived[i] = False
@@ -521,7 +535,7 @@ class _Execution:
             self.physics_arrival[name] = self._step_now(move)
             self._event("INFO", f"{name} arrived at its goal {move.dst}", move.step)
         if self.next_move[i] == len(self.moves[i]):
-            self.ctrl.hold(i, self.believed_xy(i, move.dst))
+            self.ctrl.hold(i, self.goal[i][0] if self.goal[i] is not None else self.believed_xy(i, move.dst))
 
     def _step_now(self, move: Move) -> int:
         """The grid step a robot's arrival counts for: the barrier's step, the period's slot, or (adg,
@@ -572,8 +586,10 @@ class _Execution:
             progressed = True
         return progressed
 
-    def _start_move(self, i: int) -> None:
-        """Release robot i's next move: its navigator gets the goal (after latency, or lost and sent again)."""
+    def _start_move(self, i: int, goal: tuple[np.ndarray, float] | None = None) -> None:
+        """Release robot i's next move: its navigator gets the goal (world x, y and yaw; None: the move's cell,
+        as the robot believes it, facing along the move), after latency, or lost and sent again."""
+        self.goal[i] = goal
         m = self.next_move[i]
         move, rec = self.moves[i][m], self.records[(i, m)]
         if self.executor is not None:

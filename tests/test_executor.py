@@ -187,3 +187,19 @@ def test_an_uncertain_leaver_holds_the_waiter_and_the_wait_says_why(fig2i_schedu
     assert waits and "position uncertain, sigma 0.20 m" in waits[0] and "m needed" in waits[0]
     ex, _ = _run(fig2i_schedule, _fleet(fig2i_schedule, sigma=0.02))
     assert ex.finished
+
+
+def test_the_simulation_drives_the_schedules_own_waypoints(fig2i_schedule: dict, tmp_path: Path) -> None:
+    moved = json.loads(json.dumps(fig2i_schedule))
+    last = moved["robots"]["red"]["waypoints"][-1]
+    last["y"] = round(last["y"] + 0.03, 6)  # 3 cm north, within the calibration tolerance the check allows
+    write_schedule(moved, tmp_path / "plan")
+    from sim2real.executor import load_schedule
+
+    plain = run_schedule(schedule=fig2i_schedule)
+    shifted = run_schedule(schedule=load_schedule(tmp_path / "plan"))
+    end = {m.robot: m.end_xy for m in plain.moves if m.index == len(fig2i_schedule["robots"][m.robot]["waypoints"]) - 1}
+    end2 = {m.robot: m.end_xy for m in shifted.moves
+            if m.index == len(fig2i_schedule["robots"][m.robot]["waypoints"]) - 1}
+    assert end2["red"][1] - end["red"][1] == pytest.approx(0.03, abs=0.015)  # it stands where the lab would send it
+    assert end2["blue"] == pytest.approx(end["blue"], abs=0.01)
