@@ -153,6 +153,7 @@ def test_a_robot_robot_interval_is_attributed_to_a_released_move_or_to_adjacent_
     assert run._attribute(iv).startswith("adjacent cells, no dependency")
 
 
+@pytest.mark.slow  # a subprocess: the full tier runs it
 def test_the_readme_quotes_the_refusal_as_rollout_physics_prints_it(tmp_path) -> None:
     text = (Path(__file__).parents[1] / "sim2real" / "README.md").read_text()
     block = text.split("$ rollout-physics --controller tb4-nav2 --goal-tolerance 0.25 --disturb harsh\n")[1]

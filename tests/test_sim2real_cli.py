@@ -72,6 +72,7 @@ def test_the_viewer_hint_fits_the_machine(monkeypatch: pytest.MonkeyPatch) -> No
     assert viewer_hint("x.rrd") == "open it with: rerun x.rrd"
 
 
+@pytest.mark.slow  # trains a policy first (6 s): the full tier runs it
 def test_a_policy_from_train_grid_drives_the_robots(trained_fig2c: Path, tmp_path: Path) -> None:
     policy = load_policy(trained_fig2c)
     assert policy.env_kwargs["full_observable"]

@@ -116,6 +116,7 @@ def test_reused_lab_is_bit_identical_to_a_fresh_one() -> None:
 
 
 # --- whole sweeps ---------------------------------------------------------------------------------------------
+@pytest.mark.slow  # the sweep fixture takes 8 s: the fast tier stays under 2 minutes
 def test_outputs(reference: Path) -> None:
     names = {p.name for p in reference.iterdir()}
     assert {"config.json", "trials.jsonl", "sweep.json", "sweep.csv", "sweep.md", "sweep.png"} <= names
@@ -139,6 +140,7 @@ def test_outputs(reference: Path) -> None:
     assert seeds == {(0, 0), (1, 1), (2, 2)}  # the same seeds in every cell
 
 
+@pytest.mark.slow  # the sweep fixture takes 8 s: the fast tier stays under 2 minutes
 def test_worst_trial_recordings(reference: Path) -> None:
     from rerun.chunk import RrdReader
 
@@ -189,6 +191,7 @@ def test_resume_after_a_torn_write(reference: Path, tmp_path: Path, capsys: pyte
     lambda r: {**r, "extra": 1},
     lambda r: [r],
 ])
+@pytest.mark.slow  # the sweep fixture takes 8 s: the fast tier stays under 2 minutes
 def test_resume_refuses_a_bad_record(bad, reference: Path, tmp_path: Path,
                                      capsys: pytest.CaptureFixture[str]) -> None:
     shutil.copy(reference / "config.json", tmp_path / "config.json")
@@ -201,6 +204,7 @@ def test_resume_refuses_a_bad_record(bad, reference: Path, tmp_path: Path,
     assert "line 2" in err
 
 
+@pytest.mark.slow  # the sweep fixture takes 8 s: the fast tier stays under 2 minutes
 def test_resume_refuses_another_config(reference: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     shutil.copytree(reference, tmp_path / "s")
     for change, field in ((["--trials", "4"], "trials"), (["--seed", "1"], "seed"),
@@ -264,6 +268,7 @@ def test_bad_disturbance_files(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert rc == 2 and len(err.splitlines()) == 1 and "cannot read" in err
 
 
+@pytest.mark.slow  # the sweep fixture takes 8 s: the fast tier stays under 2 minutes
 def test_refuses_a_folder_with_a_sweep_and_an_empty_resume(reference: Path, tmp_path: Path,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
     rc, _, err = _run(capsys, *SMALL, "--out", str(reference))
