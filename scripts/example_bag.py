@@ -19,7 +19,8 @@ import numpy as np
 
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
-from sim2real.executor import layout_of, load_schedule
+from gvdn_lab.executor import layout_of
+from sim2real.executor import load_schedule
 from sim2real.pose_bag import TOPICS, PoseTrace, write_pose_bag
 from sim2real.rollout import RolloutConfig, run_schedule
 

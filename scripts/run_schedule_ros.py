@@ -1,5 +1,5 @@
 """Run an exported schedule on the lab's TurtleBot4s: one TurtleBot4Navigator per namespace, non-blocking
-goals, and the dependency graph's waits (``sim2real.executor.ScheduleExecutor``).
+goals, and the dependency graph's waits (``gvdn_lab.executor.ScheduleExecutor``).
 
     python scripts/run_schedule_ros.py --schedule plan/ [--goal-timeout 120] [--retries 2]
                                        [--out lab_run.rrd] [--report lab_run.json]
@@ -23,9 +23,10 @@ from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
+from gvdn_lab.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, layout_of
 from gvdn_lab.geometry import position_sigma
 from sim2real.cli import summary_table
-from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, layout_of, load_schedule
+from sim2real.executor import load_schedule
 from sim2real.lab_run import ReportedRun
 from sim2real.recording import Recorder
 

@@ -28,10 +28,11 @@ from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
+from gvdn_lab.executor import layout_of
 from gvdn_lab.facts import DEFAULT_CELL_SIZE
 from sim2real.controller import PROFILES
 from sim2real.disturbances import LEVELS, load_disturbances
-from sim2real.executor import layout_of, load_schedule
+from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.layout import layout_from
 from sim2real.plan import PolicyLike

@@ -48,9 +48,10 @@ from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
+from gvdn_lab.executor import layout_of
 from gvdn_lab.layout import GridLayout
 from sim2real.cli import input_digests, refuse_another_runs_outputs
-from sim2real.executor import layout_of, load_schedule
+from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.pose_bag import AMCL_TYPE, TF_TOPIC, TF_TYPE, TOPICS, amcl_topic, base_frame, pick_topic
 from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb, viewer_hint

@@ -2,7 +2,7 @@
 ``rollout-physics`` logs and judges a simulated run: the same ``RolloutReport`` (JSON) and the same
 Rerun layout (``world/robots/<name>``, ``grid/*``, ``events``, ``safety``, the clearance plots).
 
-The executor is ``sim2real.executor.ScheduleExecutor``; this module samples every robot's reported
+The executor is ``gvdn_lab.executor.ScheduleExecutor``; this module samples every robot's reported
 pose at each poll, turns the executor's waypoint log into the report's moves and grid steps, and
 judges the poses: clearance intervals below ``min_clearance`` (robot-robot and robot-wall, on the
 robot's real shell), goals reached off their cell (divergences), an abort (the report's stall:
@@ -22,7 +22,8 @@ import numpy as np
 
 from gvdn.analysis import crossing_order
 from gvdn.switch import AGENT_NAMES, GOALS
-from sim2real.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of, plan_of
+from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of
+from sim2real.executor import plan_of
 from sim2real.report import LAB_MODE, MoveRecord, RolloutReport, Stall, send_intervals, send_steps, step_records
 from sim2real.safety import SafetyMonitor, lab_wall_rects
 

@@ -38,14 +38,15 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, COLS, GOALS
 from gvdn_lab.adg import DependencyGraph, Move, build_graph, has_left
 from gvdn_lab.budget import BudgetVerdict, ErrorBudget, check_error_budget
+from gvdn_lab.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of
+from gvdn_lab.executor import IDLE as NAV_IDLE
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, SETTLED_SPEED
 from gvdn_lab.geometry import square_clearance
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout
 from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
-from sim2real.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of, plan_of
-from sim2real.executor import IDLE as NAV_IDLE
+from sim2real.executor import plan_of
 from sim2real.lab import Lab, LabConfig
 from sim2real.plan import GridPlan, PolicyLike, play_grid
 from sim2real.report import (
@@ -222,7 +223,7 @@ def run_schedule(
     progress: Callable[[int, StepRecord], None] | None = None,
 ) -> RolloutReport:
     """Execute an exported schedule (``export-schedule``) with the MuJoCo robots: the same executor
-    (``sim2real.executor``) and checks as ``run_rollout`` in adg mode, on the schedule's own plan and layout."""
+    (``gvdn_lab.executor``) and checks as ``run_rollout`` in adg mode, on the schedule's own plan and layout."""
     config = config or RolloutConfig()
     if config.execution != "adg":
         raise GvdnError(f"a schedule is executed by its dependency graph (adg), not by {config.execution}")

@@ -58,9 +58,9 @@ from gvdn.errors import GvdnError, one_line
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
 from gvdn_lab.adg import DependencyGraph, Move, build_graph
+from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
-from sim2real.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from sim2real.plan import GridPlan
 from sim2real.schedule_check import NAMESPACE, SCHEMA_FILE, schema_text, verify_schedule
 

@@ -13,9 +13,10 @@ import pytest
 from gvdn import load_policy
 from gvdn.errors import GvdnError
 from gvdn.policy import shipped_policy_path
+from gvdn_lab.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, ScheduleExecutor
 from gvdn_lab.layout import GridLayout
 from sim2real.disturbances import LEVELS
-from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, plan_of
+from sim2real.executor import plan_of
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, run_rollout, run_schedule
 from sim2real.schedule import build_schedule, write_schedule

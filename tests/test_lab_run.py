@@ -15,9 +15,9 @@ from rerun.chunk import RrdReader
 from gvdn import load_policy
 from gvdn.policy import shipped_policy_path
 from gvdn.switch import AGENT_NAMES
+from gvdn_lab.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, layout_of
 from gvdn_lab.layout import GridLayout, MapFrame
 from sim2real.cli import summary_table, verdict_lines
-from sim2real.executor import ACTIVE, FAILED, IDLE, SUCCEEDED, ExecutorConfig, layout_of
 from sim2real.lab_run import NOT_OBSERVED, ReportedRun
 from sim2real.plan import play_grid
 from sim2real.recording import Recorder

@@ -257,8 +257,8 @@ def test_each_shared_fact_is_defined_once() -> None:
     import tokenize
 
     from gvdn_lab import facts
+    from gvdn_lab.executor import ExecutorConfig
     from gvdn_lab.layout import GridLayout
-    from sim2real.executor import ExecutorConfig
     from sim2real.rollout import RolloutConfig
 
     model = mujoco.MjModel.from_xml_path(str(ROBOT_XML))

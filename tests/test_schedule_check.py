@@ -186,7 +186,7 @@ def test_the_lab_side_reads_and_checks_a_schedule_without_mujoco(fig2i: dict[str
     (tmp_path / "bad" / "schedule.json").write_text(json.dumps(bad), encoding="utf-8")
     code = (
         "import sys; sys.modules['mujoco'] = None\n"
-        "from sim2real.executor import ScheduleExecutor, load_schedule\n"
+        "from gvdn_lab.executor import ScheduleExecutor\nfrom sim2real.executor import load_schedule\n"
         "from gvdn.errors import GvdnError\n"
         f"doc = load_schedule({str(tmp_path)!r})\n"
         "try:\n"
