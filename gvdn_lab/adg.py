@@ -12,6 +12,7 @@ are never sent into one cell; a cycle (a swap) cannot be executed and is refused
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -167,8 +168,8 @@ def has_left(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray
     combined, m). A leaver that cannot be confirmed keeps the waiter waiting: safety is never traded for
     progress.
     """
-    if not leaver_done:
-        return False
-    if square_clearance(leaver_xy, target_xy, cell_size / 2, radius) < confidence * leaver_sigma:
+    if not leaver_done or not (math.isfinite(sigma) and math.isfinite(leaver_sigma)):
+        return False  # an unknown uncertainty confirms nothing (and 0 x inf is nan)
+    if not square_clearance(leaver_xy, target_xy, cell_size / 2, radius) >= confidence * leaver_sigma:
         return False
     return release_clearance(leaver_xy, waiter_xy, target_xy, radius=radius) >= margin + confidence * sigma

@@ -18,6 +18,7 @@ combined position error. It is a check of the layout and the navigator's setting
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -78,7 +79,9 @@ class BudgetVerdict:
 
     @property
     def confirmable(self) -> bool:
-        """A leaver stopped in the next cell can be confirmed out of the cell it left (``confidence`` sigmas)."""
+        """A leaver stopped in the next cell can be confirmed out of the cell it left (``confidence`` sigmas), at
+        its nominal stop: a navigator stops where its own estimate is within tolerance, so the estimate starts
+        there; as it drifts, a waiter may wait until it drifts back (the sweeps measure how long)."""
         b = self.budget
         return b.out_of_cell >= b.confidence * b.sigma - 1e-9
 
@@ -100,36 +103,43 @@ class BudgetVerdict:
                      f"in would wait on)")
         elif self.ok:
             return head
-        short = max(b.need - self.clearance, b.confidence * b.sigma - b.out_of_cell)
+        # the pair's distance grows with the cell size one for one, the distance out of a cell by half
+        short = max(b.need - self.clearance, 2 * (b.confidence * b.sigma - b.out_of_cell))
         fixes = []
         if self.max_tolerance is not None:
             fixes.append(f"{b.tolerance_name} <= {self.max_tolerance:.3f} m (now {b.goal_tolerance:g} m)")
-        room = min((self.clearance - b.margin - 2 * b.tracking) / math.sqrt(2), b.out_of_cell) / b.confidence
-        if room > 0:
+        room = min((self.clearance - b.margin - 2 * b.tracking) / math.sqrt(2), b.out_of_cell) / max(b.confidence, 1e-9)
+        if room > 0 and b.confidence > 0:
             fixes.append(f"localization sigma <= {room:.3f} m")
         fixes.append(f"cells of about {b.cell_size + short:.2f} m")
         return f"{head}: use {' or '.join(fixes)}"
 
 
-def check_error_budget(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget) -> BudgetVerdict:
+def check_error_budget(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget,
+                       centre: Callable[[int, Cell], np.ndarray] | None = None) -> BudgetVerdict:
     """The budget of a plan: its dependency graph and its robots' start cells (n, 2), judged at the tightest
-    pair of pieces (standing or driving) that the graph lets coincide in cells next to each other."""
+    pair of pieces (standing or driving) that the graph lets coincide in cells next to each other.
+    ``centre(robot, cell)`` is where that robot stands in a cell (world x, y (2,); default: the nominal grid
+    of ``budget.cell_size``), so that a calibrated layout's per-robot centres count."""
     after = _precedence(graph)
-    verdict = _tightest(graph, starts, budget, after)
+    at = centre or (lambda i, c: np.array([c[1] * budget.cell_size, -c[0] * budget.cell_size]))
+    verdict = _tightest(graph, starts, budget, after, at)
     if verdict.ok:
         return verdict
     lo, hi = 0.0, budget.goal_tolerance  # the largest tolerance that holds, to 5 mm
-    if not _tightest(graph, starts, replace(budget, goal_tolerance=lo), after).ok:
+    if not _tightest(graph, starts, replace(budget, goal_tolerance=lo), after, at).ok:
         return verdict
     while hi - lo > 0.005:
         mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if _tightest(graph, starts, replace(budget, goal_tolerance=mid), after).ok else (lo, mid)
+        held = _tightest(graph, starts, replace(budget, goal_tolerance=mid), after, at).ok
+        lo, hi = (mid, hi) if held else (lo, mid)
     return replace(verdict, max_tolerance=math.floor(lo * 1000) / 1000)
 
 
 def _tightest(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget,
-              after: dict[tuple[int, int], set[tuple[int, int]]]) -> BudgetVerdict:
-    pieces = [_pieces(graph, i, tuple(map(int, starts[i])), budget) for i in range(graph.n_robots)]
+              after: dict[tuple[int, int], set[tuple[int, int]]],
+              at: Callable[[int, Cell], np.ndarray]) -> BudgetVerdict:
+    pieces = [_pieces(graph, i, tuple(map(int, starts[i])), budget, at) for i in range(graph.n_robots)]
     best, where = math.inf, "no two robots are ever side by side"
     for i in range(graph.n_robots):
         for j in range(i + 1, graph.n_robots):
@@ -176,10 +186,11 @@ def _ordered(p: _Piece, q: _Piece, after: dict[tuple[int, int], set[tuple[int, i
     return p.ends is not None and q.begins is not None and q.begins in after[p.ends]
 
 
-def _pieces(graph: DependencyGraph, i: int, start: Cell, b: ErrorBudget) -> list[_Piece]:
+def _pieces(graph: DependencyGraph, i: int, start: Cell, b: ErrorBudget,
+            at: Callable[[int, Cell], np.ndarray]) -> list[_Piece]:
     """Robot i's pieces, each with the segments (pairs of (2,) ends) it may be on."""
     def centre(c: Cell) -> np.ndarray:
-        return np.array([c[1] * b.cell_size, -c[0] * b.cell_size])  # x along columns, y up the rows
+        return np.asarray(at(i, c), dtype=float)
 
     moves = graph.moves[i]
     here = centre(start)

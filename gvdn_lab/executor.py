@@ -58,12 +58,18 @@ class Navigator(Protocol):
 
 @dataclass(frozen=True)
 class ExecutorConfig:
-    """``min_clearance``: the margin by which a robot must have left a cell; ``radius``: the robot's shell (m);
+    """``min_clearance``: the margin by which a leaver must be clear of a waiting robot's path; ``radius``: the
+    robot's shell (m);
     ``confidence``: sigmas of position uncertainty added to the margin; ``goal_timeout``: seconds a goal may
     stay active; ``retries``: sends of a failed goal before aborting."""
 
     min_clearance: float = DEFAULT_MIN_CLEARANCE
     confidence: float = CONFIDENCE
+    tracking: float = 0.0
+    """m: how far off its straight path a waiting robot may drive (added to the margin to its path)."""
+    calibration_sigma: float = 0.0
+    """m: 1-sigma error of the layout's cell centres per axis (fit-layout's residual): what a map point is off
+    from the lab's true one, combined with the navigators' uncertainty."""
     radius: float = ROBOT_RADIUS
     goal_timeout: float = 120.0
     retries: int = 2
@@ -198,7 +204,9 @@ class ScheduleExecutor:
                     if not self._blocked[r]:
                         self.log("INFO", f"{r} waits: {'; '.join(blockers)}")
                     self._blocked[r] = blockers
-                    rec.waited_for += [b for b in blockers if b not in rec.waited_for]
+                    # one entry per reason (its figures as first seen): the figures change every tick
+                    seen = {b.split(" (")[0] for b in rec.waited_for}
+                    rec.waited_for += [b for b in blockers if b.split(" (")[0] not in seen]
                 continue
             self._blocked[r] = []
             self.next[r] = k + 1
@@ -218,22 +226,22 @@ class ScheduleExecutor:
         if self.logs[other][j].done is None:  # its move out of the cell is not completed
             return f"{robot} waits until {other} has left {cell}"
         cfg, target, size = self.config, self.target(robot, self.waypoints[robot][k]), self.layout.cell_size
-        own = self.nav[other].uncertainty()
-        sigma = math.hypot(own, self.nav[robot].uncertainty())
+        own = math.hypot(self.nav[other].uncertainty(), cfg.calibration_sigma)
+        waiter = math.hypot(self.nav[robot].uncertainty(), cfg.calibration_sigma)
+        sigma = math.hypot(own, waiter)
+        margin = cfg.min_clearance + cfg.tracking
         if has_left(poses[other], poses[robot], target, leaver_done=True, cell_size=size, radius=cfg.radius,
-                    margin=cfg.min_clearance, sigma=sigma, leaver_sigma=own, confidence=cfg.confidence):
+                    margin=margin, sigma=sigma, leaver_sigma=own, confidence=cfg.confidence):
             self.satisfied.add(key)
             return None
         out = square_clearance(poses[other], target, size / 2, cfg.radius)
-        if out < cfg.confidence * own:
-            why = f"{other}'s position uncertain, sigma {own:.2f} m: " if own > 0 else ""
-            return (f"{robot} waits until {other} is confirmed out of {cell} ({why}its shell {out:.2f} m out of "
-                    f"the cell, {cfg.confidence * own:.2f} m needed)")
+        if not out >= cfg.confidence * own:
+            return (f"{robot} waits until {other} is confirmed out of {cell} ({other}'s position uncertain, "
+                    f"sigma {own:.2f} m: its shell {out:.2f} m out of the cell, {cfg.confidence * own:.2f} m needed)")
         clear = release_clearance(poses[other], poses[robot], target, radius=cfg.radius)
-        need = cfg.min_clearance + cfg.confidence * sigma
-        why = f"{other}'s position uncertain, sigma {sigma:.2f} m: " if sigma > 0 else ""
-        return (f"{robot} waits until {other} is confirmed clear of {cell} ({why}{clear:.2f} m clear of "
-                f"{robot}'s path, {need:.2f} m needed)")
+        need = margin + cfg.confidence * sigma
+        return (f"{robot} waits until {other} is confirmed clear of {cell} (the two positions uncertain, sigma "
+                f"{sigma:.2f} m: {clear:.2f} m clear of {robot}'s path, {need:.2f} m needed)")
 
     def _send(self, robot: str, k: int, t: float) -> None:
         w, rec = self.waypoints[robot][k], self.logs[robot][k]

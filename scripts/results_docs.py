@@ -123,8 +123,7 @@ def block_nominal() -> str:
         "below the barrier's: it starts each move as soon as the cells it needs are free, where the barrier "
         "waits for every robot's previous move.",
         f"- tb4-nav2 is {_span(slower)} % slower than create3 with adg (lower limits, the final "
-        "heading, the pause and the planning time per goal) and stops up to 0.25 m short of a cell's centre, "
-        "which shrinks the robot-robot clearance where one robot follows another.",
+        "heading, the pause and the planning time per goal).",
         "",
         made_by(doc["provenance"], "results/physics/nominal/table.json"),
     ]
@@ -157,7 +156,45 @@ def block_sweep(name: str) -> Callable[[], str]:
     return render
 
 
+STRESS = [("long-delays-tb4-nav2", "long delays, harsh localization"), ("long-delays-create3", "long delays, harsh "
+           "localization"), *[(f"worse-{g}-{c}", "localization worse than harsh, budget ignored")
+                              for c in ("create3", "tb4-nav2") for g in ("fig2e", "fig2h", "fig2i")]]
+
+
+def block_stress() -> str:
+    """sim2real/README: the release rule under delays and localization beyond the shipped levels."""
+    head = ("| sweep | level | trials | completed | robot-robot contacts | robot-robot below the margin | "
+            "releases into an occupied cell | smallest robot-robot m | stalls | makespan p50 s |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
+    commands, provenance = [], None
+    for name, _ in STRESS:
+        sweep = _load(f"stress/{name}/sweep.json")
+        provenance = sweep["provenance"]
+        commands.append(f"`{sweep['provenance']['command']}`")
+        trials = [json.loads(line) for line in
+                  (PHYSICS / "stress" / name / "trials.jsonl").read_text(encoding="utf-8").splitlines()]
+        margin = sweep["config"]["rollout"]["min_clearance"]
+        for cell in sweep["cells"]:
+            mine = [t["summary"] for t in trials if t["level"] == cell["level"]]
+            below = sum(t["min_robot_clearance"] is not None and t["min_robot_clearance"] < margin for t in mine)
+            smallest = min((t["min_robot_clearance"] for t in mine if t["min_robot_clearance"] is not None),
+                           default=None)
+            p50 = "-" if cell["makespan_p50"] is None else f"{cell['makespan_p50']:.1f}"
+            who = f"{sweep['config']['graph']} {sweep['config']['rollout']['controller']}"
+            lines.append(f"| {who} | {cell['level']} | {cell['trials']} | {cell['completed']} | "
+                         f"{cell['robot_robot_collision']['count']} | {below} | "
+                         f"{sum(t['overlapping_releases'] for t in mine)} | "
+                         f"{'-' if smallest is None else f'{smallest:.3f}'} | {cell['stall']['count']} | {p50} |")
+    v = provenance["versions"]
+    git = provenance.get("git") or {}
+    lines += ["", f"Made at commit {git.get('commit', '?')[:7]}{' with local changes' if git.get('dirty') else ''} "
+              f"with MuJoCo {v['mujoco']}, numpy {v['numpy']}, Python {v['python']} by "
+              + "; ".join(commands) + "; every trial in `results/physics/stress/*/trials.jsonl`."]
+    return "\n".join(lines)
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
+    "stress": block_stress,
     "headline": block_headline,
     "nominal": block_nominal,
     "sweep-fig2i": block_sweep("fig2i"),

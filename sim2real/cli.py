@@ -284,8 +284,8 @@ def summary_table(report: RolloutReport) -> str:
         f"{len(report.violations)} (< {report.min_clearance:g} m)   "
         f"min robot clearance {report.min_robot_clearance:.3f} m   min wall clearance {report.min_wall:.3f} m",
         f"divergences {report.divergences}   late moves {report.late_moves}   "
-        f"goals re-sent {sum(m.retries for m in report.moves)}   "
-        f"releases into an occupied cell {report.overlapping_releases}",
+        f"goals re-sent {sum(m.retries for m in report.moves)}"
+        + ("" if report.mode == LAB_MODE else f"   releases into an occupied cell {report.overlapping_releases}"),
         f"crossing order: grid {', '.join(report.grid_crossing_order) or '(nobody crossed)'} | {real} "
         f"{', '.join(report.physics_crossing_order) or '(nobody crossed)'}",
     ]

@@ -80,8 +80,8 @@ class RolloutConfig:
     step_timeout: float = 120.0
     """A run in which nothing progresses (no move starts or ends) for this many seconds is stalled."""
     controller: str = "create3"
-    """create3: rotate-then-go at the Create 3 limits; tb4-nav2: TurtleBot4's shipped nav2 limits,
-    tolerances, final heading and waypoint pause."""
+    """create3: rotate-then-go at the Create 3 limits; tb4-nav2: TurtleBot4's nav2 limits, final heading
+    and waypoint pause, with the goal tolerance the error budget needs (0.05 m)."""
     min_clearance: float = DEFAULT_MIN_CLEARANCE
     """Shell-to-shell and shell-to-wall distance (m) below which a run is unsafe, and the margin by
     which a robot must be clear of a cell before another enters it."""
@@ -174,15 +174,16 @@ def check_passable(layout: GridLayout, *, radius: float, min_clearance: float) -
                         f"{need:.3f} m cells to pass the corridor with {min_clearance:g} m clearance")
 
 
-def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutConfig, cell_size: float,
+def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutConfig, layout: GridLayout,
                  radius: float) -> BudgetVerdict:
-    """The error budget of a plan under ``config``: its controller's goal tolerance and tracking, and the
-    disturbances' localization and calibration error (``gvdn_lab.budget``)."""
+    """The error budget of a plan under ``config`` in ``layout`` (each robot's cell centres): its controller's
+    goal tolerance and tracking, and the disturbances' localization and calibration error (``gvdn_lab.budget``)."""
     profile, d = config.profile, config.disturbances
     return check_error_budget(graph, starts, ErrorBudget(
-        cell_size=cell_size, goal_tolerance=profile.waypoint.position_tolerance, tracking=profile.tracking,
+        cell_size=layout.cell_size, goal_tolerance=profile.waypoint.position_tolerance, tracking=profile.tracking,
         sigma=math.hypot(d.loc_bias, d.loc_noise, d.calibration_error), radius=radius, margin=config.min_clearance,
-        tolerance_name=profile.tolerance_name))
+        tolerance_name=profile.tolerance_name),
+        centre=lambda i, cell: layout.cell_to_world(*cell, robot=AGENT_NAMES[i]))
 
 
 def _config_dict(config: RolloutConfig, layout: GridLayout, env_kwargs: Mapping | None) -> dict[str, Any]:
@@ -263,7 +264,10 @@ class _SimNavigator:
 
     def go_to(self, x: float, y: float, yaw: float) -> None:
         run, i = self.run, self.i
-        run._start_move(i, goal=(run.waypoint_world(i, x, y, run.moves[i][run.next_move[i]].dst), yaw))
+        if run.nav[i] != IDLE:  # a goal sent again: the move in flight (the simulation's goals never fail)
+            return
+        world_yaw = yaw - math.radians(run.layout.frame(run.names[i]).rotation_deg)  # map heading -> world
+        run._start_move(i, goal=(run.waypoint_world(i, x, y, run.moves[i][run.next_move[i]].dst), world_yaw))
 
     def status(self) -> str:
         run, i = self.run, self.i
@@ -280,7 +284,7 @@ class _SimNavigator:
     def pose(self) -> tuple[float, float, float]:
         run, i = self.run, self.i
         x, y = run.layout.to_map(run.seen[i, :2], run.names[i])
-        return float(x), float(y), float(run.seen[i, 2])
+        return float(x), float(y), float(run.seen[i, 2]) + math.radians(run.layout.frame(run.names[i]).rotation_deg)
 
     def uncertainty(self) -> float:
         return self.run.pose_sigma
@@ -307,8 +311,7 @@ class _Execution:
         check_passable(layout, radius=self.radius, min_clearance=config.min_clearance)
         self.budget: BudgetVerdict | None = None
         if config.execution != "period":  # the budget is of dependency-graph execution
-            self.budget = error_budget(graph, plan.trace[0], config=config, cell_size=layout.cell_size,
-                                       radius=self.radius)
+            self.budget = error_budget(graph, plan.trace[0], config=config, layout=layout, radius=self.radius)
             if not self.budget.ok and not config.ignore_error_budget:
                 raise GvdnError(f"{self.budget.describe()} (--ignore-error-budget runs it anyway)")
         self.ctrl = WaypointController(n_robots=n, limits=self.profile.limits, config=self.profile.waypoint)
@@ -366,6 +369,7 @@ class _Execution:
         # 1-sigma of each robot's reported position along any direction: the disturbance model's stationary bias
         # and its white noise (what a lab's localization covariance says there).
         self.pose_sigma = math.hypot(d.loc_bias, d.loc_noise)
+        self.cell_sigma = math.hypot(self.pose_sigma, d.calibration_error)  # with the map's calibration error
         self.executor: ScheduleExecutor | None = None
         if config.execution == "adg":  # the same executor that runs an exported schedule in the lab
             if schedule is None:
@@ -373,7 +377,8 @@ class _Execution:
                                           policy_label="", policy_file=None)
             self.executor = ScheduleExecutor(
                 schedule, {name: _SimNavigator(self, i) for i, name in enumerate(self.names)},
-                config=ExecutorConfig(min_clearance=config.min_clearance, radius=self.radius, goal_timeout=math.inf),
+                config=ExecutorConfig(min_clearance=config.min_clearance, radius=self.radius, goal_timeout=math.inf,
+                                      tracking=self.profile.tracking, calibration_sigma=d.calibration_error),
                 start_at={name: float(self.start_delay[i]) for i, name in enumerate(self.names)},
                 log=lambda level, text: self._event(level, text), on_release=self._audit_waypoint,
                 target=lambda robot, w: self.waypoint_world(self.names.index(robot), w["x"], w["y"], w["to"]))
@@ -593,6 +598,9 @@ class _Execution:
         self.goal[i] = goal
         m = self.next_move[i]
         move, rec = self.moves[i][m], self.records[(i, m)]
+        if self.executor is None:  # barrier, period: audit the release here (adg: the executor's on_release)
+            for dep in self.graph.deps.get((i, m), ()):
+                self._audit_release(dep.before, i, dep.cell)
         if self.executor is not None:
             log = self.executor.logs[self.names[i]][m]
             rec.ready, rec.waited_for = log.ready, list(log.waited_for)
@@ -647,10 +655,10 @@ class _Execution:
                     continue
                 if has_left(seen[b.robot, :2], seen[j, :2], self.believed_xy(j, dep.cell),
                             leaver_done=self.records[(b.robot, b.index)].done is not None,
-                            cell_size=self.layout.cell_size, radius=self.radius, margin=self.config.min_clearance,
-                            sigma=math.sqrt(2) * self.pose_sigma, leaver_sigma=self.pose_sigma):
+                            cell_size=self.layout.cell_size, radius=self.radius,
+                            margin=self.config.min_clearance + self.profile.tracking,
+                            sigma=math.sqrt(2) * self.cell_sigma, leaver_sigma=self.cell_sigma):
                     self.satisfied.add(key)
-                    self._audit_release(b, j, dep.cell)
 
     def _audit_waypoint(self, robot: str, k: int) -> None:
         """adg: the executor releases ``robot``'s move k; audit it against each robot it waited for."""
@@ -671,26 +679,35 @@ class _Execution:
                                  f"still overlaps it by {-clear:.3f} m")
 
     def _attribute(self, iv: Interval) -> str:
-        """What brought two robots of a robot-robot interval together: a released move that waited for the
-        other (which must not happen), or adjacent cells with no dependency between their moves."""
+        """What brought two robots of a robot-robot interval together: a move still driving into a cell after
+        the other robot left it (released by a dependency, which must not bring them together), or robots in
+        adjacent cells with no dependency between the moves they were on (the error budget's domain)."""
         a, b = (self.names.index(w) for w in iv.who)
+
         def move_at(i: int) -> MoveRecord | None:
-            recs = [r for (k, _), r in self.records.items() if k == i and r.released is not None
-                    and r.released <= iv.start + 1e-9]
+            """Robot i's latest move released by the interval's start (in progress, or done: it stands)."""
+            recs = [r for (k, _), r in self.records.items()
+                    if k == i and r.released is not None and r.released <= iv.start + 1e-9]
             return max(recs, key=lambda r: r.index) if recs else None
+
+        def driving(m: MoveRecord | None) -> bool:
+            return m is not None and (m.done is None or m.done > iv.start)
+
         ma, mb = move_at(a), move_at(b)
-        for (w, mw), o in (((a, ma), b), ((b, mb), a)):
-            if mw is None:
-                continue
-            for dep in self.graph.deps.get((w, mw.index), ()):
-                if dep.before.robot == o:
-                    return (f"released move: {self.names[w]}'s move into {dep.cell} after {self.names[o]} left it "
-                            f"(released {mw.released:.2f} s)")
+        if self.config.execution != "period":  # the clock releases period's moves, not the graph
+            for (w, mw), o in (((a, ma), b), ((b, mb), a)):
+                if not driving(mw):
+                    continue
+                for dep in self.graph.deps.get((w, mw.index), ()):
+                    if dep.before.robot == o:
+                        return (f"released move: {self.names[w]}'s move into {dep.cell} after {self.names[o]} "
+                                f"left it (released {mw.released:.2f} s)")
+
         def where(i: int, m: MoveRecord | None) -> str:
             if m is None:
                 return f"{self.names[i]} in its start cell"
-            return (f"{self.names[i]} into {tuple(m.dst)}" if m.done is None or m.done > iv.start
-                    else f"{self.names[i]} in {tuple(m.dst)}")
+            return f"{self.names[i]} into {tuple(m.dst)}" if driving(m) else f"{self.names[i]} in {tuple(m.dst)}"
+
         return f"adjacent cells, no dependency: {where(a, ma)}, {where(b, mb)}"
 
     def _step_open(self, j: int, k: int) -> bool:

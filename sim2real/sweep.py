@@ -751,7 +751,7 @@ def run_sweep(config: SweepConfig, argv: Sequence[str] | None = None) -> int:
                 if mode.execution == "period":
                     continue
                 verdict = error_budget(graph_of_plan, plan.trace[0], config=config.rollout(mode, level, 0),
-                                       cell_size=layout.cell_size, radius=probe.hull_radius)
+                                       layout=layout, radius=probe.hull_radius)
                 if not verdict.ok:
                     raise GvdnError(f"{level.label}: {verdict.describe()} (--ignore-error-budget runs it anyway)")
                 break

@@ -79,11 +79,11 @@ def test_the_budget_holds_for_the_shipped_levels_and_both_controllers(graph: str
     for controller in ("create3", "tb4-nav2"):
         for name, level in LEVELS.items():
             verdict = error_budget(g, plan.trace[0], config=RolloutConfig(controller=controller, disturbances=level),
-                                   cell_size=0.8, radius=ROBOT_RADIUS)
+                                   layout=GridLayout(), radius=ROBOT_RADIUS)
             assert verdict.ok, (controller, name, verdict.describe())
         worse = error_budget(g, plan.trace[0], config=RolloutConfig(controller=controller,
                                                                      disturbances=WORSE_THAN_HARSH),
-                             cell_size=0.8, radius=ROBOT_RADIUS)
+                             layout=GridLayout(), radius=ROBOT_RADIUS)
         assert not worse.ok
 
 
@@ -100,17 +100,18 @@ def test_the_budget_judges_the_plans_own_approach_directions() -> None:
 def test_a_failing_budget_is_one_line_with_the_numbers_and_what_to_change() -> None:
     plan = play_grid(load_policy("fig2i"))
     nav2 = RolloutConfig(controller="tb4-nav2", goal_tolerance=0.25, disturbances=LEVELS["harsh"])
-    verdict = error_budget(build_graph(plan.trace), plan.trace[0], config=nav2, cell_size=0.8, radius=ROBOT_RADIUS)
+    verdict = error_budget(build_graph(plan.trace), plan.trace[0], config=nav2, layout=GridLayout(),
+                           radius=ROBOT_RADIUS)
     line = verdict.describe()
     assert not verdict.ok and "\n" not in line
     assert "error budget fails" in line and "m between shells" in line and "m needed" in line
     assert f"nav2's xy_goal_tolerance <= {verdict.max_tolerance:.3f} m (now 0.25 m)" in line
-    fixed = error_budget(build_graph(plan.trace), plan.trace[0], cell_size=0.8, radius=ROBOT_RADIUS,
+    fixed = error_budget(build_graph(plan.trace), plan.trace[0], layout=GridLayout(), radius=ROBOT_RADIUS,
                          config=RolloutConfig(controller="tb4-nav2", goal_tolerance=verdict.max_tolerance,
                                               disturbances=LEVELS["harsh"]))
     assert fixed.ok and 0.05 <= verdict.max_tolerance < 0.08  # the profile uses 0.05 m
     worse = error_budget(build_graph(plan.trace), plan.trace[0],
-                         config=RolloutConfig(disturbances=WORSE_THAN_HARSH), cell_size=0.8, radius=ROBOT_RADIUS)
+                         config=RolloutConfig(disturbances=WORSE_THAN_HARSH), layout=GridLayout(), radius=ROBOT_RADIUS)
     assert "sigma 0.133 m each" in worse.describe() and "localization sigma <=" in worse.describe()
 
 
@@ -161,3 +162,29 @@ def test_the_readme_quotes_the_refusal_as_rollout_physics_prints_it(tmp_path) ->
     printed = subprocess.run([sys.executable, "-m", "sim2real.cli", "--controller", "tb4-nav2", "--goal-tolerance",
                               "0.25", "--disturb", "harsh"], capture_output=True, text=True, cwd=tmp_path)
     assert printed.returncode == 2 and printed.stderr.strip() == quoted
+
+
+def test_an_unknown_uncertainty_confirms_nothing() -> None:
+    args = dict(leaver_done=True, cell_size=0.8, radius=ROBOT_RADIUS, margin=0.05, confidence=0.0)
+    far = np.array([3.0, 0.0])
+    assert has_left(far, np.array([-0.8, 0.0]), np.zeros(2), **args)
+    assert not has_left(far, np.array([-0.8, 0.0]), np.zeros(2), leaver_sigma=math.inf, **args)
+    assert not has_left(far, np.array([-0.8, 0.0]), np.zeros(2), sigma=math.nan, **args)
+
+
+def test_a_rotated_map_frame_drives_the_same_robots() -> None:
+    """Waypoint headings are in each robot's map frame: a rotated frame must not turn nav2's final heading."""
+    from gvdn_lab.layout import parse_layout
+    from sim2real.rollout import run_schedule
+    from sim2real.schedule import build_schedule
+
+    policy = load_policy("fig2a")
+    plan = play_grid(policy)
+    reports = []
+    for layout in (GridLayout(), parse_layout({"cell_size": 0.8, "frame": {"rotation_deg": -90.0,
+                                                                           "translation": [1.0, 2.0]}})):
+        schedule = build_schedule(plan, layout, network=policy.network, graph_name="fig2a", policy_label="",
+                                  policy_file=None)
+        reports.append(run_schedule(schedule=schedule, config=RolloutConfig(controller="tb4-nav2")))
+    plain, rotated = reports
+    assert rotated.agrees and rotated.makespan == pytest.approx(plain.makespan, abs=0.2)
