@@ -3,23 +3,16 @@
 The policy is played in ``gvdn.Switch`` (the grid is the source of truth, and the game is
 deterministic), which gives every robot's cell sequence. The robots then drive it in the MuJoCo
 lab, each through its own navigator (goal latency, lost goals sent again, a waypoint pause), under
-one of three ways of deciding when a robot may start its next move:
+the release rule of the execution mode (``sim2real.release``: ``adg``, the Action Dependency Graph
+through the lab's own executor; ``barrier``; ``period``), after the plan's error budget
+(``gvdn_lab.budget``) has been checked.
 
-- ``barrier``: grid step k starts when every robot has finished step k - 1 and stands still; a
-  robot following another into the cell it leaves waits for the dependency graph's edge.
-- ``period``: time-triggered; each robot starts its move of step k at (k - 1) x ``step_period`` on its
-  own clock (skewed by its start delay), once its earlier moves are done and no other robot is
-  within ``2 r + min_clearance`` of its target (the follow lock). Late moves are reported.
-- ``adg``: the Action Dependency Graph (``gvdn_lab.adg``); no clock: a robot starts a move as soon
-  as every robot that occupies the target cell earlier in the plan has left it, i.e. its shell (as
-  its localization reports it) is clear of the cell by ``min_clearance``.
-
-Judged on the true poses (``sim2real.safety``): contact intervals, clearance violations below
-``min_clearance``, a stall when nothing progresses for ``step_timeout`` s (who waits for whom since
-when), moves that end off their grid cell (divergence), late moves (period), the makespan, and
-the crossing order (``gvdn.analysis.crossing_order`` of the grid's trace and the physical one, where
-a robot is in the cell whose centre for that robot is nearest, ``GridLayout.locate``), all of it
-recorded in a ``sim2real.report.RolloutReport``.
+Judged on the true poses (``sim2real.safety``, ``sim2real.judge``): contact intervals, clearance
+violations below ``min_clearance``, every release audited, a stall when nothing progresses for
+``step_timeout`` s (who waits for whom since when), moves that end off their grid cell (divergence),
+late moves (period), the makespan, and the crossing order (``gvdn.analysis.crossing_order`` of the
+grid's trace and the physical one, where a robot is in the cell whose centre for that robot is
+nearest, ``GridLayout.locate``), all of it recorded in a ``sim2real.report.RolloutReport``.
 """
 
 from __future__ import annotations
@@ -32,35 +25,30 @@ from typing import Any
 
 import numpy as np
 
-from gvdn.analysis import crossing_order
 from gvdn.errors import GvdnError
-from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, COLS, GOALS
-from gvdn_lab.adg import DependencyGraph, Move, build_graph, has_left
+from gvdn_lab.adg import DependencyGraph, Move, build_graph
 from gvdn_lab.budget import BudgetVerdict, ErrorBudget, check_error_budget
-from gvdn_lab.executor import ACTIVE, SUCCEEDED, ExecutorConfig, ScheduleExecutor, layout_of
+from gvdn_lab.executor import ACTIVE, SUCCEEDED, layout_of
 from gvdn_lab.executor import IDLE as NAV_IDLE
-from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, SETTLED_SPEED
-from gvdn_lab.geometry import square_clearance
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout
 from sim2real.controller import PROFILES, ControllerProfile, WaypointController
 from sim2real.disturbances import Disturbances, TrialDisturbance
 from sim2real.executor import plan_of
+from sim2real.judge import build_report, final_checks, stall
 from sim2real.lab import Lab, LabConfig
 from sim2real.plan import GridPlan, PolicyLike, play_grid
+from sim2real.release import DRIVING, IDLE, PAUSED, RULES, SENT, AdgRule
 from sim2real.report import (
     Hooks,
     MoveRecord,
     RolloutReport,
     Stall,
     StepRecord,
-    send_intervals,
-    send_steps,
-    step_records,
 )
-from sim2real.safety import Interval, SafetyMonitor, wall_rects
-from sim2real.schedule import build_schedule
+from sim2real.safety import SafetyMonitor, wall_rects
 
 EXECUTIONS = ("barrier", "period", "adg")
 MAX_STEP_TIMEOUT = 600.0
@@ -242,7 +230,7 @@ def _execute(plan: GridPlan, *, config: RolloutConfig, layout: GridLayout, hooks
     run = _Execution(plan=plan, graph=build_graph(plan.trace), config=config, layout=layout, hooks=hooks, lab=lab,
                      schedule=schedule)
     run.run()
-    report = run.report(graph=graph, policy_label=policy_label, wall_start=wall_start)
+    report = build_report(run, graph=graph, policy_label=policy_label, wall_start=wall_start)
     report.config = _config_dict(config, layout, env_kwargs)
     if progress is not None:
         for step in report.steps:
@@ -250,7 +238,6 @@ def _execute(plan: GridPlan, *, config: RolloutConfig, layout: GridLayout, hooks
     return report
 
 
-IDLE, SENT, DRIVING, PAUSED = range(4)
 
 
 class _SimNavigator:
@@ -309,8 +296,9 @@ class _Execution:
         self.lab = lab
         self.radius = lab.hull_radius
         check_passable(layout, radius=self.radius, min_clearance=config.min_clearance)
+        rule = RULES[str(config.execution)]
         self.budget: BudgetVerdict | None = None
-        if config.execution != "period":  # the budget is of dependency-graph execution
+        if rule.budgeted:
             self.budget = error_budget(graph, plan.trace[0], config=config, layout=layout, radius=self.radius)
             if not self.budget.ok and not config.ignore_error_budget:
                 raise GvdnError(f"{self.budget.describe()} (--ignore-error-budget runs it anyway)")
@@ -335,7 +323,6 @@ class _Execution:
         self.nav_until = [0.0] * n  # SENT: when the goal takes effect (or is re-sent); PAUSED: end of the pause
         self.nav_lost = [False] * n
         self.goal: list[tuple[np.ndarray, float] | None] = [None] * n  # the goal of each robot's move in progress
-        self.satisfied: set[tuple[int, int, int, int]] = set()  # (robot, move, waiting robot, its move) done
         self.step_of = [0] * n  # each robot's grid step: that of its latest released move
         self.t = 0.0
         self.next_sample = 0.0
@@ -346,9 +333,6 @@ class _Execution:
         self.arrival_time: dict[str, float | None] = dict.fromkeys(self.names)
         self.physics_arrival: dict[str, int | None] = dict.fromkeys(self.names)
         self.blocking: list[tuple[float, list[str]]] = [(0.0, [])] * n  # since when and for what each robot waits
-        # barrier mode: the grid step in progress and when each began
-        self.barrier_step = 1
-        self.step_start: dict[int, float] = {1: 0.0}
         self.start_delay = self.dist.start_delay if self.dist is not None else np.zeros(n)
         rng = np.random.default_rng(config.seed)
         starts = [tuple(map(int, c)) for c in plan.trace[0]]
@@ -370,23 +354,15 @@ class _Execution:
         # and its white noise (what a lab's localization covariance says there).
         self.pose_sigma = math.hypot(d.loc_bias, d.loc_noise)
         self.cell_sigma = math.hypot(self.pose_sigma, d.calibration_error)  # with the map's calibration error
-        self.executor: ScheduleExecutor | None = None
-        if config.execution == "adg":  # the same executor that runs an exported schedule in the lab
-            if schedule is None:
-                schedule = build_schedule(plan, layout, network=RelationalNetwork(np.eye(n)), graph_name="rollout",
-                                          policy_label="", policy_file=None)
-            self.executor = ScheduleExecutor(
-                schedule, {name: _SimNavigator(self, i) for i, name in enumerate(self.names)},
-                config=ExecutorConfig(min_clearance=config.min_clearance, radius=self.radius, goal_timeout=math.inf,
-                                      tracking=self.profile.tracking, calibration_sigma=d.calibration_error),
-                start_at={name: float(self.start_delay[i]) for i, name in enumerate(self.names)},
-                log=lambda level, text: self._event(level, text), on_release=self._audit_waypoint,
-                target=lambda robot, w: self.waypoint_world(self.names.index(robot), w["x"], w["y"], w["to"]))
+        self.rule = AdgRule(self, schedule) if rule is AdgRule else rule(self)
         steps = max(plan.n_steps, 1)
         per_step = max(30.0, config.step_period or 0.0)
         self.max_time = (config.max_time if config.max_time is not None
                          else per_step * steps + float(self.start_delay.max(initial=0.0)) + config.step_timeout + 60.0)
-        self.follow_lock = 2 * self.radius + config.min_clearance
+
+    def navigators(self) -> dict[str, _SimNavigator]:
+        """Each robot behind the executor's ``Navigator`` protocol (``sim2real.release.AdgRule``)."""
+        return {name: _SimNavigator(self, i) for i, name in enumerate(self.names)}
 
     # --- geometry -----------------------------------------------------------------------------------
     def believed_xy(self, i: int, cell: tuple[int, int]) -> np.ndarray:
@@ -426,9 +402,9 @@ class _Execution:
             vel = lab.velocities(true[:, 2])
             arrived = ctrl.arrived(seen, vel)
             progressed = self._navigate(seen, true, arrived)
-            progressed |= self._release(seen, arrived)
+            progressed |= self.rule.release(seen, arrived)
             self._dispatch(arrived)
-            if progressed or self._waiting_for_a_clock():
+            if progressed or self.rule.waiting_for_a_clock():
                 self.last_progress = self.t
             self._track(true[:, :2])
             closest, new = self.safety.check(t=self.t, xy=true[:, :2], steps=self.step_of)
@@ -438,15 +414,15 @@ class _Execution:
             if self._finished(arrived):
                 break
             if self.t - self.last_progress >= cfg.step_timeout - 1e-9:
-                self._stalled(f"nothing progressed for {cfg.step_timeout:g} s")
+                stall(self, f"nothing progressed for {cfg.step_timeout:g} s")
                 break
             if self.t >= self.max_time - 1e-9:
-                self._stalled(f"the time limit of {self.max_time:g} s was reached")
+                stall(self, f"the time limit of {self.max_time:g} s was reached")
                 break
             v, w = ctrl.update(seen, dt, odometry=true)
             lab.set_wheel_speeds(*ctrl.wheel_speeds(v, w))
             self._advance(near=closest < cfg.contact_watch)
-        self._final_checks()
+        final_checks(self)
 
     def _finished(self, arrived: np.ndarray) -> bool:
         """Every move done (each was reached and settled), and every robot still."""
@@ -495,21 +471,6 @@ class _Execution:
             rec.started = self.t
             arrived[i] = False
 
-    def _waiting_for_a_clock(self) -> bool:
-        """Whether an unfinished robot waits for a time (its executor's start, its period slot): waiting
-        for the clock is the plan, not a stall."""
-        cfg = self.config
-        for i in range(self.n):
-            m = self.next_move[i]
-            if self.nav[i] != IDLE or m == len(self.moves[i]):
-                continue
-            due = self.start_delay[i]
-            if cfg.execution == "period":
-                due += (self.moves[i][m].step - 1) * cfg.step_period
-            if self.t < due - 1e-9:
-                return True
-        return False
-
     def _send(self, i: int, rec: MoveRecord) -> None:
         latency, lost = self.dist.command() if self.dist is not None else (0.0, False)
         self.nav[i] = SENT
@@ -530,67 +491,17 @@ class _Execution:
                                     "distance": off, "time": self.t})
             self._event("ERROR", f"divergence: {name} ended its move {off:.3f} m from {move.dst}, "
                                  f"in cell {divmod(cell, COLS)}", move.step)
-        if self.config.execution == "period":
-            slot_end = move.step * self.config.step_period
-            if self.t > slot_end + 1e-9:
-                rec.late_by = self.t - slot_end
-                self._event("WARN", f"{name} late: move of step {move.step} done {rec.late_by:.2f} s after its slot",
-                            move.step)
+        late = self.rule.late_by(move)
+        if late is not None:
+            rec.late_by = late
+            self._event("WARN", f"{name} late: move of step {move.step} done {rec.late_by:.2f} s after its slot",
+                        move.step)
         if tuple(move.dst) == GOALS[i] and rec.in_cell:
             self.arrival_time[name] = self.t
-            self.physics_arrival[name] = self._step_now(move)
+            self.physics_arrival[name] = self.rule.arrival_step(move)
             self._event("INFO", f"{name} arrived at its goal {move.dst}", move.step)
         if self.next_move[i] == len(self.moves[i]):
             self.ctrl.hold(i, self.goal[i][0] if self.goal[i] is not None else self.believed_xy(i, move.dst))
-
-    def _step_now(self, move: Move) -> int:
-        """The grid step a robot's arrival counts for: the barrier's step, the period's slot, or (adg,
-        where steps have no common clock) the step of the move itself."""
-        if self.config.execution == "barrier":
-            return self.barrier_step
-        if self.config.execution == "period":
-            return max(1, math.ceil(self.t / self.config.step_period - 1e-9))
-        return move.step
-
-    def _release(self, seen: np.ndarray, arrived: np.ndarray) -> bool:
-        """Start each robot's next move when the mode's rule allows it (adg: the schedule executor)."""
-        cfg, progressed = self.config, False
-        if self.executor is not None:
-            self.seen = seen
-            progressed = self.executor.poll(self.t)
-            for i, name in enumerate(self.names):
-                blockers = self.executor.blocked(name)
-                if blockers:
-                    self.blocking[i] = (self.blocking[i][0] if self.blocking[i][1] else self.t, blockers)
-            return progressed
-        self._satisfy(seen)
-        if cfg.execution == "barrier":
-            progressed |= self._advance_barrier(arrived)
-        for i in range(self.n):
-            m = self.next_move[i]
-            if self.nav[i] != IDLE or m == len(self.moves[i]):
-                continue
-            move = self.moves[i][m]
-            if self._gate(i, move) is not None:
-                continue
-            rec = self.records[(i, m)]
-            if rec.ready is None:
-                rec.ready = self.t
-            blockers = self._blockers(i, move, seen)
-            if blockers:
-                if blockers != self.blocking[i][1]:
-                    if not self.blocking[i][1]:
-                        self.blocking[i] = (self.t, blockers)
-                        self._event("INFO", f"{self.names[i]} waits: {'; '.join(blockers)}", move.step)
-                    else:
-                        self.blocking[i] = (self.blocking[i][0], blockers)
-                    for b in blockers:
-                        if b not in rec.waited_for:
-                            rec.waited_for.append(b)
-                continue
-            self._start_move(i)
-            progressed = True
-        return progressed
 
     def _start_move(self, i: int, goal: tuple[np.ndarray, float] | None = None) -> None:
         """Release robot i's next move: its navigator gets the goal (world x, y and yaw; None: the move's cell,
@@ -598,12 +509,7 @@ class _Execution:
         self.goal[i] = goal
         m = self.next_move[i]
         move, rec = self.moves[i][m], self.records[(i, m)]
-        if self.executor is None:  # barrier, period: audit the release here (adg: the executor's on_release)
-            for dep in self.graph.deps.get((i, m), ()):
-                self._audit_release(dep.before, i, dep.cell)
-        if self.executor is not None:
-            log = self.executor.logs[self.names[i]][m]
-            rec.ready, rec.waited_for = log.ready, list(log.waited_for)
+        self.rule.on_start(i, m, rec)
         if self.blocking[i][1] and self.hooks is not None:
             self.hooks.wait(robot=self.names[i], start=self.blocking[i][0], end=self.t, step=move.step,
                             reason="; ".join(rec.waited_for))
@@ -612,135 +518,6 @@ class _Execution:
         self.next_move[i] = m + 1
         self.step_of[i] = move.step
         self._send(i, rec)
-
-    def _gate(self, i: int, move: Move) -> str | None:
-        """Why robot i's next move is not due yet (its executor has not started, its clock, the barrier),
-        or None once it is: from then on it is ready, and anything else that holds it is a wait."""
-        cfg = self.config
-        if self.t < self.start_delay[i] - 1e-9:
-            return f"its executor, which starts at {self.start_delay[i]:.2f} s"
-        if cfg.execution == "period":
-            slot = self.start_delay[i] + (move.step - 1) * cfg.step_period
-            if self.t < slot - 1e-9:
-                return f"its clock: step {move.step} starts at {slot:.2f} s"
-        if cfg.execution == "barrier" and move.step > self.barrier_step:
-            late = [self.names[j] for j in range(self.n) if self._step_open(j, self.barrier_step)]
-            return f"the barrier of step {self.barrier_step}" + (f" ({', '.join(late)} not done)" if late else "")
-        return None
-
-    def _blockers(self, i: int, move: Move, seen: np.ndarray) -> list[str]:
-        """What holds robot i's due move back now (empty: it may go): the follow lock (period) or the
-        dependency graph's edges (barrier, adg)."""
-        if self.config.execution == "period":
-            target = self.believed_xy(i, move.dst)
-            d = np.hypot(*(seen[:, :2] - target).T)
-            d[i] = np.inf
-            near = [self.names[j] for j in np.flatnonzero(d < self.follow_lock)]
-            return [f"{self.names[i]} waits until {j} is at least {self.follow_lock:.2f} m from {move.dst}"
-                    for j in near]
-        return [dep.describe() for dep in self.graph.deps.get((i, move.index), ())
-                if (dep.before.robot, dep.before.index, i, move.index) not in self.satisfied]
-
-    def _satisfy(self, seen: np.ndarray) -> None:
-        """Barrier: mark the departures that have happened (``gvdn_lab.adg.has_left``), for each robot
-        whose next move waits for one (a follower in the step its leader leaves the cell)."""
-        for j in range(self.n):
-            m = self.next_move[j]
-            if self.nav[j] != IDLE or m == len(self.moves[j]):
-                continue
-            for dep in self.graph.deps.get((j, m), ()):
-                b = dep.before
-                key = (b.robot, b.index, j, m)
-                if key in self.satisfied or self.next_move[b.robot] <= b.index:
-                    continue
-                if has_left(seen[b.robot, :2], seen[j, :2], self.believed_xy(j, dep.cell),
-                            leaver_done=self.records[(b.robot, b.index)].done is not None,
-                            cell_size=self.layout.cell_size, radius=self.radius,
-                            margin=self.config.min_clearance + self.profile.tracking,
-                            sigma=math.sqrt(2) * self.cell_sigma, leaver_sigma=self.cell_sigma):
-                    self.satisfied.add(key)
-
-    def _audit_waypoint(self, robot: str, k: int) -> None:
-        """adg: the executor releases ``robot``'s move k; audit it against each robot it waited for."""
-        j = self.names.index(robot)
-        for dep in self.graph.deps.get((j, k), ()):
-            self._audit_release(dep.before, j, dep.cell)
-
-    def _audit_release(self, leaver: Move, j: int, cell: tuple[int, int]) -> None:
-        """Where the leaver truly is as robot j's move into ``cell`` is released: its shell's clearance from the
-        cell (``MoveRecord.leaver_clearance``), judged on the true poses as every clearance is."""
-        true = self.lab.poses()
-        clear = square_clearance(true[leaver.robot, :2], self.true_xy(j, cell), self.layout.cell_size / 2,
-                                 self.radius)
-        rec = self.records[(j, self.next_move[j])]
-        rec.leaver_clearance = clear if rec.leaver_clearance is None else min(rec.leaver_clearance, clear)
-        if clear < 0:
-            self._event("ERROR", f"{self.names[j]} released into {cell} while {self.names[leaver.robot]}'s shell "
-                                 f"still overlaps it by {-clear:.3f} m")
-
-    def _attribute(self, iv: Interval) -> str:
-        """What brought two robots of a robot-robot interval together: a move still driving into a cell after
-        the other robot left it (released by a dependency, which must not bring them together), or robots in
-        adjacent cells with no dependency between the moves they were on (the error budget's domain)."""
-        a, b = (self.names.index(w) for w in iv.who)
-
-        def move_at(i: int) -> MoveRecord | None:
-            """Robot i's latest move released by the interval's start (in progress, or done: it stands)."""
-            recs = [r for (k, _), r in self.records.items()
-                    if k == i and r.released is not None and r.released <= iv.start + 1e-9]
-            return max(recs, key=lambda r: r.index) if recs else None
-
-        def driving(m: MoveRecord | None) -> bool:
-            return m is not None and (m.done is None or m.done > iv.start)
-
-        ma, mb = move_at(a), move_at(b)
-        if self.config.execution != "period":  # the clock releases period's moves, not the graph
-            for (w, mw), o in (((a, ma), b), ((b, mb), a)):
-                if not driving(mw):
-                    continue
-                for dep in self.graph.deps.get((w, mw.index), ()):
-                    if dep.before.robot == o:
-                        return (f"released move: {self.names[w]}'s move into {dep.cell} after {self.names[o]} "
-                                f"left it (released {mw.released:.2f} s)")
-
-        def where(i: int, m: MoveRecord | None) -> str:
-            if m is None:
-                return f"{self.names[i]} in its start cell"
-            return f"{self.names[i]} into {tuple(m.dst)}" if driving(m) else f"{self.names[i]} in {tuple(m.dst)}"
-
-        return f"adjacent cells, no dependency: {where(a, ma)}, {where(b, mb)}"
-
-    def _step_open(self, j: int, k: int) -> bool:
-        """Whether robot j still has an unfinished move of grid step k."""
-        return any(m.step == k and self.records[(j, m.index)].done is None for m in self.moves[j])
-
-    def _advance_barrier(self, arrived: np.ndarray) -> bool:
-        """Barrier: step k ends when its moves are done and every robot stands still; then k + 1 begins."""
-        progressed = False
-        while self.barrier_step <= self.plan.n_steps:
-            k = self.barrier_step
-            if any(self._step_open(j, k) for j in range(self.n)) or not arrived.all():
-                break
-            if self.t <= self.step_start[k]:
-                break
-            self._check_barrier_cells(k)
-            self.barrier_step = k + 1
-            self.step_start[k + 1] = self.t
-            progressed = True
-        return progressed
-
-    def _check_barrier_cells(self, k: int) -> None:
-        """Barrier mode: check every robot at the end of step k, as the grid has them (holders pushed away)."""
-        poses = self.lab.poses()
-        cells = self.cells_of(poses[:, :2])
-        for i in range(self.n):
-            r, c = map(int, self.plan.trace[k, i])
-            if int(cells[i]) != r * COLS + c and not any(d["robot"] == self.names[i] and d["step"] == k
-                                                         for d in self.divergence):
-                off = float(np.hypot(*(poses[i, :2] - self.true_xy(i, (r, c)))))
-                self.divergence.append({"robot": self.names[i], "step": k, "reason": f"not in {(r, c)} at the barrier",
-                                        "distance": off, "time": self.t})
-                self._event("ERROR", f"divergence: {self.names[i]} not in {(r, c)} at the end of step {k}", k)
 
     def _track(self, xy: np.ndarray) -> None:
         cells = self.cells_of(xy)
@@ -775,95 +552,3 @@ class _Execution:
             self._event("ERROR", f"contact {iv.kind}: {' & '.join(iv.who)} at {iv.position[:2]}")
             if self.hooks is not None:
                 self.hooks.contact(t=t, step=max(self.step_of), position=np.array(iv.position))
-
-    def _stalled(self, reason: str) -> None:
-        """The run cannot finish: name each unfinished robot, what it waits for or cannot reach, since when."""
-        poses = self.lab.poses()
-        vel = self.lab.velocities(poses[:, 2])
-        robots = []
-        for i in range(self.n):
-            m = self.next_move[i]
-            if self.nav[i] != IDLE:
-                move = self.moves[i][m - 1]
-                away = float(np.hypot(*(poses[i, :2] - self.true_xy(i, move.dst))))
-                state = (f"has not reached {move.dst} ({away:.2f} m away)" if self.nav[i] in (DRIVING, PAUSED)
-                         else f"has not started its move to {move.dst}")
-                since = self.records[(i, move.index)].released
-            elif m < len(self.moves[i]):
-                gate = self._gate(i, self.moves[i][m])
-                if gate is not None:
-                    state, since = f"waits for {gate}", self.last_progress
-                else:
-                    state, since = f"waits: {'; '.join(self.blocking[i][1]) or 'nothing'}", self.blocking[i][0]
-            elif abs(vel[i, 0]) >= self.ctrl.config.settle_speed or abs(vel[i, 1]) >= self.ctrl.config.settle_turn:
-                state = f"is not settled (moving at {vel[i, 0]:.2f} m/s, {vel[i, 1]:.2f} rad/s)"
-                since = self.last_progress
-            else:
-                continue
-            robots.append({"robot": self.names[i], "state": state, "since": since or 0.0,
-                           "next_move": m, "step": self.moves[i][min(m, len(self.moves[i]) - 1)].step
-                           if self.moves[i] else 0})
-        self.stall = Stall(time=self.t, since=self.last_progress, reason=reason, robots=robots)
-        self._event("ERROR", f"STALL: {reason}: {self.stall.describe()}")
-
-    def _final_checks(self) -> None:
-        """Every robot that finished its moves must stand still in its final cell."""
-        poses = self.lab.poses()
-        vel = self.lab.velocities(poses[:, 2])
-        cells = self.cells_of(poses[:, :2])
-        final = self.plan.trace[-1]
-        for i in range(self.n):
-            if self.next_move[i] < len(self.moves[i]) or self.nav[i] != IDLE:
-                continue
-            r, c = map(int, final[i])
-            moving = abs(vel[i, 0]) > SETTLED_SPEED
-            if int(cells[i]) != r * COLS + c or moving:
-                reason = "not settled at the end" if int(cells[i]) == r * COLS + c else f"not in {(r, c)} at the end"
-                off = float(np.hypot(*(poses[i, :2] - self.true_xy(i, (r, c)))))
-                self.divergence.append({"robot": self.names[i], "step": self.plan.n_steps, "reason": reason,
-                                        "distance": off, "time": self.t})
-
-    # --- the report ---------------------------------------------------------------------------------
-    def report(self, *, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
-        cfg, n = self.config, self.n
-        for iv in (*self.safety.contacts.all(), *self.safety.violations.all()):
-            if iv.kind == "robot-robot" and not iv.cause:
-                iv.cause = self._attribute(iv)
-        if self.executor is not None:  # what the moves never released waited for
-            for (i, m), rec in self.records.items():
-                if rec.released is None:
-                    log = self.executor.logs[self.names[i]][m]
-                    rec.ready, rec.waited_for = log.ready, list(log.waited_for)
-        steps = step_records(self.plan, self.records, execution=cfg.execution, step_start=self.step_start,
-                             step_period=cfg.step_period)
-        if self.hooks is not None:
-            send_steps(self.hooks, self.plan, steps, target=self.believed_xy)
-            send_intervals(self.hooks, self.safety)
-        done = [m.done for m in self.records.values()]
-        makespan = max(done) if done and all(d is not None for d in done) else None
-        if not done:
-            makespan = 0.0
-        grid_trace = self.plan.trace
-        physics_trace = np.stack([np.stack(divmod(c, COLS), axis=-1) for c in self.physics_trace])
-        moves = sorted(self.records.values(), key=lambda m: (m.step, AGENT_NAMES.index(m.robot)))
-        return RolloutReport(
-            graph=graph, policy=policy_label, n_agents=n, mode=cfg.label, controller=cfg.controller,
-            cell_size=self.layout.cell_size, step_period=cfg.step_period, seed=cfg.seed, steps=steps, moves=moves,
-            contacts=self.safety.contacts.all(), violations=self.safety.violations.all(), stall=self.stall,
-            grid_arrival_step=dict(self.plan.arrival_step), physics_arrival_step=self.physics_arrival,
-            arrival_time=self.arrival_time,
-            grid_crossing_order=list(crossing_order(grid_trace, n)),
-            physics_crossing_order=list(crossing_order(physics_trace, n)),
-            divergence=self.divergence, min_pair_clearance=self.safety.min_pair,
-            min_wall_clearance=self.safety.min_wall, makespan=makespan, sim_time=self.t,
-            wall_time=time.perf_counter() - wall_start, warnings=self.lab.warnings(),
-            min_clearance=cfg.min_clearance,
-            disturbance={"ranges": cfg.disturbances.to_dict(),
-                         **(self.dist.summary() if self.dist is not None else {})},
-            error_budget={} if self.budget is None else {
-                "holds": self.budget.ok, "clearance": self.budget.clearance, "need": self.budget.budget.need,
-                "where": self.budget.where, "line": self.budget.describe()},
-            dependencies=[{"robot": AGENT_NAMES[d.after.robot], "step": d.after.step, "move": d.after.index,
-                           "waits_for": AGENT_NAMES[d.before.robot], "leaving": list(d.cell),
-                           "their_move": d.before.index} for d in self.graph.edges],
-        )

@@ -20,6 +20,7 @@ from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.geometry import position_sigma
 from gvdn_lab.layout import GridLayout
 from sim2real.disturbances import LEVELS, Disturbances
+from sim2real.judge import attribute
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, _Execution, error_budget, run_rollout
 from sim2real.safety import Interval
@@ -115,6 +116,7 @@ def test_a_failing_budget_is_one_line_with_the_numbers_and_what_to_change() -> N
     assert "sigma 0.133 m each" in worse.describe() and "localization sigma <=" in worse.describe()
 
 
+@pytest.mark.slow  # a subprocess and two rollouts: the full tier runs it
 def test_rollout_refuses_a_failing_budget_unless_told_to_ignore_it(tmp_path) -> None:
     cmd = [sys.executable, "-m", "sim2real.cli", "--graph", "fig2a", "--controller", "tb4-nav2",
            "--goal-tolerance", "0.25", "--disturb", "harsh", "--no-record", "--quiet",
@@ -149,9 +151,9 @@ def test_a_robot_robot_interval_is_attributed_to_a_released_move_or_to_adjacent_
     released = run.records[(dep.after.robot, dep.after.index)].released
     iv = Interval(kind="robot-robot", who=[waiter, leaver], start=released + 0.1, end=released + 0.2, value=0.0,
                   position=[0.0, 0.0, 0.0])
-    assert run._attribute(iv).startswith(f"released move: {waiter}'s move into {dep.cell} after {leaver} left it")
+    assert attribute(run, iv).startswith(f"released move: {waiter}'s move into {dep.cell} after {leaver} left it")
     iv = Interval(kind="robot-robot", who=["red", "yellow"], start=0.5, end=0.6, value=0.0, position=[0.0, 0.0, 0.0])
-    assert run._attribute(iv).startswith("adjacent cells, no dependency")
+    assert attribute(run, iv).startswith("adjacent cells, no dependency")
 
 
 @pytest.mark.slow  # a subprocess: the full tier runs it
