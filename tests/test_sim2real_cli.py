@@ -330,6 +330,7 @@ def test_an_exported_schedule_runs_with_the_same_report_as_its_policy(tmp_path: 
     assert capsys.readouterr().err == "error: --schedule brings its own plan, layout and execution: drop --graph\n"
 
 
+@pytest.mark.slow  # a subprocess: the full tier runs it
 def test_recordings_get_the_umasks_permissions_like_every_other_output(tmp_path: Path) -> None:
     out = tmp_path / "f.rrd"
     script = (f"import os, sys; os.umask(0o022); from sim2real.cli import main; "

@@ -315,6 +315,7 @@ def test_start_jitter_is_seeded() -> None:
     assert a.agrees and c.agrees and math.isfinite(a.sim_time)
 
 
+@pytest.mark.slow  # three rollouts: the full tier runs it
 def test_disturbances_at_zero_change_nothing() -> None:
     policy = _plan("fig2i")
     zero = Disturbances(retry_timeout=3.0, loc_bias_tau=2.0)  # every value at zero (the time constants idle)

@@ -216,6 +216,7 @@ def test_switch_matches_reference_on_random_traces(n_agents, options):
             done = all(ref_done)
 
 
+@pytest.mark.slow  # 4 s: the full tier runs it
 @pytest.mark.parametrize("n_agents", [2, 4])
 def test_vectorized_env_matches_reference_copies(n_agents):
     n_envs, rng = 64, np.random.default_rng(7)
