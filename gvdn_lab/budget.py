@@ -111,7 +111,9 @@ class BudgetVerdict:
         room = min((self.clearance - b.margin - 2 * b.tracking) / math.sqrt(2), b.out_of_cell) / max(b.confidence, 1e-9)
         if room > 0 and b.confidence > 0:
             fixes.append(f"localization sigma <= {room:.3f} m")
-        fixes.append(f"cells of about {b.cell_size + short:.2f} m")
+        if short >= 0.005:
+            fixes.append(f"cells of about {b.cell_size + short:.2f} m")
+        fixes = fixes or ["a smaller goal tolerance, better localization or larger cells"]
         return f"{head}: use {' or '.join(fixes)}"
 
 

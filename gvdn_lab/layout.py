@@ -62,8 +62,10 @@ class MapFrame:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rotation_deg) and -360 <= self.rotation_deg <= 360):
             raise GvdnError(f"rotation_deg must be a number of degrees in [-360, 360], got {self.rotation_deg}")
-        if len(self.translation) != 2 or not all(math.isfinite(v) for v in self.translation):
-            raise GvdnError(f"translation must be a finite [x, y] in metres, got {list(self.translation)}")
+        if len(self.translation) != 2 or not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE
+                                                  for v in self.translation):
+            raise GvdnError(f"translation must be a finite [x, y] in metres within {MAX_COORDINATE:g} m of zero, "
+                            f"got {list(self.translation)}")
         if not (math.isfinite(self.scale) and 0.5 < self.scale < 2):
             raise GvdnError(f"scale must be in (0.5, 2) (1 for a rigid transform), got {self.scale}")
         for name, value in (("rotation_deg", float(self.rotation_deg)), ("scale", float(self.scale)),

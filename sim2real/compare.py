@@ -97,6 +97,19 @@ def _stamp(header: Any) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
+MAX_STAMP_SKEW = 30.0
+"""s: how far a pose's header stamp may lie from the time the recorder logged it (robot clocks synced by NTP
+or chrony are within milliseconds; beyond this the stamp is a clock jump or an edit, and the times would lie)."""
+
+
+def _check_stamp(header: Any, logged_ns: int, where: str) -> None:
+    stamp, logged = _stamp(header), logged_ns * 1e-9
+    if not abs(stamp - logged) <= MAX_STAMP_SKEW:  # also refuses a non-finite stamp
+        raise GvdnError(f"{where}: a pose logged at {logged:.3f} s carries the header stamp {stamp:.3f} s, "
+                        f"{stamp - logged:+.3g} s off the recorder's clock (more than {MAX_STAMP_SKEW:g} s: a clock "
+                        "jump or an edited bag); fix the robots' clock sync and record again")
+
+
 def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "auto") -> tuple[dict[str, Track], str]:
     """Each schedule robot's world-frame poses from the bag, t from the first stamp, and the topic read
     (``topic``: amcl, tf, or auto: amcl when every robot has it, else tf).
@@ -128,15 +141,17 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
                             + (", ".join(f"{t} ({have[t]})" for t in sorted(have)) or "no topics"))
         frames = {base_frame(n): name for name, n in ns.items()}
         conns = [c for c in reader.connections if c.topic in want]
-        for conn, _, data in reader.messages(connections=conns):
+        for conn, logged, data in reader.messages(connections=conns):
             msg: Any = TYPESTORE.deserialize_cdr(data, conn.msgtype)
             if topic == "amcl":
                 p = msg.pose.pose
+                _check_stamp(msg.header, logged, f"{conn.topic}")
                 raw[want[conn.topic]].append((_stamp(msg.header), p.position.x, p.position.y, _yaw(p.orientation)))
                 continue
             for tf in msg.transforms:
                 name = frames.get(tf.child_frame_id.lstrip("/"))
                 if name is not None and tf.header.frame_id.lstrip("/") == "map":
+                    _check_stamp(tf.header, logged, f"{TF_TOPIC} ({tf.child_frame_id})")
                     tr = tf.transform
                     raw[name].append((_stamp(tf.header), tr.translation.x, tr.translation.y, _yaw(tr.rotation)))
     unseen = [name for name, rows in raw.items() if not rows]

@@ -29,6 +29,7 @@ from gvdn.errors import GvdnError
 _CAPS = {"slowdown": 1, "drop_rate": 1, "friction_loss": 1, "start_delay": 600.0, "latency": 60.0,
          "retry_timeout": 60.0, "loc_bias": 0.5, "loc_bias_tau": 3600.0, "loc_noise": 0.5, "yaw_noise": 1.0,
          "calibration_error": 0.2}
+_FRACTIONS = {"slowdown", "drop_rate", "friction_loss"}
 
 
 @dataclass(frozen=True)
@@ -64,8 +65,9 @@ class Disturbances:
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
                 raise GvdnError(f"disturbance {f.name} must be a finite number >= 0, got {value!r}")
         for name, cap in _CAPS.items():
-            if getattr(self, name) > cap or (cap == 1 and getattr(self, name) >= 1):
-                raise GvdnError(f"disturbance {name} must be {'below' if cap == 1 else 'at most'} {cap:g}, "
+            fraction = name in _FRACTIONS
+            if getattr(self, name) > cap or (fraction and getattr(self, name) >= 1):
+                raise GvdnError(f"disturbance {name} must be {'below' if fraction else 'at most'} {cap:g}, "
                                 f"got {getattr(self, name)}")
         if self.retry_timeout <= 0 or self.loc_bias_tau <= 0:
             raise GvdnError("disturbance retry_timeout and loc_bias_tau must be > 0")

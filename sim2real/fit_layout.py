@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import io
 import math
 import os
@@ -242,13 +243,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+_DIGEST = "# sha256 of the layout below: "
+
+
+def _body_digest(text: str) -> str:
+    """The sha256 of a layout file's text after its leading comment lines."""
+    lines = text.splitlines(keepends=True)
+    k = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
+    return hashlib.sha256("".join(lines[k:]).encode("utf-8")).hexdigest()
+
+
 def _written_by_fit_layout(path: str) -> bool:
-    """Whether the layout file at ``path`` starts with the comment fit-layout writes (a refit may replace it)."""
+    """Whether the file at ``path`` is a layout fit-layout wrote and nobody edited since (a refit may replace it):
+    its header names fit-layout and carries the sha256 of the layout below it, which still matches."""
     try:
-        head = read_bytes_file(path, what="--out", max_bytes=MAX_INPUT_BYTES)[:40]
-    except GvdnError:
+        text = read_bytes_file(path, what="--out", max_bytes=MAX_INPUT_BYTES).decode("utf-8")
+    except (GvdnError, UnicodeDecodeError):
         return False
-    return head.startswith(b"# written by: fit-layout")
+    head = [line for line in text.splitlines() if line.startswith("#")]
+    recorded = [line[len(_DIGEST):] for line in head if line.startswith(_DIGEST)]
+    return text.startswith("# written by: fit-layout") and recorded == [_body_digest(text)]
 
 
 def _printable(text: str) -> str:
@@ -269,7 +283,7 @@ def run(argv: list[str] | None = None) -> int:
                         f"{os.path.join(args.out, 'lab.toml')}")
     check_output_file(args.out, what=f"--out {args.out}")  # a link, a device or a FIFO: refused, never replaced
     if os.path.lexists(args.out) and not args.force and not _written_by_fit_layout(args.out):
-        raise GvdnError(f"--out {args.out} exists and fit-layout did not write it (a hand-written layout?): "
+        raise GvdnError(f"--out {args.out} exists and fit-layout did not write it, or it was edited since: "
                         "choose another name, or pass --force")
     GridLayout(cell_size=args.cell_size)  # refuses a bad --cell-size before reading
     if not os.path.lexists(args.measured):
@@ -285,7 +299,8 @@ def run(argv: list[str] | None = None) -> int:
     comment = (f"written by: {command}\n{'similarity' if args.similarity else 'rigid'} grid -> map {frames} fitted to "
                f"{len(fit.measurements)} measured cells; RMS residual {fit.rms * 1000:.1f} mm, "
                f"{flagged} above {args.threshold * 1000:g} mm")
-    atomic_write_text(args.out, layout.to_toml(comment))
+    body = layout.to_toml()
+    atomic_write_text(args.out, layout.to_toml(f"{comment}\n{_DIGEST[2:]}{_body_digest(body)}"))
     print(f"wrote {args.out}" + (f" ({flagged} residual(s) flagged: re-measure those cells?)" if flagged else ""))
     return 0
 

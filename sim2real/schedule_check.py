@@ -11,7 +11,8 @@ A schedule file travels (to the lab, through editors); whatever reads it back ch
 3. the waits: equal, waypoint for waypoint, to the Action Dependency Graph rebuilt from that plan
    (``gvdn_lab.adg.build_graph``, which refuses a cyclic plan): none missing, none extra, no unknown
    waypoint, no wait on oneself;
-4. the poses: each robot's map frame is the layout's; every waypoint (and start) within
+4. the poses: every cell centre of the layout leaves a robot clear of the cell's walls; each robot's map
+   frame is the layout's; every waypoint (and start) within
    ``POSE_TOLERANCE`` of where the layout puts that cell in that robot's map, heading within
    ``YAW_TOLERANCE`` of the move's direction, in radians and in degrees alike.
 
@@ -31,7 +32,7 @@ import numpy as np
 
 from gvdn.errors import GvdnError
 from gvdn_lab.adg import build_graph
-from gvdn_lab.facts import CALIBRATION_TOLERANCE
+from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open, start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 
@@ -201,8 +202,26 @@ def check_plan_summary(doc: Mapping[str, Any], trace: np.ndarray) -> None:
         raise GvdnError("schedule: dispatch is not the leader-first order of the plan's moves")
 
 
+def check_layout(layout: GridLayout, robots: Any) -> None:
+    """Every cell centre the layout gives a robot leaves its shell clear of the cell's walls by the minimum
+    clearance: within ``cell / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE`` of the nominal centre, in the world.
+    A layout inside a schedule travels with it; a centre moved towards a wall (and the waypoints moved to
+    match) must not reach a lab."""
+    room = layout.cell_size / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE
+    for robot in robots:
+        cells, centres = layout.cell_centres(robot)
+        for cell, xy in zip(cells, centres, strict=True):
+            off = float(np.hypot(*(np.asarray(xy) - layout.nominal(*cell))))
+            if off > room + 1e-9:
+                raise GvdnError(f"schedule: the layout puts {robot}'s cell {list(cell)} {off:.3f} m from its nominal "
+                                f"centre, where a {2 * ROBOT_RADIUS:.3f} m robot is closer than "
+                                f"{DEFAULT_MIN_CLEARANCE:g} m to the cell's walls (at most {room:.3f} m): "
+                                "re-measure it and re-export the schedule")
+
+
 def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
     """Every waypoint and start pose at its cell's centre in the robot's map, facing along its move."""
+    check_layout(layout, doc["robots"])
     for robot, r in doc["robots"].items():
         frame = layout.frame(robot).to_dict()
         if r["map_frame"] != frame:

@@ -15,7 +15,7 @@ import argparse
 import os
 
 from gvdn.backend import add_backend_flags
-from gvdn.cli.common import ArgumentParser, field_docs, run_cli
+from gvdn.cli.common import ArgumentParser, field_docs, optional_float, run_cli
 from gvdn.errors import GvdnError
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.cli import add_plan_flags
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"clearance (m) below which a trial is unsafe (default {DEFAULT_MIN_CLEARANCE:g})")
     p.add_argument("--step-timeout", type=float, default=RolloutConfig.step_timeout,
                    help=f"{field_docs(RolloutConfig)['step_timeout']} (default {RolloutConfig.step_timeout:g})")
-    p.add_argument("--goal-tolerance", type=float, default=None,
+    p.add_argument("--goal-tolerance", type=optional_float, default=None, metavar="FLOAT|none",
                    help=f"{field_docs(RolloutConfig)['goal_tolerance']}")
     p.add_argument("--ignore-error-budget", action="store_true",
                    help=f"{field_docs(RolloutConfig)['ignore_error_budget']}")

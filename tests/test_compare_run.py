@@ -137,6 +137,28 @@ def test_garbage_poses_are_refused_with_topic_and_time(lab: tuple[Path, dict[str
     assert not (tmp_path / "r.json").exists()
 
 
+def test_a_header_stamp_off_the_recorders_clock_is_refused(lab: tuple[Path, dict[str, Any]], tmp_path: Path,
+                                                           capsys, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One pose stamped a million seconds before it was recorded would make every time a lie."""
+    import sim2real.pose_bag as pose_bag
+
+    root, doc = lab
+    made = pose_bag.amcl_message
+    calls = {"n": 0}
+
+    def shifted(stamp_ns: int, *args: Any, **kwargs: Any) -> Any:
+        calls["n"] += 1
+        return made(stamp_ns - 10**15 if calls["n"] == 7 else stamp_ns, *args, **kwargs)
+
+    monkeypatch.setattr(pose_bag, "amcl_message", shifted)
+    _poses_bag(tmp_path / "bag", doc, xy=(0.8, -0.8))
+    assert _run(["--bag", str(tmp_path / "bag"), "--schedule", str(root / "plan"), "--no-record",
+                 "--report", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert "off the recorder's clock" in err and err.startswith("error: /") and err.count("\n") == 1
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_bad_input_is_one_error_line(lab: tuple[Path, dict[str, Any]], tmp_path: Path, capsys) -> None:
     root, doc = lab
     plan, bag = str(root / "plan"), str(root / "bag")

@@ -344,3 +344,11 @@ def test_files_the_tools_did_not_write_are_not_replaced_without_force(tmp_path: 
     assert main(["--measured", str(measured), "--out", str(lab)]) == 0
     assert main(["--measured", str(measured), "--out", str(lab)]) == 0  # its own layout: refitted
     assert main(["--measured", str(measured), "--out", str(mine), "--force"]) == 0
+    # a layout it wrote, edited by hand since (its recorded digest no longer matches), or a forged header
+    edited = lab.read_text().replace("cell_size = 0.8", "cell_size = 0.81")
+    lab.write_text(edited)
+    assert main(["--measured", str(measured), "--out", str(lab)]) == 2 and lab.read_text() == edited
+    forged = tmp_path / "forged.toml"
+    forged.write_text("# written by: fit-layout\nmy notes\n")
+    assert main(["--measured", str(measured), "--out", str(forged)]) == 2
+    assert forged.read_text() == "# written by: fit-layout\nmy notes\n"

@@ -55,6 +55,15 @@ def _move_north(doc: dict[str, Any]) -> None:
         w["y"] += 0.39
 
 
+def _layout_moved_with_waypoints(doc: dict[str, Any]) -> None:
+    """Red's cell (1, 3) moved 0.30 m towards the corridor's wall in the layout inside, and its waypoints
+    into that cell moved to match (each waypoint stays at its layout's centre)."""
+    doc["layout"].setdefault("calibration", {})["red"] = {"1,3": [2.4, -0.5]}
+    for w in _red(doc):
+        if w["to"] == [1, 3]:
+            w["y"] = -0.5
+
+
 def _empty_waits(doc: dict[str, Any]) -> None:
     for rb in doc["robots"].values():
         for w in rb["waypoints"]:
@@ -82,6 +91,7 @@ def _unknown_waypoint(doc: dict[str, Any]) -> None:
 
 TAMPERED: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
     "moved waypoints": (_move_north, "m from cell"),
+    "a layout moved with its waypoints": (_layout_moved_with_waypoints, "closer than 0.05 m to the cell's walls"),
     "emptied waits": (_empty_waits, "must wait until"),
     "a cyclic wait": (_cyclic, "not require"),
     "a wait on itself": (_self_wait, "waits on itself"),

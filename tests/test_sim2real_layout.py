@@ -63,6 +63,7 @@ def test_calibration_table_overrides_listed_cells_only(tmp_path: Path) -> None:
         ('[robots.red]\n"1,1" = [0.8, "x"]', "finite number"),
         ('[robots.red]\n"1,1" = [-0.8, 0.8]', "more than half a cell"),
         ("robots = 3", "must be a table"),
+        ("[frame]\ntranslation = [1e300, 0.0]", "within 1000 m of zero"),
     ],
 )
 def test_bad_layout_files_are_refused_clearly(tmp_path: Path, text: str, message: str) -> None:

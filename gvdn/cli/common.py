@@ -66,8 +66,14 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def _optional_float(text: str) -> float | None:
-    return None if text.lower() in ("none", "off") else float(text)
+def optional_float(text: str) -> float | None:
+    """A number, or ``none``/``off`` for None (the flag's default behaviour)."""
+    if text.lower() in ("none", "off"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or none, got {text!r}") from None
 
 
 def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str, ...] = (),
@@ -93,7 +99,7 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, *, skip: tup
         elif origin is typing.Literal:
             kwargs["choices"] = list(typing.get_args(hint))
         elif origin in (typing.Union, types.UnionType):
-            kwargs["type"] = _optional_float
+            kwargs["type"] = optional_float
             kwargs["metavar"] = "FLOAT|none"
         else:
             kwargs["type"] = hint
