@@ -362,7 +362,8 @@ def run(argv: list[str] | None = None) -> int:
     out = None if args.no_record else Path(args.out or f"{name}.rrd")
     if out is not None:
         _check_writable(out)
-    report_path = Path(args.report) if args.report else (out.with_suffix(".json") if out else Path(f"{name}.json"))
+    named = Path(args.out or f"{name}.rrd")  # with --no-record, --out still names the report
+    report_path = Path(args.report) if args.report else named.with_suffix(".json")
     _check_writable(report_path)
     if out is not None and out.resolve() == report_path.resolve():
         raise GvdnError(f"the recording and the report would both be written to {out}: pass another --report")

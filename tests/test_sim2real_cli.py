@@ -368,6 +368,8 @@ def test_outputs_of_another_run_are_not_replaced_without_force(tmp_path: Path, m
     assert json.loads((tmp_path / "x.json").read_bytes())["run"] == json.loads(made)["run"]
     assert main([*base, "--out", "x.rrd", "--seed", "3", "--force"]) == 0
     assert "--seed 3" in json.loads((tmp_path / "x.json").read_text())["run"]["command"]
+    assert main([*base, "--out", "y.rrd", "--no-record"]) == 0  # --out still names the report
+    assert (tmp_path / "y.json").exists() and not (tmp_path / "y.rrd").exists()
 
 
 def test_the_same_command_over_a_changed_input_file_is_another_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
