@@ -89,7 +89,10 @@ class Arrival:
 
 
 def _yaw(q: Any) -> float:
-    """Heading (rad) of a quaternion message about z."""
+    """Heading (rad) of a quaternion message about z; nan for a quaternion far from unit length (no rotation)."""
+    norm = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w
+    if not abs(norm - 1) < 0.1:
+        return math.nan
     return math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
 
 
@@ -103,6 +106,9 @@ or chrony are within milliseconds; beyond this the stamp is a clock jump or an e
 
 
 def _check_stamp(header: Any, logged_ns: int, where: str) -> None:
+    if not 0 <= header.stamp.nanosec < 10**9:
+        raise GvdnError(f"{where}: a header stamp with {header.stamp.nanosec} ns (a stamp's nanoseconds are "
+                        "0..999999999): not a ROS time")
     stamp, logged = _stamp(header), logged_ns * 1e-9
     if not abs(stamp - logged) <= MAX_STAMP_SKEW:  # also refuses a non-finite stamp
         raise GvdnError(f"{where}: a pose logged at {logged:.3f} s carries the header stamp {stamp:.3f} s, "
@@ -146,6 +152,9 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
             if topic == "amcl":
                 p = msg.pose.pose
                 _check_stamp(msg.header, logged, f"{conn.topic}")
+                if msg.header.frame_id.lstrip("/") != "map":
+                    raise GvdnError(f"{conn.topic}: a pose in the frame {msg.header.frame_id!r:.40}, not map: "
+                                    "record AMCL's map-frame poses")
                 raw[want[conn.topic]].append((_stamp(msg.header), p.position.x, p.position.y, _yaw(p.orientation)))
                 continue
             for tf in msg.transforms:
@@ -159,6 +168,15 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
         where = (", ".join(f"/{ns[n]}/amcl_pose" for n in unseen) + " has no messages" if topic == "amcl"
                  else "no map -> " + ", ".join(f"{ns[n]}/base_link" for n in unseen) + " transform on /tf")
         raise GvdnError(f"robot(s) {', '.join(unseen)} never seen in the bag {bag}: {where}")
+    for name, rows in raw.items():  # in the order recorded: a pose track only moves forward in time
+        stamps = np.array([r[0] for r in rows])
+        back = np.flatnonzero(np.diff(stamps) <= 0)
+        if len(rows) < 2 or back.size:
+            where = f"/{ns[name]}/amcl_pose" if topic == "amcl" else f"{TF_TOPIC} ({base_frame(ns[name])})"
+            why = (f"only {len(rows)} pose" if len(rows) < 2 else
+                   f"its stamps go back or repeat ({stamps[back[0]]:.3f} s, then {stamps[back[0] + 1]:.3f} s): "
+                   f"duplicated, reordered or conflicting poses, {back.size} time(s)")
+            raise GvdnError(f"{where}: {name}'s track in the bag {bag} has {why}")
     t0 = min(min(r[0] for r in rows) for rows in raw.values())
     (lo, hi), tracks = layout.extent(), {}
     for name, rows in raw.items():

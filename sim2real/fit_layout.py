@@ -243,26 +243,27 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-_DIGEST = "# sha256 of the layout below: "
+_DIGEST = "# sha256 of the rest of this file: "
 
 
 def _body_digest(text: str) -> str:
-    """The sha256 of a layout file's text after its leading comment lines."""
-    lines = text.splitlines(keepends=True)
-    k = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
-    return hashlib.sha256("".join(lines[k:]).encode("utf-8")).hexdigest()
+    """The sha256 of a layout file's text less its digest line: the layout and every comment of its header."""
+    kept = [line for line in text.splitlines(keepends=True) if not line.startswith(_DIGEST)]
+    return hashlib.sha256("".join(kept).encode("utf-8")).hexdigest()
 
 
 def _written_by_fit_layout(path: str) -> bool:
     """Whether the file at ``path`` is a layout fit-layout wrote and nobody edited since (a refit may replace it):
-    its header names fit-layout and carries the sha256 of the layout below it, which still matches."""
+    its header names fit-layout and carries the sha256 of the rest of the file (header comments included),
+    which still matches. A forged header with a correct digest passes: this guards against mistakes, not
+    against someone who sets out to lose their own file."""
     try:
         text = read_bytes_file(path, what="--out", max_bytes=MAX_INPUT_BYTES).decode("utf-8")
     except (GvdnError, UnicodeDecodeError):
         return False
     head = [line for line in text.splitlines() if line.startswith("#")]
     recorded = [line[len(_DIGEST):] for line in head if line.startswith(_DIGEST)]
-    return text.startswith("# written by: fit-layout") and recorded == [_body_digest(text)]
+    return text.startswith("# written by: fit-layout ") and recorded == [_body_digest(text)]
 
 
 def _printable(text: str) -> str:
@@ -299,8 +300,10 @@ def run(argv: list[str] | None = None) -> int:
     comment = (f"written by: {command}\n{'similarity' if args.similarity else 'rigid'} grid -> map {frames} fitted to "
                f"{len(fit.measurements)} measured cells; RMS residual {fit.rms * 1000:.1f} mm, "
                f"{flagged} above {args.threshold * 1000:g} mm")
-    body = layout.to_toml()
-    atomic_write_text(args.out, layout.to_toml(f"{comment}\n{_DIGEST[2:]}{_body_digest(body)}"))
+    text = layout.to_toml(comment)
+    lines = text.splitlines(keepends=True)
+    k = len(comment.splitlines())  # the digest line closes the header
+    atomic_write_text(args.out, "".join([*lines[:k], f"{_DIGEST}{_body_digest(text)}\n", *lines[k:]]))
     print(f"wrote {args.out}" + (f" ({flagged} residual(s) flagged: re-measure those cells?)" if flagged else ""))
     return 0
 

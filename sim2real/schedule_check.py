@@ -237,6 +237,13 @@ def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
                 raise GvdnError(f"schedule: {where} yaw_deg {yaw_deg:.4g} is not its yaw {yaw:.4g} rad in degrees")
             want = layout.cell_to_map(*cell, robot=robot)
             off = math.hypot(x - want[0], y - want[1])
+            world = layout.from_map(np.array([x, y]), robot)
+            room = layout.cell_size / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE
+            astray = float(np.hypot(*(np.asarray(world) - layout.nominal(*cell))))
+            if off <= POSE_TOLERANCE and astray > room + 1e-9:  # the tolerance must not add to a moved centre
+                raise GvdnError(f"schedule: {where} puts {robot} {astray:.3f} m from cell {list(cell)}'s nominal "
+                                f"centre, where a {2 * ROBOT_RADIUS:.3f} m robot is closer than "
+                                f"{DEFAULT_MIN_CLEARANCE:g} m to the cell's walls (at most {room:.3f} m)")
             if off > POSE_TOLERANCE:
                 raise GvdnError(f"schedule: {where} is at ({x:.3f}, {y:.3f}), {off:.3f} m from cell {list(cell)}'s "
                                 f"centre ({want[0]:.3f}, {want[1]:.3f}) in {robot}'s map (more than "

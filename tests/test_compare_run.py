@@ -159,6 +159,29 @@ def test_a_header_stamp_off_the_recorders_clock_is_refused(lab: tuple[Path, dict
     assert not (tmp_path / "r.json").exists()
 
 
+@pytest.mark.parametrize("case", ["odom frame", "repeated stamps", "one pose"])
+def test_tracks_that_cannot_be_a_run_are_refused(lab: tuple[Path, dict[str, Any]], tmp_path: Path, capsys,
+                                                 monkeypatch: pytest.MonkeyPatch, case: str) -> None:
+    import sim2real.pose_bag as pose_bag
+
+    root, doc = lab
+    times = np.arange(20) * 0.1
+    if case == "odom frame":
+        monkeypatch.setattr(pose_bag, "MAP_FRAME", "odom")
+    elif case == "repeated stamps":
+        times = np.repeat(np.arange(10) * 0.1, 2)
+    else:
+        times = times[:1]
+    poses = {r: np.tile([0.8, -0.8, 0.0], (len(times), 1)) for r in doc["robots"]}
+    write_pose_bag(tmp_path / "bag", doc, times=times, map_poses=poses, start_ns=10**18, topics=("amcl",))
+    assert _run(["--bag", str(tmp_path / "bag"), "--schedule", str(root / "plan"), "--no-record",
+                 "--report", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    want = {"odom frame": "not map", "repeated stamps": "go back or repeat", "one pose": "only 1 pose"}[case]
+    assert want in err and err.startswith("error: /") and err.count("\n") == 1, err
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_bad_input_is_one_error_line(lab: tuple[Path, dict[str, Any]], tmp_path: Path, capsys) -> None:
     root, doc = lab
     plan, bag = str(root / "plan"), str(root / "bag")

@@ -348,6 +348,12 @@ def test_files_the_tools_did_not_write_are_not_replaced_without_force(tmp_path: 
     edited = lab.read_text().replace("cell_size = 0.8", "cell_size = 0.81")
     lab.write_text(edited)
     assert main(["--measured", str(measured), "--out", str(lab)]) == 2 and lab.read_text() == edited
+    assert main(["--measured", str(measured), "--out", str(lab), "--force"]) == 0
+    noted = lab.read_text().replace("# written by:", "# NOTE: approved, keep\n# written by:", 1)
+    noted = "# written by: fit-layout" + noted.split("# written by: fit-layout", 1)[1].replace(
+        "\n", "\n# NOTE: approved, keep\n", 1)
+    lab.write_text(noted)  # a comment added to its header is an edit too
+    assert main(["--measured", str(measured), "--out", str(lab)]) == 2 and lab.read_text() == noted
     forged = tmp_path / "forged.toml"
     forged.write_text("# written by: fit-layout\nmy notes\n")
     assert main(["--measured", str(measured), "--out", str(forged)]) == 2

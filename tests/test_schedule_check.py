@@ -64,6 +64,16 @@ def _layout_moved_with_waypoints(doc: dict[str, Any]) -> None:
             w["y"] = -0.5
 
 
+def _waypoint_beyond_a_moved_centre(doc: dict[str, Any]) -> None:
+    """Red's cell (0, 1) moved to the allowed limit towards the outer wall, and its poses in that cell 4.99 cm
+    further (within the pose tolerance of the moved centre): together, a robot against the wall."""
+    doc["layout"].setdefault("calibration", {})["red"] = {"0,1": [0.8, 0.179]}
+    red = doc["robots"]["red"]
+    for w in [red["start"], *red["waypoints"]]:
+        if list(w.get("to", w.get("cell"))) == [0, 1]:
+            w["y"] = 0.2289
+
+
 def _empty_waits(doc: dict[str, Any]) -> None:
     for rb in doc["robots"].values():
         for w in rb["waypoints"]:
@@ -92,6 +102,7 @@ def _unknown_waypoint(doc: dict[str, Any]) -> None:
 TAMPERED: dict[str, tuple[Callable[[dict[str, Any]], None], str]] = {
     "moved waypoints": (_move_north, "m from cell"),
     "a layout moved with its waypoints": (_layout_moved_with_waypoints, "closer than 0.05 m to the cell's walls"),
+    "a waypoint beyond a moved centre": (_waypoint_beyond_a_moved_centre, "from cell [0, 1]'s nominal centre"),
     "emptied waits": (_empty_waits, "must wait until"),
     "a cyclic wait": (_cyclic, "not require"),
     "a wait on itself": (_self_wait, "waits on itself"),
