@@ -193,7 +193,33 @@ def block_stress() -> str:
     return "\n".join(lines)
 
 
+def block_cost() -> str:
+    """sim2real/README: what the release rule with confidence (and nav2's 0.05 m tolerance) costs in makespan."""
+    before = _load("before-confident-release.json")
+    lines = ["| run | level | completed (before / after) | makespan p50 before s | after s | change |",
+             "|---|---|---|---|---|---|"]
+    for name, controller in (("fig2i", "create3"), ("fig2i-tb4-nav2", "tb4-nav2")):
+        after = _cells(_load(f"{name}/sweep.json"))
+        for key, old in before["sweeps"][name]["cells"].items():
+            mode, level = key.split(" ")
+            if mode not in ("adg", "barrier"):
+                continue
+            new = after[(mode, level)]
+            change = 100 * (new["makespan_p50"] / old["makespan_p50"] - 1)
+            lines.append(f"| fig2i {mode} {controller} | {level} | {old['completed']} / {new['completed']} of "
+                         f"{new['trials']} | {old['makespan_p50']:.1f} | {new['makespan_p50']:.1f} | {change:+.1f} % |")
+    nominal = {r["preset"]: r["runs"] for r in _load("nominal/table.json")["rows"]}
+    for run in ("adg", "adg, tb4-nav2"):
+        changes = [100 * (nominal[p][run]["makespan"] / old[run] - 1) for p, old in before["nominal"]["rows"].items()]
+        lines.append(f"| nine shipped policies, {run} | nominal | - | - | - | {min(changes):+.1f} to "
+                     f"{max(changes):+.1f} % |")
+    lines += ["", f"Before: the results committed at {before['commit']} "
+              "(`results/physics/before-confident-release.json`); after: the files above."]
+    return "\n".join(lines)
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
+    "cost": block_cost,
     "stress": block_stress,
     "headline": block_headline,
     "nominal": block_nominal,

@@ -18,6 +18,8 @@ from sim2real.sweep import TIMING_KEYS
 ROOT = Path(__file__).resolve().parents[1]
 PHYSICS = ROOT / "results" / "physics"
 SWEEPS = ("fig2i", "fig2i-tb4-nav2")
+STRESS = ("long-delays-tb4-nav2", "long-delays-create3",
+          *(f"worse-{g}-{c}" for c in ("create3", "tb4-nav2") for g in ("fig2e", "fig2h", "fig2i")))
 
 
 def _results_docs() -> Any:
@@ -43,7 +45,8 @@ def test_the_readmes_quote_the_committed_results() -> None:
     assert {m[1] for doc in docs.DOCS for m in docs.BLOCK.findall(doc.read_text(encoding="utf-8"))} == set(docs.BLOCKS)
 
 
-@pytest.mark.parametrize("source", [*(f"{s}/config.json" for s in SWEEPS), "nominal/table.json"])
+@pytest.mark.parametrize("source", [*(f"{s}/config.json" for s in SWEEPS), "nominal/table.json",
+                                    *(f"stress/{s}/config.json" for s in STRESS)])
 def test_each_result_records_a_clean_commit_and_the_pinned_mujoco(source: str) -> None:
     prov = json.loads((PHYSICS / source).read_text(encoding="utf-8"))["provenance"]
     assert prov["versions"]["mujoco"] == TESTED_MUJOCO, source
@@ -122,3 +125,30 @@ def test_the_must_not_pass_examples_print_what_the_readme_quotes(tmp_path: Path,
     for quote in quotes:
         for part in quote.split("..."):
             assert part.strip() in printed, part
+
+
+def test_the_stress_sweeps_hold_what_the_release_rule_promises() -> None:
+    """With harsh localization and long delays: no release into a cell the leaver's true shell still
+    overlapped, no robot-robot clearance below the margin, and harsh trials complete; beyond the budget
+    (localization worse than harsh): no robot-robot contact."""
+    for name in STRESS:
+        trials = _trials(f"stress/{name}")
+        assert trials and all(t["summary"]["robot_robot_collisions"] == 0 for t in trials), name
+        if name.startswith("long-delays"):
+            assert all(t["summary"]["overlapping_releases"] == 0 for t in trials), name
+            assert all(t["summary"]["min_robot_clearance"] >= 0.05 for t in trials), name
+            harsh = [t for t in trials if t["level"] == "harsh"]
+            assert sum(t["summary"]["completed"] for t in harsh) >= 0.95 * len(harsh), name
+
+
+@pytest.mark.slow
+def test_a_stress_trial_reruns_to_the_digit(tmp_path: Path) -> None:
+    note = mujoco_version_note()
+    if note is not None:
+        pytest.skip(note)
+    name = "worse-fig2i-tb4-nav2"
+    cell = json.loads((PHYSICS / "stress" / name / "sweep.json").read_text())["cells"][0]
+    trial = next(t for t in _trials(f"stress/{name}") if t["seed"] == cell["worst_seed"])
+    args = ["--graph", "fig2i", "--controller", "tb4-nav2", "--disturb",
+            str(PHYSICS / "stress" / "worse_than_harsh.toml"), "--ignore-error-budget", "--seed", str(trial["seed"])]
+    assert _as_reported(_rerun(tmp_path, args)) == _as_reported(trial["summary"])
