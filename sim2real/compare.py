@@ -49,6 +49,7 @@ from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from gvdn_lab.executor import layout_of
+from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout
 from sim2real.cli import input_digests, refuse_another_runs_outputs
 from sim2real.executor import load_schedule
@@ -194,7 +195,30 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
             raise GvdnError(f"{where}: {name}'s pose at {a[k, 0] - t0:.2f} s (stamp {a[k, 0]:.3f}) is {what}; "
                             f"{int(bad.sum())} such pose(s) in the bag")
         tracks[name] = Track(t=a[:, 0] - t0, xy=xy, yaw=a[:, 3] - rotation)
+    _refuse_overlaps(tracks, bag)
     return tracks, topic
+
+
+def _refuse_overlaps(tracks: Mapping[str, Track], bag: Path) -> None:
+    """Two robots whose reported centres come within one shell radius of each other cannot both be where their
+    poses say (localization is far better than 0.17 m): a robot's clock or map frame is off, or the bag is not
+    a run. Positions are compared at every stamp of either robot, each track held between its stamps."""
+    names = list(tracks)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            ta, tb = tracks[a], tracks[b]
+            t = np.union1d(ta.t, tb.t)
+            t = t[(t >= max(ta.t[0], tb.t[0])) & (t <= min(ta.t[-1], tb.t[-1]))]
+            if not t.size:
+                continue
+            pa = ta.xy[np.searchsorted(ta.t, t, side="right") - 1]
+            pb = tb.xy[np.searchsorted(tb.t, t, side="right") - 1]
+            d = np.hypot(*(pa - pb).T)
+            k = int(np.argmin(d))
+            if d[k] < ROBOT_RADIUS:
+                raise GvdnError(f"the bag {bag} puts {a} and {b} {d[k]:.3f} m apart at {t[k]:.2f} s, closer than one "
+                                f"shell radius ({ROBOT_RADIUS:g} m): a robot's clock or map frame is off, or the bag "
+                                "is not a run")
 
 
 def targets_of(schedule: Mapping[str, Any], layout: GridLayout, robot: str) -> np.ndarray:

@@ -159,7 +159,7 @@ def test_a_header_stamp_off_the_recorders_clock_is_refused(lab: tuple[Path, dict
     assert not (tmp_path / "r.json").exists()
 
 
-@pytest.mark.parametrize("case", ["odom frame", "repeated stamps", "one pose"])
+@pytest.mark.parametrize("case", ["odom frame", "repeated stamps", "one pose", "two robots in one place"])
 def test_tracks_that_cannot_be_a_run_are_refused(lab: tuple[Path, dict[str, Any]], tmp_path: Path, capsys,
                                                  monkeypatch: pytest.MonkeyPatch, case: str) -> None:
     import sim2real.pose_bag as pose_bag
@@ -170,15 +170,16 @@ def test_tracks_that_cannot_be_a_run_are_refused(lab: tuple[Path, dict[str, Any]
         monkeypatch.setattr(pose_bag, "MAP_FRAME", "odom")
     elif case == "repeated stamps":
         times = np.repeat(np.arange(10) * 0.1, 2)
-    else:
+    elif case == "one pose":
         times = times[:1]
     poses = {r: np.tile([0.8, -0.8, 0.0], (len(times), 1)) for r in doc["robots"]}
     write_pose_bag(tmp_path / "bag", doc, times=times, map_poses=poses, start_ns=10**18, topics=("amcl",))
     assert _run(["--bag", str(tmp_path / "bag"), "--schedule", str(root / "plan"), "--no-record",
                  "--report", str(tmp_path / "r.json")]) == 2
     err = capsys.readouterr().err
-    want = {"odom frame": "not map", "repeated stamps": "go back or repeat", "one pose": "only 1 pose"}[case]
-    assert want in err and err.startswith("error: /") and err.count("\n") == 1, err
+    want = {"odom frame": "not map", "repeated stamps": "go back or repeat", "one pose": "only 1 pose",
+            "two robots in one place": "closer than one shell radius"}[case]
+    assert want in err and err.startswith("error: ") and err.count("\n") == 1, err
     assert not (tmp_path / "r.json").exists()
 
 
