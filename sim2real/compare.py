@@ -202,13 +202,14 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
 def _refuse_overlaps(tracks: Mapping[str, Track], bag: Path) -> None:
     """Two robots whose reported centres come within one shell radius of each other cannot both be where their
     poses say (localization is far better than 0.17 m): a robot's clock or map frame is off, or the bag is not
-    a run. Positions are compared at every stamp of either robot, each track held between its stamps."""
+    a run. Positions are compared at every stamp of either robot once both have begun, each track held between
+    its stamps and after its last (a robot that stops publishing still stands where it was)."""
     names = list(tracks)
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             ta, tb = tracks[a], tracks[b]
             t = np.union1d(ta.t, tb.t)
-            t = t[(t >= max(ta.t[0], tb.t[0])) & (t <= min(ta.t[-1], tb.t[-1]))]
+            t = t[t >= max(ta.t[0], tb.t[0])]
             if not t.size:
                 continue
             pa = ta.xy[np.searchsorted(ta.t, t, side="right") - 1]

@@ -183,6 +183,31 @@ def test_tracks_that_cannot_be_a_run_are_refused(lab: tuple[Path, dict[str, Any]
     assert not (tmp_path / "r.json").exists()
 
 
+def test_a_robot_that_stops_publishing_still_stands_where_it_was(lab: tuple[Path, dict[str, Any]], tmp_path: Path,
+                                                                 capsys, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Blue's poses stamped 25 s late (within the clock check) begin after red's end, on the spot red stands."""
+    import sim2real.pose_bag as pose_bag
+
+    root, doc = lab
+    made = pose_bag.amcl_message
+    blue = {"xy": (0.8, -0.8)}
+
+    def late_blue(stamp_ns: int, x: float, y: float, yaw: float, **kwargs: Any) -> Any:
+        late = (x, y) == blue["xy"] and late_blue.turn % 4 == 0  # rows go by stamp, then name: blue first
+        late_blue.turn += 1
+        return made(stamp_ns + (25 * 10**9 if late else 0), x, y, yaw, **kwargs)
+
+    late_blue.turn = 0
+    monkeypatch.setattr(pose_bag, "amcl_message", late_blue)
+    spots = {"red": (0.8, -0.8), "blue": (0.8, -0.8), "green": (2.4, -0.8), "yellow": (4.0, -0.8)}
+    poses = {r: np.tile([*spots[r], 0.0], (20, 1)) for r in doc["robots"]}
+    write_pose_bag(tmp_path / "bag", doc, times=np.arange(20) * 0.1, map_poses=poses, start_ns=10**18,
+                   topics=("amcl",))
+    assert _run(["--bag", str(tmp_path / "bag"), "--schedule", str(root / "plan"), "--no-record",
+                 "--report", str(tmp_path / "r.json")]) == 2
+    assert "red and blue 0.000 m apart" in capsys.readouterr().err
+
+
 def test_bad_input_is_one_error_line(lab: tuple[Path, dict[str, Any]], tmp_path: Path, capsys) -> None:
     root, doc = lab
     plan, bag = str(root / "plan"), str(root / "bag")
