@@ -190,6 +190,7 @@ def test_an_uncertain_leaver_holds_the_waiter_and_the_wait_says_why(fig2i_schedu
     assert ex.finished
 
 
+@pytest.mark.slow  # two rollouts: the full tier runs it
 def test_the_simulation_drives_the_schedules_own_waypoints(fig2i_schedule: dict, tmp_path: Path) -> None:
     moved = json.loads(json.dumps(fig2i_schedule))
     last = moved["robots"]["red"]["waypoints"][-1]

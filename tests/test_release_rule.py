@@ -174,6 +174,7 @@ def test_an_unknown_uncertainty_confirms_nothing() -> None:
     assert not has_left(far, np.array([-0.8, 0.0]), np.zeros(2), sigma=math.nan, **args)
 
 
+@pytest.mark.slow  # two rollouts: the full tier runs it
 def test_a_rotated_map_frame_drives_the_same_robots() -> None:
     """Waypoint headings are in each robot's map frame: a rotated frame must not turn nav2's final heading."""
     from gvdn_lab.layout import parse_layout
