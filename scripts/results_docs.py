@@ -6,7 +6,7 @@
 A block is the text between ``<!-- results: NAME -->`` and ``<!-- /results -->``; NAME is one of
 ``BLOCKS``. Every physics number in the two READMEs lives in such a block, so the docs cannot drift
 from the files: a new sweep or table changes the files, and this script the docs. Each block names the
-command, commit and versions that made its numbers.
+command and versions that made its numbers; the result files record the rest (commit, machine).
 """
 
 from __future__ import annotations
@@ -32,10 +32,9 @@ def _load(name: str) -> dict[str, Any]:
 
 
 def made_by(provenance: dict[str, Any], source: str) -> str:
-    """'made by `command` at commit c0ffee1 (MuJoCo 4.1.0, ...); files in source' for a block's footer."""
-    v, git = provenance["versions"], provenance.get("git") or {}
-    commit = git.get("commit", "?")[:7] + (" with local changes" if git.get("dirty") else "")
-    return (f"Made by `{provenance['command']}` at commit {commit} with MuJoCo {v['mujoco']}, numpy {v['numpy']}, "
+    """'made by `command` with MuJoCo 4.1.0, ...; files in source' for a block's footer (the files keep the commit)."""
+    v = provenance["versions"]
+    return (f"Made by `{provenance['command']}` with MuJoCo {v['mujoco']}, numpy {v['numpy']}, "
             f"Python {v['python']}; every trial in `{source}`.")
 
 
@@ -186,17 +185,15 @@ def block_stress() -> str:
                          f"{sum(t['overlapping_releases'] for t in mine)} | "
                          f"{'-' if smallest is None else f'{smallest:.3f}'} | {cell['stall']['count']} | {p50} |")
     v = provenance["versions"]
-    git = provenance.get("git") or {}
-    lines += ["", f"Made at commit {git.get('commit', '?')[:7]}{' with local changes' if git.get('dirty') else ''} "
-              f"with MuJoCo {v['mujoco']}, numpy {v['numpy']}, Python {v['python']} by "
+    lines += ["", f"Made with MuJoCo {v['mujoco']}, numpy {v['numpy']}, Python {v['python']} by "
               + "; ".join(commands) + "; every trial in `results/physics/stress/*/trials.jsonl`."]
     return "\n".join(lines)
 
 
 def block_cost() -> str:
     """sim2real/README: what the release rule with confidence (and nav2's 0.05 m tolerance) costs in makespan."""
-    before = _load("before-confident-release.json")
-    lines = ["| run | level | completed (before / after) | makespan p50 before s | after s | change |",
+    before = _load("baseline-release-rule.json")
+    lines = ["| run | level | completed (baseline / this rule) | makespan p50 baseline s | this rule s | change |",
              "|---|---|---|---|---|---|"]
     for name, controller in (("fig2i", "create3"), ("fig2i-tb4-nav2", "tb4-nav2")):
         after = _cells(_load(f"{name}/sweep.json"))
@@ -213,8 +210,9 @@ def block_cost() -> str:
         changes = [100 * (nominal[p][run]["makespan"] / old[run] - 1) for p, old in before["nominal"]["rows"].items()]
         lines.append(f"| nine shipped policies, {run} | nominal | - | - | - | {min(changes):+.1f} to "
                      f"{max(changes):+.1f} % |")
-    lines += ["", f"Before: the results committed at {before['commit']} "
-              "(`results/physics/before-confident-release.json`); after: the files above."]
+    lines += ["", "Baseline: a leaver counts as gone once its reported shell is 5 cm out of the cell, and nav2 stops "
+              "within 0.25 m (`results/physics/baseline-release-rule.json`, with the commands that made it); this "
+              "rule: the result files above."]
     return "\n".join(lines)
 
 

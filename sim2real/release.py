@@ -37,17 +37,17 @@ IDLE, SENT, DRIVING, PAUSED = range(4)
 """A simulated robot's navigator: no goal; a goal sent (latency, or lost); driving to it; its waypoint pause."""
 
 
-def audit_release(run: _Execution, leaver: Move, j: int, cell: tuple[int, int]) -> None:
-    """Where the leaver truly is as robot j's move into ``cell`` is released: its shell's clearance from the
-    cell (``MoveRecord.leaver_clearance``), judged on the true poses as every clearance is."""
-    true = run.lab.poses()
-    clear = square_clearance(true[leaver.robot, :2], run.true_xy(j, cell), run.layout.cell_size / 2,
-                             run.radius)
-    rec = run.records[(j, run.next_move[j])]
-    rec.leaver_clearance = clear if rec.leaver_clearance is None else min(rec.leaver_clearance, clear)
-    if clear < 0:
-        run._event("ERROR", f"{run.names[j]} released into {cell} while {run.names[leaver.robot]}'s shell "
-                             f"still overlaps it by {-clear:.3f} m")
+def audit_release(run: _Execution, j: int, m: int) -> None:
+    """Robot j's move m is released: where each robot it waited for truly is, its shell's clearance from the
+    cell (``MoveRecord.leaver_clearance``, the smallest), judged on the true poses as every clearance is."""
+    rec, true = run.records[(j, m)], run.lab.poses()
+    for dep in run.graph.deps.get((j, m), ()):
+        leaver, cell = dep.before, dep.cell
+        clear = square_clearance(true[leaver.robot, :2], run.true_xy(j, cell), run.layout.cell_size / 2, run.radius)
+        rec.leaver_clearance = clear if rec.leaver_clearance is None else min(rec.leaver_clearance, clear)
+        if clear < 0:
+            run._event("ERROR", f"{run.names[j]} released into {cell} while {run.names[leaver.robot]}'s shell "
+                                 f"still overlaps it by {-clear:.3f} m")
 
 
 class Rule:
@@ -102,9 +102,7 @@ class Rule:
 
     def on_start(self, i: int, m: int, rec: MoveRecord) -> None:
         """Robot i's move m is released: audit it against the robots it waited for."""
-        run = self.run
-        for dep in run.graph.deps.get((i, m), ()):
-            audit_release(run, dep.before, i, dep.cell)
+        audit_release(self.run, i, m)
 
     def finish(self) -> None:
         """The run is over: complete what the records of moves never released say."""
@@ -315,7 +313,7 @@ class AdgRule(Rule):
 
     def _audit(self, robot: str, k: int) -> None:
         """The executor releases ``robot``'s move k; audit it against each robot it waited for."""
-        Rule.on_start(self, self.run.names.index(robot), k, self.run.records[(self.run.names.index(robot), k)])
+        audit_release(self.run, self.run.names.index(robot), k)
 
 
 RULES: dict[str, type[Rule]] = {"adg": AdgRule, "barrier": BarrierRule, "period": PeriodRule}
