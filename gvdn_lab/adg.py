@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gvdn_lab.errors import GvdnError
-from gvdn_lab.facts import CONFIDENCE
+from gvdn_lab.facts import CONFIDENCE, CONFIRM_DWELL
 from gvdn_lab.geometry import capsule_clearance, square_clearance
 from gvdn_lab.grid import AGENT_NAMES
 
@@ -173,3 +173,25 @@ def has_left(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray
     if not square_clearance(leaver_xy, target_xy, cell_size / 2, radius) >= confidence * leaver_sigma:
         return False
     return release_clearance(leaver_xy, waiter_xy, target_xy, radius=radius) >= margin + confidence * sigma
+
+
+class Dwell:
+    """Since when each test (by key) has held without a break: ``held`` is true once it has for ``seconds``.
+
+    Why: a stopped leaver's reported pose wanders with its localization error, and a test repeated every tick
+    passes by chance sooner or later; asking that it keep passing for ``seconds`` lets only an error excursion
+    that long through (and a robot that is clear passes it once, ``seconds`` after it first did).
+    """
+
+    def __init__(self, seconds: float = CONFIRM_DWELL) -> None:
+        if not (math.isfinite(seconds) and seconds >= 0):
+            raise GvdnError(f"a confirmation dwell must be a finite number of seconds >= 0, got {seconds!r}")
+        self.seconds = seconds
+        self.since: dict[object, float] = {}
+
+    def held(self, key: object, ok: bool, t: float) -> bool:
+        """Record the test ``key`` passing (``ok``) or not at time ``t``; whether it has held for ``seconds``."""
+        if not ok:
+            self.since.pop(key, None)
+            return False
+        return t - self.since.setdefault(key, t) >= self.seconds - 1e-9

@@ -26,9 +26,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gvdn_lab.adg import has_left, release_clearance
+from gvdn_lab.adg import Dwell, has_left, release_clearance
 from gvdn_lab.errors import GvdnError
-from gvdn_lab.facts import CONFIDENCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
+from gvdn_lab.facts import CONFIDENCE, CONFIRM_DWELL, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.geometry import square_clearance
 from gvdn_lab.layout import GridLayout, parse_layout
 
@@ -70,6 +70,8 @@ class ExecutorConfig:
     calibration_sigma: float = 0.0
     """m: 1-sigma error of the layout's cell centres per axis (fit-layout's residual): what a map point is off
     from the lab's true one, combined with the navigators' uncertainty."""
+    dwell: float = CONFIRM_DWELL
+    """s: how long a leaver's confirmation must hold without a break before a waiter is released."""
     radius: float = ROBOT_RADIUS
     goal_timeout: float = 120.0
     retries: int = 2
@@ -130,6 +132,8 @@ class ScheduleExecutor:
         self.active: dict[str, int | None] = dict.fromkeys(self.robots)  # the waypoint being driven to
         self.start_at = dict(start_at or {})
         self.satisfied: set[tuple[str, str]] = set()  # (waiting waypoint, awaited waypoint)
+        self.dwell = Dwell(self.config.dwell)  # how long each (waiting, awaited) test has held
+        self._track: dict[str, list[tuple[float, np.ndarray]]] = {r: [] for r in self.robots}  # recent poses
         self.log = log or (lambda level, text: None)
         self.aborted: str | None = None
         self._blocked: dict[str, list[str]] = {r: [] for r in self.robots}
@@ -191,14 +195,19 @@ class ScheduleExecutor:
     def _release(self, t: float) -> bool:
         progressed = False
         poses = {r: np.asarray(self.layout.from_map(np.array(self.nav[r].pose()[:2]), r)) for r in self.robots}
+        mean = {r: self._recent_mean(r, t, poses[r]) for r in self.robots}
         for r in self.robots:
             k = self.next[r]
-            if self.active[r] is not None or k == len(self.waypoints[r]) or t < self.start_at.get(r, 0.0) - 1e-9:
+            if k == len(self.waypoints[r]) or t < self.start_at.get(r, 0.0) - 1e-9:
+                continue
+            # tested while the robot still drives to its previous waypoint too, so the dwell runs meanwhile
+            waits = self.waypoints[r][k]["wait_for"]
+            blockers = [b for dep in waits if (b := self._satisfy(r, k, dep, poses, mean, t))]
+            if self.active[r] is not None:
                 continue
             rec = self.logs[r][k]
             if rec.ready is None:
                 rec.ready = t
-            blockers = [b for dep in self.waypoints[r][k]["wait_for"] if (b := self._satisfy(r, k, dep, poses))]
             if blockers:
                 if blockers != self._blocked[r]:
                     if not self._blocked[r]:
@@ -216,29 +225,49 @@ class ScheduleExecutor:
             progressed = True
         return progressed
 
-    def _satisfy(self, robot: str, k: int, dep: Mapping[str, Any], poses: Mapping[str, np.ndarray]) -> str | None:
-        """None once ``robot``'s waypoint k may go as far as ``dep`` is concerned, else what it waits for."""
+    def _recent_mean(self, robot: str, t: float, xy: np.ndarray) -> np.ndarray:
+        """(2,) the mean of ``robot``'s reported positions over the last ``dwell`` seconds, ``xy`` (now) included:
+        what a leaver is tested on, so one noisy sample neither passes nor resets its confirmation."""
+        track = self._track[robot]
+        track.append((t, xy))
+        while track and track[0][0] < t - self.config.dwell - 1e-9:
+            track.pop(0)
+        return np.mean([p for _, p in track], axis=0)
+
+    def _satisfy(self, robot: str, k: int, dep: Mapping[str, Any], poses: Mapping[str, np.ndarray],
+                 mean: Mapping[str, np.ndarray], t: float) -> str | None:
+        """None once ``robot``'s waypoint k may go as far as ``dep`` is concerned, else what it waits for.
+
+        The pose test runs every tick from the moment the leaver is on its way (``Dwell``); the dependency
+        is satisfied once the leaver's move is completed, the test has held for the dwell, and the waiting
+        robot stands where it will start from (the last test is against its real path)."""
         key = (self.waypoints[robot][k]["id"], dep["waypoint"])
         if key in self.satisfied:
             return None
         other, j = self.index[dep["waypoint"]]
         cell = tuple(dep["cell"])
-        if self.logs[other][j].done is None:  # its move out of the cell is not completed
-            return f"{robot} waits until {other} has left {cell}"
         cfg, target, size = self.config, self.target(robot, self.waypoints[robot][k]), self.layout.cell_size
         own = math.hypot(self.nav[other].uncertainty(), cfg.calibration_sigma)
         waiter = math.hypot(self.nav[robot].uncertainty(), cfg.calibration_sigma)
         sigma = math.hypot(own, waiter)
         margin = cfg.min_clearance + cfg.tracking
-        if has_left(poses[other], poses[robot], target, leaver_done=True, cell_size=size, radius=cfg.radius,
-                    margin=margin, sigma=sigma, leaver_sigma=own, confidence=cfg.confidence):
+        started = self.logs[other][j].sent is not None
+        clear = started and has_left(mean[other], poses[robot], target, leaver_done=True, cell_size=size,
+                                     radius=cfg.radius, margin=margin, sigma=sigma, leaver_sigma=own,
+                                     confidence=cfg.confidence)
+        held = self.dwell.held(key, clear, t)
+        if self.logs[other][j].done is None:  # its move out of the cell is not completed
+            return f"{robot} waits until {other} has left {cell}"
+        if held and self.active[robot] is None:
             self.satisfied.add(key)
             return None
-        out = square_clearance(poses[other], target, size / 2, cfg.radius)
+        if clear:
+            return f"{robot} waits until {other} has stayed confirmed clear of {cell} for {cfg.dwell:g} s"
+        out = square_clearance(mean[other], target, size / 2, cfg.radius)
         if not out >= cfg.confidence * own:
             return (f"{robot} waits until {other} is confirmed out of {cell} ({other}'s position uncertain, "
                     f"sigma {own:.2f} m: its shell {out:.2f} m out of the cell, {cfg.confidence * own:.2f} m needed)")
-        clear = release_clearance(poses[other], poses[robot], target, radius=cfg.radius)
+        clear = release_clearance(mean[other], poses[robot], target, radius=cfg.radius)
         need = margin + cfg.confidence * sigma
         return (f"{robot} waits until {other} is confirmed clear of {cell} (the two positions uncertain, sigma "
                 f"{sigma:.2f} m: {clear:.2f} m clear of {robot}'s path, {need:.2f} m needed)")

@@ -21,5 +21,9 @@ schedule's waypoint may lie from its cell's centre in the layout."""
 CONFIDENCE = 3.0
 """sigmas: a leaver is confirmed clear of a waiter's path when its shell is clear by the margin plus this
 many standard deviations of the two robots' combined position uncertainty (one-sided: 0.13 % per release)."""
+CONFIRM_DWELL = 0.5
+"""s: a leaver counts as confirmed clear only once the test has held this long without a break, so that
+testing a noisy, drifting estimate again every tick cannot pass it by chance (a stopped robot that is not
+clear is confirmed only by an error excursion lasting this long, not by one sample's)."""
 SETTLED_SPEED = 0.05
 """m/s: a robot that has finished its moves counts as standing still in its last cell below this speed."""

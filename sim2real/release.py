@@ -23,7 +23,7 @@ import numpy as np
 
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import COLS
-from gvdn_lab.adg import Move, has_left
+from gvdn_lab.adg import Dwell, Move, has_left
 from gvdn_lab.executor import ExecutorConfig, ScheduleExecutor
 from gvdn_lab.geometry import square_clearance
 from sim2real.report import MoveRecord
@@ -157,6 +157,7 @@ class BarrierRule(_ClockedRule):
         super().__init__(run)
         self.barrier_step = 1
         self.satisfied: set[tuple[int, int, int, int]] = set()  # (robot, move, waiting robot, its move) done
+        self.dwell = Dwell()  # how long each departure's test has held
 
     def prepare(self, seen: np.ndarray, arrived: np.ndarray) -> bool:
         self._satisfy(seen)
@@ -189,11 +190,12 @@ class BarrierRule(_ClockedRule):
                 key = (b.robot, b.index, j, m)
                 if key in self.satisfied or run.next_move[b.robot] <= b.index:
                     continue
-                if has_left(seen[b.robot, :2], seen[j, :2], run.believed_xy(j, dep.cell),
-                            leaver_done=run.records[(b.robot, b.index)].done is not None,
-                            cell_size=run.layout.cell_size, radius=run.radius,
-                            margin=run.config.min_clearance + run.profile.tracking,
-                            sigma=math.sqrt(2) * run.cell_sigma, leaver_sigma=run.cell_sigma):
+                clear = has_left(seen[b.robot, :2], seen[j, :2], run.believed_xy(j, dep.cell),
+                                 leaver_done=run.records[(b.robot, b.index)].done is not None,
+                                 cell_size=run.layout.cell_size, radius=run.radius,
+                                 margin=run.config.min_clearance + run.profile.tracking,
+                                 sigma=math.sqrt(2) * run.cell_sigma, leaver_sigma=run.cell_sigma)
+                if self.dwell.held(key, clear, run.t):
                     self.satisfied.add(key)
 
     def _step_open(self, j: int, k: int) -> bool:

@@ -190,6 +190,41 @@ def test_an_uncertain_leaver_holds_the_waiter_and_the_wait_says_why(fig2i_schedu
     assert ex.finished
 
 
+class _Spiking(_Scripted):
+    """A navigator that says its goals succeed but never moves from its start, except that for the polls in
+    ``spikes`` it reports itself at its latest goal (a localization error excursion of that many polls)."""
+
+    def __init__(self, *args, spikes: range = range(0), **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.start, self.spikes, self.polls = self.xy, spikes, 0
+
+    def tick(self) -> None:
+        super().tick()
+        self.polls += 1
+        self.xy = self.goal if self.goal is not None and self.polls in self.spikes else self.start
+
+
+@pytest.mark.parametrize(("spike_polls", "released"), [(1, False), (2, False), (12, True)])
+def test_a_leaver_is_confirmed_only_by_a_report_that_holds_for_the_dwell(fig2i_schedule: dict, spike_polls: int,
+                                                                          released: bool) -> None:
+    """Every robot reports its start but one: red, stuck in its first cell, reports its goal for a few polls of
+    0.1 s. A waiter of red's first cell goes only if that report held for the 0.5 s dwell (its mean, too)."""
+    fleet = _fleet(fig2i_schedule, ticks=1)
+    red = fig2i_schedule["robots"]["red"]
+    fleet["red"] = _Spiking((red["start"]["x"], red["start"]["y"]), ids=[w["id"] for w in red["waypoints"]],
+                            ticks=1, spikes=range(20, 20 + spike_polls))
+    waiters = [(name, k) for name, robot in fig2i_schedule["robots"].items()
+               for k, w in enumerate(robot["waypoints"]) if any(d["waypoint"] == "red#0" for d in w["wait_for"])]
+    assert waiters
+    ex = ScheduleExecutor(fig2i_schedule, fleet, config=ExecutorConfig(dwell=0.5))
+    for poll in range(60):
+        ex.poll(poll * 0.1)
+        for nav in fleet.values():
+            nav.tick()
+    name, k = waiters[0]
+    assert (ex.logs[name][k].sent is not None) is released
+
+
 @pytest.mark.slow  # two rollouts: the full tier runs it
 def test_the_simulation_drives_the_schedules_own_waypoints(fig2i_schedule: dict, tmp_path: Path) -> None:
     moved = json.loads(json.dumps(fig2i_schedule))

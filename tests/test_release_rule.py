@@ -14,7 +14,7 @@ import pytest
 
 from gvdn import load_policy
 from gvdn.errors import GvdnError
-from gvdn_lab.adg import build_graph, has_left
+from gvdn_lab.adg import Dwell, build_graph, has_left
 from gvdn_lab.budget import ErrorBudget, check_error_budget
 from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.geometry import position_sigma
@@ -55,6 +55,17 @@ def test_a_leaver_must_be_out_of_the_cell_by_three_of_its_own_sigmas() -> None:
     assert has_left(np.array([at, 0.0]), np.array([-0.8, 0.0]), np.zeros(2), leaver_sigma=0.0199, **args)
     assert not has_left(np.array([at, 0.0]), np.array([-0.8, 0.0]), np.zeros(2), leaver_sigma=0.0201, **args)
     assert not has_left(np.array([at - 0.07, 0.0]), np.array([-0.8, 0.0]), np.zeros(2), **args)  # overlaps it
+
+
+def test_a_confirmation_counts_once_it_has_held_for_the_dwell_without_a_break() -> None:
+    dwell = Dwell(0.5)
+    assert not dwell.held("k", True, 0.0) and not dwell.held("k", True, 0.45)
+    assert dwell.held("k", True, 0.5)
+    assert not dwell.held("k", False, 0.55)  # one failed test starts it over
+    assert not dwell.held("k", True, 0.6) and not dwell.held("k", True, 1.05) and dwell.held("k", True, 1.1)
+    assert Dwell(0.0).held("j", True, 3.0) and not Dwell(0.0).held("j", False, 3.0)
+    with pytest.raises(GvdnError, match="dwell"):
+        Dwell(math.nan)
 
 
 def test_the_whole_path_counts_not_only_the_cell() -> None:
