@@ -5,25 +5,23 @@ each robot-robot interval attributed, a stall named robot by robot, the final ce
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gvdn.analysis import crossing_order
 from gvdn.switch import AGENT_NAMES, COLS
 from gvdn_lab.facts import SETTLED_SPEED
-from sim2real.release import DRIVING, IDLE, PAUSED
+from sim2real.release import Rule
 from sim2real.report import MoveRecord, RolloutReport, Stall, send_intervals, send_steps, step_records
+from sim2real.run import DRIVING, IDLE, PAUSED, Run
 from sim2real.safety import Interval
 
-if TYPE_CHECKING:
-    from sim2real.rollout import _Execution
 
-
-def attribute(run: _Execution, iv: Interval) -> str:
+def attribute(run: Run, iv: Interval, *, by_dependencies: bool = True) -> str:
     """What brought two robots of a robot-robot interval together: a move still driving into a cell after
     the other robot left it (released by a dependency, which must not bring them together), or robots in
-    adjacent cells with no dependency between the moves they were on (the error budget's domain)."""
+    adjacent cells with no dependency between the moves they were on (the error budget's domain).
+    ``by_dependencies``: whether the graph's dependencies released the moves (not so for a clock's)."""
     a, b = (run.names.index(w) for w in iv.who)
 
     def move_at(i: int) -> MoveRecord | None:
@@ -36,7 +34,7 @@ def attribute(run: _Execution, iv: Interval) -> str:
         return m is not None and (m.done is None or m.done > iv.start)
 
     ma, mb = move_at(a), move_at(b)
-    if run.rule.uses_dependencies:  # a clock releases period's moves, not the graph
+    if by_dependencies:
         for (w, mw), o in (((a, ma), b), ((b, mb), a)):
             if not driving(mw):
                 continue
@@ -54,7 +52,7 @@ def attribute(run: _Execution, iv: Interval) -> str:
 
 
 
-def stall(run: _Execution, reason: str) -> None:
+def stall(run: Run, rule: Rule, reason: str) -> None:
     """The run cannot finish: name each unfinished robot, what it waits for or cannot reach, since when."""
     poses = run.lab.poses()
     vel = run.lab.velocities(poses[:, 2])
@@ -63,12 +61,12 @@ def stall(run: _Execution, reason: str) -> None:
         m = run.next_move[i]
         if run.nav[i] != IDLE:
             move = run.moves[i][m - 1]
-            away = float(np.hypot(*(poses[i, :2] - run.true_xy(i, move.dst))))
+            away = float(np.hypot(*(poses[i, :2] - run.cells.true_xy(i, move.dst))))
             state = (f"has not reached {move.dst} ({away:.2f} m away)" if run.nav[i] in (DRIVING, PAUSED)
                      else f"has not started its move to {move.dst}")
             since = run.records[(i, move.index)].released
         elif m < len(run.moves[i]):
-            gate = run.rule.due(i, run.moves[i][m])
+            gate = rule.due(i, run.moves[i][m])
             if gate is not None:
                 state, since = f"waits for {gate}", run.last_progress
             else:
@@ -82,13 +80,13 @@ def stall(run: _Execution, reason: str) -> None:
                        "next_move": m, "step": run.moves[i][min(m, len(run.moves[i]) - 1)].step
                        if run.moves[i] else 0})
     run.stall = Stall(time=run.t, since=run.last_progress, reason=reason, robots=robots)
-    run._event("ERROR", f"STALL: {reason}: {run.stall.describe()}")
+    run.event("ERROR", f"STALL: {reason}: {run.stall.describe()}")
 
-def final_checks(run: _Execution) -> None:
+def final_checks(run: Run) -> None:
     """Every robot that finished its moves must stand still in its final cell."""
     poses = run.lab.poses()
     vel = run.lab.velocities(poses[:, 2])
-    cells = run.cells_of(poses[:, :2])
+    cells = run.cells.cells_of(poses[:, :2])
     final = run.plan.trace[-1]
     for i in range(run.n):
         if run.next_move[i] < len(run.moves[i]) or run.nav[i] != IDLE:
@@ -97,20 +95,21 @@ def final_checks(run: _Execution) -> None:
         moving = abs(vel[i, 0]) > SETTLED_SPEED
         if int(cells[i]) != r * COLS + c or moving:
             reason = "not settled at the end" if int(cells[i]) == r * COLS + c else f"not in {(r, c)} at the end"
-            off = float(np.hypot(*(poses[i, :2] - run.true_xy(i, (r, c)))))
+            off = float(np.hypot(*(poses[i, :2] - run.cells.true_xy(i, (r, c)))))
             run.divergence.append({"robot": run.names[i], "step": run.plan.n_steps, "reason": reason,
                                     "distance": off, "time": run.t})
 
-def build_report(run: _Execution, *, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
+def build_report(run: Run, rule: Rule, *, graph: str, policy_label: str, wall_start: float) -> RolloutReport:
+    """The report of a finished run (``sim2real.report.RolloutReport``), each robot-robot interval attributed."""
     cfg, n = run.config, run.n
     for iv in (*run.safety.contacts.all(), *run.safety.violations.all()):
         if iv.kind == "robot-robot" and not iv.cause:
-            iv.cause = attribute(run, iv)
-    run.rule.finish()  # what the moves never released waited for
-    steps = step_records(run.plan, run.records, execution=cfg.execution, step_start=run.rule.step_start,
+            iv.cause = attribute(run, iv, by_dependencies=rule.uses_dependencies)
+    rule.finish()  # what the moves never released waited for
+    steps = step_records(run.plan, run.records, execution=cfg.execution, step_start=rule.step_start,
                          step_period=cfg.step_period)
     if run.hooks is not None:
-        send_steps(run.hooks, run.plan, steps, target=run.believed_xy)
+        send_steps(run.hooks, run.plan, steps, target=run.cells.believed_xy)
         send_intervals(run.hooks, run.safety)
     done = [m.done for m in run.records.values()]
     makespan = max(done) if done and all(d is not None for d in done) else None

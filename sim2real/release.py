@@ -7,17 +7,18 @@
 - ``PeriodRule``: each robot starts its move of step k at its own clock's (k - 1) x period, once no
   other robot is within the follow lock of its target; moves done after their slot are late.
 
-A rule sees the run (``sim2real.rollout._Execution``) it belongs to: its robots, moves and clock. The run
-asks it, every control tick, to ``release`` what may go; and, to diagnose and report, why a move is not
-``due``, whether a robot waits for a clock, which grid step an arrival counts for and whether a move
-was late. Nothing outside the rules asks which mode runs.
+A rule sees the run (``sim2real.run.Run``) it belongs to: its robots, moves and clock, and starts moves
+through the run's navigators (``sim2real.navigation.Fleet``). It is asked, every control tick, to
+``release`` what may go; and, to diagnose and report, why a move is not ``due``, whether a robot waits
+for a clock, which grid step an arrival counts for and whether a move was late.
+Nothing outside the rules asks which mode runs.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -26,27 +27,23 @@ from gvdn.switch import COLS
 from gvdn_lab.adg import Dwell, Move, has_left
 from gvdn_lab.executor import ExecutorConfig, ScheduleExecutor
 from gvdn_lab.geometry import square_clearance
+from sim2real.navigation import Fleet
 from sim2real.report import MoveRecord
+from sim2real.run import IDLE, Run
 from sim2real.schedule import build_schedule
 
-if TYPE_CHECKING:
-    from sim2real.rollout import _Execution
 
-
-IDLE, SENT, DRIVING, PAUSED = range(4)
-"""A simulated robot's navigator: no goal; a goal sent (latency, or lost); driving to it; its waypoint pause."""
-
-
-def audit_release(run: _Execution, j: int, m: int) -> None:
+def audit_release(run: Run, j: int, m: int) -> None:
     """Robot j's move m is released: where each robot it waited for truly is, its shell's clearance from the
     cell (``MoveRecord.leaver_clearance``, the smallest), judged on the true poses as every clearance is."""
     rec, true = run.records[(j, m)], run.lab.poses()
     for dep in run.graph.deps.get((j, m), ()):
         leaver, cell = dep.before, dep.cell
-        clear = square_clearance(true[leaver.robot, :2], run.true_xy(j, cell), run.layout.cell_size / 2, run.radius)
+        clear = square_clearance(true[leaver.robot, :2], run.cells.true_xy(j, cell), run.layout.cell_size / 2,
+                                 run.radius)
         rec.leaver_clearance = clear if rec.leaver_clearance is None else min(rec.leaver_clearance, clear)
         if clear < 0:
-            run._event("ERROR", f"{run.names[j]} released into {cell} while {run.names[leaver.robot]}'s shell "
+            run.event("ERROR", f"{run.names[j]} released into {cell} while {run.names[leaver.robot]}'s shell "
                                  f"still overlaps it by {-clear:.3f} m")
 
 
@@ -59,8 +56,8 @@ class Rule:
     uses_dependencies = True
     """Whether a move is released by the graph's dependencies (robot-robot intervals are attributed to them)."""
 
-    def __init__(self, run: _Execution) -> None:
-        self.run = run
+    def __init__(self, run: Run, fleet: Fleet, schedule: Mapping[str, Any] | None = None) -> None:
+        self.run, self.fleet = run, fleet
         self.step_start: dict[int, float] = {1: 0.0}
         """Barrier: when each grid step began (the report's step times)."""
 
@@ -137,14 +134,14 @@ class _ClockedRule(Rule):
                 if blockers != run.blocking[i][1]:
                     if not run.blocking[i][1]:
                         run.blocking[i] = (run.t, blockers)
-                        run._event("INFO", f"{run.names[i]} waits: {'; '.join(blockers)}", move.step)
+                        run.event("INFO", f"{run.names[i]} waits: {'; '.join(blockers)}", move.step)
                     else:
                         run.blocking[i] = (run.blocking[i][0], blockers)
                     for b in blockers:
                         if b not in rec.waited_for:
                             rec.waited_for.append(b)
                 continue
-            run._start_move(i)
+            self.fleet.start_move(i)
             progressed = True
         return progressed
 
@@ -153,8 +150,8 @@ class BarrierRule(_ClockedRule):
     """Grid step k starts when every robot has finished step k - 1 and stands still; within a step, a
     follower waits until its leader has left the cell (the graph's edge, ``has_left``)."""
 
-    def __init__(self, run: _Execution) -> None:
-        super().__init__(run)
+    def __init__(self, run: Run, fleet: Fleet, schedule: Mapping[str, Any] | None = None) -> None:
+        super().__init__(run, fleet)
         self.barrier_step = 1
         self.satisfied: set[tuple[int, int, int, int]] = set()  # (robot, move, waiting robot, its move) done
         self.dwell = Dwell()  # how long each departure's test has held
@@ -190,7 +187,7 @@ class BarrierRule(_ClockedRule):
                 key = (b.robot, b.index, j, m)
                 if key in self.satisfied or run.next_move[b.robot] <= b.index:
                     continue
-                clear = has_left(seen[b.robot, :2], seen[j, :2], run.believed_xy(j, dep.cell),
+                clear = has_left(seen[b.robot, :2], seen[j, :2], run.cells.believed_xy(j, dep.cell),
                                  leaver_done=run.records[(b.robot, b.index)].done is not None,
                                  cell_size=run.layout.cell_size, radius=run.radius,
                                  margin=run.config.min_clearance + run.profile.tracking,
@@ -222,15 +219,15 @@ class BarrierRule(_ClockedRule):
         """Check every robot at the end of step k, as the grid has them (holders pushed away)."""
         run = self.run
         poses = run.lab.poses()
-        cells = run.cells_of(poses[:, :2])
+        cells = run.cells.cells_of(poses[:, :2])
         for i in range(run.n):
             r, c = map(int, run.plan.trace[k, i])
             if int(cells[i]) != r * COLS + c and not any(d["robot"] == run.names[i] and d["step"] == k
                                                          for d in run.divergence):
-                off = float(np.hypot(*(poses[i, :2] - run.true_xy(i, (r, c)))))
+                off = float(np.hypot(*(poses[i, :2] - run.cells.true_xy(i, (r, c)))))
                 run.divergence.append({"robot": run.names[i], "step": k, "reason": f"not in {(r, c)} at the barrier",
                                        "distance": off, "time": run.t})
-                run._event("ERROR", f"divergence: {run.names[i]} not in {(r, c)} at the end of step {k}", k)
+                run.event("ERROR", f"divergence: {run.names[i]} not in {(r, c)} at the end of step {k}", k)
 
 
 class PeriodRule(_ClockedRule):
@@ -240,8 +237,8 @@ class PeriodRule(_ClockedRule):
     budgeted = False
     uses_dependencies = False
 
-    def __init__(self, run: _Execution) -> None:
-        super().__init__(run)
+    def __init__(self, run: Run, fleet: Fleet, schedule: Mapping[str, Any] | None = None) -> None:
+        super().__init__(run, fleet)
         self.period = float(run.config.step_period)
         self.follow_lock = 2 * run.radius + run.config.min_clearance
 
@@ -258,7 +255,7 @@ class PeriodRule(_ClockedRule):
 
     def blockers(self, i: int, move: Move, seen: np.ndarray) -> list[str]:
         run = self.run
-        target = run.believed_xy(i, move.dst)
+        target = run.cells.believed_xy(i, move.dst)
         d = np.hypot(*(seen[:, :2] - target).T)
         d[i] = np.inf
         near = [run.names[j] for j in np.flatnonzero(d < self.follow_lock)]
@@ -274,11 +271,11 @@ class PeriodRule(_ClockedRule):
 
 class AdgRule(Rule):
     """The Action Dependency Graph through the lab's own executor: its navigators are the simulated
-    robots, its waypoints the schedule's (exported, or made here from the plan)."""
+    robots, its waypoints the schedule's (exported, or made here from the plan when ``schedule`` is None)."""
 
-    def __init__(self, run: _Execution, schedule: Mapping[str, Any] | None) -> None:
-        super().__init__(run)
-        navigators = run.navigators()
+    def __init__(self, run: Run, fleet: Fleet, schedule: Mapping[str, Any] | None = None) -> None:
+        super().__init__(run, fleet)
+        navigators = fleet.navigators()
         if schedule is None:
             schedule = build_schedule(run.plan, run.layout, network=RelationalNetwork(np.eye(run.n)),
                                       graph_name="rollout", policy_label="", policy_file=None)
@@ -288,8 +285,8 @@ class AdgRule(Rule):
             config=ExecutorConfig(min_clearance=run.config.min_clearance, radius=run.radius, goal_timeout=math.inf,
                                   tracking=run.profile.tracking, calibration_sigma=d.calibration_error),
             start_at={name: float(run.start_delay[i]) for i, name in enumerate(run.names)},
-            log=lambda level, text: run._event(level, text), on_release=self._audit,
-            target=lambda robot, w: run.waypoint_world(run.names.index(robot), w["x"], w["y"], w["to"]))
+            log=lambda level, text: run.event(level, text), on_release=self._audit,
+            target=lambda robot, w: run.cells.waypoint_world(run.names.index(robot), w["x"], w["y"], w["to"]))
 
     def release(self, seen: np.ndarray, arrived: np.ndarray) -> bool:
         run = self.run

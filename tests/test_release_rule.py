@@ -154,9 +154,10 @@ def test_every_release_is_audited_on_the_true_poses_and_harsh_releases_none_into
 
 def test_a_robot_robot_interval_is_attributed_to_a_released_move_or_to_adjacent_cells() -> None:
     plan = play_grid(load_policy("fig2i"))
-    run = _Execution(plan=plan, graph=build_graph(plan.trace), config=RolloutConfig(), layout=GridLayout(),
-                     hooks=None, lab=None)
-    run.run()
+    execution = _Execution(plan=plan, graph=build_graph(plan.trace), config=RolloutConfig(), layout=GridLayout(),
+                           hooks=None, lab=None)
+    execution.execute()
+    run = execution.run
     dep = run.graph.edges[0]  # a move that waited for another robot to leave its cell
     waiter, leaver = run.names[dep.after.robot], run.names[dep.before.robot]
     released = run.records[(dep.after.robot, dep.after.index)].released

@@ -1,0 +1,141 @@
+"""The options of one physics rollout (``RolloutConfig``), and the checks made before anything moves: the
+corridor is passable (``check_passable``) and the plan's error budget holds (``error_budget``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gvdn.errors import GvdnError
+from gvdn.switch import AGENT_NAMES
+from gvdn_lab.adg import DependencyGraph
+from gvdn_lab.budget import BudgetVerdict, ErrorBudget, check_error_budget
+from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
+from gvdn_lab.layout import GridLayout
+from sim2real.controller import PROFILES, ControllerProfile
+from sim2real.disturbances import Disturbances
+
+EXECUTIONS = ("barrier", "period", "adg")
+MAX_STEP_TIMEOUT = 600.0
+"""s: the longest no-progress limit (as long as the longest period), so a stalled run always ends."""
+DEFAULT_EXECUTION = "adg"
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    """Rollout options; times in seconds of simulated time, distances in metres."""
+
+    execution: str | None = None
+    """When a robot may start its next move: adg (the dependency graph), barrier (every grid step
+    together) or period (a clock; needs --step-period). None: period with --step-period, else adg."""
+    step_period: float | None = None
+    """The period of --execution period: seconds per grid step."""
+    step_timeout: float = 120.0
+    """A run in which nothing progresses (no move starts or ends) for this many seconds is stalled."""
+    controller: str = "create3"
+    """create3: rotate-then-go at the Create 3 limits; tb4-nav2: TurtleBot4's nav2 limits, final heading
+    and waypoint pause, with the goal tolerance the error budget needs (0.05 m)."""
+    min_clearance: float = DEFAULT_MIN_CLEARANCE
+    """Shell-to-shell and shell-to-wall distance (m) below which a run is unsafe, and the margin by
+    which a robot must be clear of a cell before another enters it."""
+    disturbances: Disturbances = field(default_factory=Disturbances)
+    """What disturbs the robots (``sim2real.disturbances``)."""
+    control_rate: float = 20.0
+    """Controller rate in Hz (nav2's default is 20 Hz)."""
+    record_rate: float = 30.0
+    """Physics samples per simulated second written to the recording."""
+    timestep: float = 0.01
+    """MuJoCo's physics step."""
+    seed: int = 0
+    """Seed of the start-pose jitter and of the disturbances' draw."""
+    start_jitter: float = 0.02
+    """Start-pose jitter (m)."""
+    yaw_jitter: float = 0.05
+    """Start-heading jitter (rad)."""
+    contact_watch: float = 0.06
+    """Below this clearance contacts are checked after every physics step."""
+    settle_time: float = 0.2
+    """Seconds the robots settle before the run starts."""
+    max_time: float | None = None
+    """The run's time limit (None: 30 s, or the period if longer, per grid step, plus the start delays
+    and a minute)."""
+    goal_tolerance: float | None = None
+    """m: how close to a cell's centre the navigator counts a goal reached (None: the controller's)."""
+    ignore_error_budget: bool = False
+    """Run even when the error budget (``gvdn_lab.budget``) says robots side by side cannot be kept apart
+    (research: every robot-robot contact is then attributed in the report)."""
+
+    def __post_init__(self) -> None:
+        if self.execution is None:
+            object.__setattr__(self, "execution", "period" if self.step_period is not None else DEFAULT_EXECUTION)
+        if self.execution not in EXECUTIONS:
+            raise GvdnError(f"--execution must be one of {', '.join(EXECUTIONS)}, got {self.execution!r}")
+        if self.execution == "period" and self.step_period is None:
+            raise GvdnError("--execution period needs --step-period S (the seconds per grid step)")
+        if self.execution != "period" and self.step_period is not None:
+            raise GvdnError(f"--step-period is the period of --execution period, not of {self.execution}")
+        if self.step_period is not None and not (math.isfinite(self.step_period) and 0.1 <= self.step_period <= 600):
+            raise GvdnError(f"--step-period must be 0.1-600 s, got {self.step_period}")
+        if not (math.isfinite(self.step_timeout) and 0 < self.step_timeout <= MAX_STEP_TIMEOUT):
+            raise GvdnError(f"--step-timeout must be in (0, {MAX_STEP_TIMEOUT:g}] s, got {self.step_timeout:.6g}")
+        if self.controller not in PROFILES:
+            raise GvdnError(f"--controller must be one of {', '.join(PROFILES)}, got {self.controller!r}")
+        if not (math.isfinite(self.min_clearance) and 0 <= self.min_clearance < 0.5):
+            raise GvdnError(f"--min-clearance must be in [0, 0.5) m, got {self.min_clearance}")
+        if not 1 <= self.control_rate <= 1 / self.timestep:
+            raise GvdnError(f"control rate must be 1-{1 / self.timestep:g} Hz, got {self.control_rate}")
+        if not 0 < self.record_rate <= 1 / self.timestep:  # also refuses nan
+            raise GvdnError(f"--record-rate must be in (0, {1 / self.timestep:g}] Hz (one sample per physics step "
+                            f"at most), got {self.record_rate}")
+        if self.seed < 0:
+            raise GvdnError(f"--seed must be >= 0, got {self.seed}")
+        if self.goal_tolerance is not None and not (math.isfinite(self.goal_tolerance)
+                                                    and 0.005 <= self.goal_tolerance <= 0.4):
+            raise GvdnError(f"--goal-tolerance must be 0.005-0.4 m, got {self.goal_tolerance}")
+
+    @property
+    def substeps(self) -> int:
+        """MuJoCo steps per control tick."""
+        return max(1, round(1 / (self.control_rate * self.timestep)))
+
+    @property
+    def control_dt(self) -> float:
+        """Seconds of simulated time per control tick (``substeps * timestep``)."""
+        return self.substeps * self.timestep
+
+    @property
+    def profile(self) -> ControllerProfile:
+        """The controller profile (``sim2real.controller.PROFILES``), with ``goal_tolerance`` when given."""
+        profile = PROFILES[self.controller]
+        if self.goal_tolerance is None:
+            return profile
+        waypoint = replace(profile.waypoint, position_tolerance=self.goal_tolerance,
+                           reengage_distance=max(profile.waypoint.reengage_distance, self.goal_tolerance + 0.05))
+        return replace(profile, waypoint=waypoint)
+
+    @property
+    def label(self) -> str:
+        """``adg``, ``barrier`` or ``period:4``."""
+        return f"period:{self.step_period:g}" if self.execution == "period" else str(self.execution)
+
+
+def check_passable(layout: GridLayout, *, radius: float, min_clearance: float) -> None:
+    """Refuse cells in which a robot centred in the corridor is closer than ``min_clearance`` to its walls."""
+    need = 2 * (radius + min_clearance)
+    if layout.cell_size < need - 1e-9:
+        raise GvdnError(f"cell size {layout.cell_size:g} m is too small: a {2 * radius:.3f} m robot needs "
+                        f"{need:.3f} m cells to pass the corridor with {min_clearance:g} m clearance")
+
+
+def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutConfig, layout: GridLayout,
+                 radius: float) -> BudgetVerdict:
+    """The error budget of a plan under ``config`` in ``layout`` (each robot's cell centres): its controller's
+    goal tolerance and tracking, and the disturbances' localization and calibration error (``gvdn_lab.budget``)."""
+    profile, d = config.profile, config.disturbances
+    return check_error_budget(graph, starts, ErrorBudget(
+        cell_size=layout.cell_size, goal_tolerance=profile.waypoint.position_tolerance, tracking=profile.tracking,
+        sigma=math.hypot(d.loc_bias, d.loc_noise, d.calibration_error), radius=radius, margin=config.min_clearance,
+        tolerance_name=profile.tolerance_name),
+        centre=lambda i, cell: layout.cell_to_world(*cell, robot=AGENT_NAMES[i]))
