@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -145,6 +146,17 @@ def build_graph(trace: Sequence | np.ndarray) -> DependencyGraph:
     graph = DependencyGraph(moves=tuple(tuple(ms) for ms in moves), deps=deps)
     graph.topological_order()  # refuse a cycle now
     return graph
+
+
+def dispatch_order(graph: DependencyGraph, n_steps: int) -> list[dict[str, Any]]:
+    """Per grid step 1..n_steps: its moves in the graph's topological order, and its leader/follower pairs."""
+    order = graph.topological_order()
+    out = []
+    for step in range(1, n_steps + 1):
+        follows = [{"leader": d.before.name, "follower": d.after.name, "cell": [int(d.cell[0]), int(d.cell[1])]}
+                   for d in graph.edges if d.after.step == step and d.before.step == step]
+        out.append({"step": step, "order": [m.name for m in order if m.step == step], "follows": follows})
+    return out
 
 
 def release_clearance(leaver_xy: np.ndarray, waiter_xy: np.ndarray, target_xy: np.ndarray, *,

@@ -57,7 +57,7 @@ from gvdn.checkpoint import (
 from gvdn.errors import GvdnError, one_line
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
-from gvdn_lab.adg import DependencyGraph, Move, build_graph
+from gvdn_lab.adg import Move, build_graph, dispatch_order
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
@@ -125,17 +125,6 @@ def _wait(dep_before: Move, cell: Sequence[int]) -> dict[str, Any]:
     leader = AGENT_NAMES[dep_before.robot]
     return {"robot": leader, "waypoint": dep_before.name, "cell": _cell(cell),
             "text": f"wait until {leader} has left cell ({cell[0]}, {cell[1]})"}
-
-
-def dispatch_order(graph: DependencyGraph, n_steps: int) -> list[dict[str, Any]]:
-    """Per grid step 1..n_steps: its moves in the graph's topological order, and its leader/follower pairs."""
-    order = graph.topological_order()
-    out = []
-    for step in range(1, n_steps + 1):
-        follows = [{"leader": d.before.name, "follower": d.after.name, "cell": _cell(d.cell)}
-                   for d in graph.edges if d.after.step == step and d.before.step == step]
-        out.append({"step": step, "order": [m.name for m in order if m.step == step], "follows": follows})
-    return out
 
 
 def build_schedule(

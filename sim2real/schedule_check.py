@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from gvdn.errors import GvdnError
-from gvdn_lab.adg import build_graph
+from gvdn_lab.adg import build_graph, dispatch_order
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open, start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
@@ -189,7 +189,6 @@ def check_waits(doc: Mapping[str, Any], trace: np.ndarray, robots: list[str]) ->
 def check_plan_summary(doc: Mapping[str, Any], trace: np.ndarray) -> None:
     """The plan's summary (crossing order, counts) and the dispatch order are those of its own moves."""
     from gvdn.analysis import crossing_order  # the grid layer's definition
-    from sim2real.schedule import dispatch_order  # export-schedule's own rule
 
     graph = build_graph(trace)
     plan = doc["plan"]
