@@ -55,8 +55,9 @@ from sim2real.cli import input_digests, refuse_another_runs_outputs
 from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.pose_bag import AMCL_TYPE, TF_TOPIC, TF_TYPE, TOPICS, amcl_topic, base_frame, pick_topic
-from sim2real.recording import SIM_TIME, Recorder, planar_quat, rgb, viewer_hint
+from sim2real.recording import Recorder, planar_quat, viewer_hint
 from sim2real.report import RolloutReport
+from sim2real.rerun_layers import SIM_TIME, rgb
 from sim2real.rollout import RolloutConfig, run_schedule
 from sim2real.schedule import TYPESTORE, bag_reader
 
