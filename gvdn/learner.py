@@ -9,10 +9,11 @@ Per run, on a minibatch of transitions (s, a, r, s'), with ``live`` the agents n
              a_i* = argmax_a Q_i(o_i', a) with double Q, else argmax_a Q_i^target(o_i', a)
     loss   = mean (Q_tot - y)^2                                 loss (or Huber, delta 1)
 
-``tests/test_update_reference.py`` holds every update equal to a float64 autograd transcription of
-these lines. The speed tricks are confined to three places: the stacked hand-written MLPs
-(``gvdn.qnets``), the target table (``TargetNetworks``) and doing every update of an episode on
-one sampled block (so the target's values are computed once per episode).
+``gvdn.reference`` is the readable specification: the same lines as a float64 autograd transcription,
+one agent at a time; ``tests/test_update_reference.py`` holds every update equal to it. The speed
+tricks are confined to three places: the stacked hand-written MLPs (``gvdn.qnets``), the target
+table (``TargetNetworks``) and doing every update of an episode on one sampled block (so the
+target's values are computed once per episode).
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 One ``torch.nn`` module per agent, a deque replay memory, a forward pass per env step,
 the paper's protocol (10 updates of 32 transitions per episode). It is what a typical
-research script does; the batched trainer must beat it by a wide margin.
+research script does; the batched trainer must beat it by a wide margin. The algorithm's readable
+specification, which the trainer is tested against update by update, is ``gvdn.reference``.
 """
 
 from __future__ import annotations
