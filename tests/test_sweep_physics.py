@@ -104,15 +104,15 @@ def test_reused_lab_is_bit_identical_to_a_fresh_one() -> None:
     model must be put back each trial. Harsh, then nominal (no friction change), then moderate."""
     config = sweep.SweepConfig(out="x", graph="fig2a", trials=3, modes=(sweep.parse_mode("adg"),),
                                levels=tuple(map(sweep.parse_level, ("harsh", "nominal", "moderate"))))
-    sweep._init(config, in_worker=False)
+    sweep.trials._init(config, in_worker=False)
     for t, lv in ((0, 0), (1, 1), (2, 2)):
         rec = sweep.run_trial((t, 0, lv))
-        fresh = run_rollout(policy=sweep._CTX.policy, layout=GridLayout(), graph="fig2a",
+        fresh = run_rollout(policy=sweep.trials._CTX.policy, layout=GridLayout(), graph="fig2a",
                             config=RolloutConfig(execution="adg", seed=t, disturbances=config.levels[lv].disturbances))
-        expect = {k: sweep._clean(v) for k, v in fresh.summary().items() if k != "real_time_factor"}
+        expect = {k: sweep.trials._clean(v) for k, v in fresh.summary().items() if k != "real_time_factor"}
         got = {k: v for k, v in rec["summary"].items() if k != "real_time_factor"}
         assert got == expect, config.levels[lv].label
-    assert len(sweep._CTX.labs) == 1  # it was the same lab
+    assert len(sweep.trials._CTX.labs) == 1  # it was the same lab
 
 
 # --- whole sweeps ---------------------------------------------------------------------------------------------
