@@ -23,7 +23,6 @@ start) on ``--resume``; the folders that came back stand.
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import queue
 import signal
@@ -53,6 +52,7 @@ from gvdn.policy import load_policy
 from gvdn.switch import AGENT_NAMES
 from gvdn.trainer import PER_RUN_METRICS, BatchTrainer, Run
 from gvdn.trainer_state import checkpoint_episode
+from gvdn.workers import ctrl_c_blocked, spawn_context
 
 Job = tuple[Path, list[Run]]
 Progress = Callable[[int, int, "list[float] | None"], None]
@@ -170,7 +170,7 @@ def train_parallel(jobs: Sequence[Job], config: TrainConfig, *, workers: int, re
                              address=ray_address)
     if backend != "local":
         raise GvdnError(f"unknown backend {backend!r}: use local or ray")
-    ctx = mp.get_context("spawn")
+    ctx = spawn_context()
     shared = _Shared(ctx, len(jobs))
     seen = progress_so_far(jobs, config) if resume else [0] * len(jobs)
     shared.done[:] = seen
@@ -180,17 +180,11 @@ def train_parallel(jobs: Sequence[Job], config: TrainConfig, *, workers: int, re
              for share in shares]
     interrupts = [0]
     previous = signal.signal(signal.SIGINT, lambda *_: interrupts.__setitem__(0, interrupts[0] + 1))
-    mask = hasattr(signal, "pthread_sigmask")
     errors: list[str] = []
     try:
-        if mask:  # workers start with SIGINT blocked; one pressed meanwhile waits for the unblock
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
+        with ctrl_c_blocked():
             for p in procs:
                 p.start()
-        finally:
-            if mask:
-                signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         handled, running = 0, True
         while running:
             running = any(p.is_alive() for p in procs)

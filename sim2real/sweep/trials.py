@@ -4,7 +4,6 @@ and the runner that maps trials over this process, worker processes or Ray tasks
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import signal
 import tempfile
 import time
@@ -21,6 +20,7 @@ from gvdn.checkpoint import (
     read_bytes_file,
 )
 from gvdn.errors import GvdnError
+from gvdn.workers import ctrl_c_blocked, spawn_context
 from gvdn_lab.layout import GridLayout
 from sim2real.lab import Lab, LabConfig
 from sim2real.plan import PolicyLike
@@ -125,15 +125,8 @@ class TrialRunner:
         elif self.workers == 1:
             _init(self.config, in_worker=False)
         else:
-            ctx = mp.get_context("spawn")
-            mask = hasattr(signal, "pthread_sigmask")
-            if mask:  # workers are born with Ctrl-C blocked, and ignore it once set up
-                old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-            try:
-                self.pool = ctx.Pool(self.workers, initializer=_init, initargs=(self.config, True))
-            finally:
-                if mask:
-                    signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            with ctrl_c_blocked():  # the workers ignore it once set up (_init)
+                self.pool = spawn_context().Pool(self.workers, initializer=_init, initargs=(self.config, True))
         return self
 
     def map(self, jobs: list[tuple[tuple[int, int, int], str | None]]) -> Iterator[dict[str, Any]]:
