@@ -17,7 +17,8 @@ document (``gvdn.schedule/1``, its JSON Schema shipped as ``sim2real/schemas/sch
 
 ``write_schedule`` writes it into a folder: ``schedule.json``, ``schedule.schema.json``, a CSV per
 robot and a ROS 2 bag (``rosbags``, no ROS install): a ``nav_msgs/msg/Path`` per robot on
-``/<namespace>/plan`` and the schedule as a ``std_msgs/msg/String`` on ``/schedule``.
+``/<namespace>/plan`` and the schedule as a ``std_msgs/msg/String`` on ``/schedule``; and the lab's runner,
+``run_lab.py`` with its copy of ``gvdn_lab/`` (``sim2real.lab_bundle``).
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ from gvdn_lab.adg import Move, build_graph, dispatch_order
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
+from sim2real.lab_bundle import LAB_PACKAGE, RUN_LAB, lab_files
 from sim2real.plan import GridPlan
 from sim2real.schedule_check import NAMESPACE, SCHEMA_FILE, schema_text, verify_schedule
 
@@ -349,6 +351,17 @@ def _is_plan_bag(path: Path, old: dict[str, Any] | None) -> bool:
         return False
 
 
+def _foreign_lab_files(folder: Path) -> list[str]:
+    """What in a plan's ``gvdn_lab/`` is not this project's copy of the package (an edited file is foreign)."""
+    ours, found = lab_files(), []
+    for entry in sorted(os.scandir(folder), key=lambda e: e.name):
+        rel = f"{LAB_PACKAGE}/{entry.name}"
+        regular = stat.S_ISREG(os.lstat(entry.path).st_mode)
+        if rel not in ours or not regular or _read_regular(Path(entry.path)) != ours[rel]:
+            found.append(rel + ("/" if entry.is_dir(follow_symlinks=False) else ""))
+    return found
+
+
 def foreign_entries(out: Path) -> list[str]:
     """What in the folder ``out`` this project did not write (``out``-relative, folders with a ``/``): anything
     but ``schedule.json`` (a schedule), ``schedule.schema.json`` (the shipped schema), each robot's CSV
@@ -371,10 +384,15 @@ def foreign_entries(out: Path) -> list[str]:
             elif not _is_plan_bag(path, old):
                 found.append(f"{BAG_DIR}/ (not this plan's bag: a recording?)")
             continue
+        if name == LAB_PACKAGE and stat.S_ISDIR(mode):
+            found += _foreign_lab_files(path)
+            continue
         if not stat.S_ISREG(mode):
             found.append(name + ("/" if stat.S_ISDIR(mode) else "") + f" ({file_kind(mode)})")
             continue
-        if name == SCHEDULE_FILE:
+        if name == RUN_LAB:
+            ours = _read_regular(path) == lab_files()[RUN_LAB]
+        elif name == SCHEDULE_FILE:
             ours = old is not None
         elif name == SCHEMA_FILE:
             ours = _read_regular(path) == schema_text().encode()
@@ -470,6 +488,11 @@ def _remove_plan(folder: Path) -> list[str]:
             for name in BAG_FILES:
                 (path / name).unlink(missing_ok=True)
             path.rmdir()
+        elif entry.name == LAB_PACKAGE and entry.is_dir(follow_symlinks=False):
+            for name in lab_files():
+                if name.startswith(f"{LAB_PACKAGE}/"):
+                    (folder / name).unlink(missing_ok=True)
+            path.rmdir()
         else:
             path.unlink()
     folder.rmdir()
@@ -493,14 +516,17 @@ def _is_stage_name(name: str, target: str) -> bool:
 def _stage_leftovers(stage: Path) -> list[Path]:
     """What a killed export leaves in its stage besides a plan: atomic writes' ``.<file>.*.tmp`` files and
     the bag's SQLite journal; empty when the stage holds anything else (then it is not removed)."""
-    names = {SCHEDULE_FILE, SCHEMA_FILE}
+    names = {SCHEDULE_FILE, SCHEMA_FILE, RUN_LAB}
+    lab = {name.split("/", 1)[1] for name in lab_files() if "/" in name}
     out = []
     for entry in stage.iterdir():
         if entry.is_symlink():
             return []
-        if entry.name == BAG_DIR and entry.is_dir():
+        inside = {BAG_DIR: (*BAG_FILES, "bag.db3-journal"), LAB_PACKAGE: lab}.get(entry.name)
+        if inside is not None and entry.is_dir():
             for inner in entry.iterdir():
-                if inner.is_symlink() or not inner.is_file() or inner.name not in (*BAG_FILES, "bag.db3-journal"):
+                temporary = inner.name.startswith(".") and inner.name.endswith(".tmp")
+                if inner.is_symlink() or not inner.is_file() or not (inner.name in inside or temporary):
                     return []
                 out.append(inner)
             continue
@@ -530,8 +556,9 @@ def _remove_stale_stages(target: Path) -> None:
                 continue
             for f in files:
                 f.unlink()
-            with contextlib.suppress(OSError):
-                (entry / BAG_DIR).rmdir()
+            for inner in (BAG_DIR, LAB_PACKAGE):
+                with contextlib.suppress(OSError):
+                    (entry / inner).rmdir()
             entry.rmdir()
         except OSError:
             continue
@@ -571,6 +598,11 @@ def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool 
             names.append(name)
         write_bag(stage / BAG_DIR, schedule, text, stamp_ns=stamp_ns)
         names.append(BAG_DIR)
+        (stage / LAB_PACKAGE).mkdir()
+        for name, data in lab_files().items():
+            atomic_write_bytes(stage / name, data)
+        os.chmod(stage / RUN_LAB, 0o777 & ~umask)
+        names += [RUN_LAB, LAB_PACKAGE]
         if target.exists():
             check_out(target, force=force)  # again, just before the swap
             old = _swap_in(stage, target)
