@@ -38,8 +38,8 @@ from gvdn_lab.grid import AGENT_NAMES, GOALS, STARTS
 
 SCHEMA, REPORT_FILE, LOG_FILE = "gvdn.lab_run/1", "lab_run.json", "lab_run.log"
 _FIGURES = re.compile(r" \([^()]*needed\)$")
-TRACK_PERIOD = 0.2
-"""s between two samples of the robots' reported poses in the report."""
+TRACK_PERIOD = 0.1
+"""s between two samples of the robots' reported poses in the report (compare-run --lab-run reads them)."""
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """``compare-run``: a lab run (a rosbag2 of the robots' poses) against the simulation of the same schedule.
 
-    compare-run --bag lab_bag/ --schedule plan/ [--out compare-lab_bag.rrd] [--report R.json] [--no-record]
+    compare-run --bag lab_bag/ | --lab-run plan/lab_runs/T/lab_run.json  --schedule plan/
+                [--out compare-lab_bag.rrd] [--report R.json] [--no-record]
                 [--topic auto|amcl|tf] [--tolerance 0.15] [--seed N] [--force]
 
 The schedule (``export-schedule``'s ``schedule.json``) is played in MuJoCo (``run_schedule``); the
@@ -8,7 +9,8 @@ bag holds each robot's map-frame poses on ``/<namespace>/amcl_pose``
 (``geometry_msgs/msg/PoseWithCovarianceStamped``) or on ``/tf`` (``map`` -> ``<namespace>/base_link``),
 the topics ``sim2real.pose_bag.record_command`` records; ``--topic auto`` (the default) reads AMCL when
 every robot has it, else ``/tf``. Times are the header stamps, counted from the bag's first pose stamp.
-A pose that is not finite or lies outside the lab is refused, naming its topic and time.
+A pose that is not finite or lies outside the lab is refused, naming its topic and time. Without a bag,
+``--lab-run`` reads the poses the robots reported from the report ``run_lab.py`` wrote (``read_lab_run``).
 
 Both runs are read the same way: a robot *arrives* at a waypoint the first time (after its
 previous arrival) its world pose is in the waypoint's cell (``GridLayout.locate``) and within
@@ -31,6 +33,8 @@ Bad input: one ``error:`` line and exit status 2.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -43,7 +47,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from gvdn.analysis import crossing_order
-from gvdn.checkpoint import atomic_write_json
+from gvdn.checkpoint import atomic_write_json, read_json_file
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
@@ -51,6 +55,7 @@ from gvdn.relational import RelationalNetwork
 from gvdn_lab.executor import layout_of
 from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout
+from gvdn_lab.runner import SCHEMA as LAB_RUN_SCHEMA
 from sim2real.cli import input_digests, refuse_another_runs_outputs
 from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
@@ -198,6 +203,42 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
         tracks[name] = Track(t=a[:, 0] - t0, xy=xy, yaw=a[:, 3] - rotation)
     _refuse_overlaps(tracks, bag)
     return tracks, topic
+
+
+def read_lab_run(path: str | Path, schedule: Mapping[str, Any]) -> dict[str, Track]:
+    """Each robot's world-frame poses from the report ``run_lab.py`` wrote (``lab_run.json``: the poses the robots
+    reported, in their map frames), for a lab run recorded without a bag.
+
+    Raises ``GvdnError`` for a file that is not such a report, one made with another schedule, and a track that
+    is empty, not finite, not in the lab, or whose times go back.
+    """
+    path = Path(path)
+    doc = read_json_file(path, what="lab run report")
+    if not isinstance(doc, dict) or doc.get("schema") != LAB_RUN_SCHEMA or not isinstance(doc.get("track"), dict):
+        raise GvdnError(f"{path} is not a report of run_lab.py (schema {LAB_RUN_SCHEMA})")
+    digest = hashlib.sha256(json.dumps(schedule, sort_keys=True).encode()).hexdigest()
+    if (doc.get("schedule") or {}).get("sha256") != digest:
+        raise GvdnError(f"{path} is the run of another schedule than this one (its sha256 differs)")
+    layout, (lo, hi), tracks = layout_of(schedule), layout_of(schedule).extent(), {}
+    for name in schedule["robots"]:
+        rows = doc["track"].get(name)
+        try:
+            a = np.array([rows[k] for k in ("t", "x", "y", "yaw")], dtype=float).T
+        except (TypeError, KeyError, ValueError):
+            raise GvdnError(f"{path}: {name}'s track is not lists t, x, y, yaw of numbers") from None
+        if a.ndim != 2 or len(a) < 2:
+            raise GvdnError(f"{path}: {name}'s track has fewer than two poses")
+        with np.errstate(all="ignore"):
+            xy = layout.from_map(a[:, 1:3], name)
+            bad = ~np.isfinite(a).all(axis=1) | ((xy < lo - LAB_MARGIN) | (xy > hi + LAB_MARGIN)).any(axis=1)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise GvdnError(f"{path}: {name}'s pose at {a[k, 0]:.2f} s is not finite or not in the lab")
+        if (np.diff(a[:, 0]) <= 0).any():
+            raise GvdnError(f"{path}: {name}'s track times do not increase")
+        tracks[name] = Track(t=a[:, 0], xy=xy, yaw=a[:, 3] - math.radians(layout.frame(name).rotation_deg))
+    _refuse_overlaps(tracks, path)
+    return tracks
 
 
 def _refuse_overlaps(tracks: Mapping[str, Track], bag: Path) -> None:
@@ -463,7 +504,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = ArgumentParser(prog="compare-run", description="Compare a lab run (a ROS 2 bag of the robots' poses) with "
                        "the MuJoCo simulation of the same exported schedule: arrivals, step durations, end-of-step "
                        "errors and crossing order, in one Rerun recording and a JSON report.")
-    p.add_argument("--bag", required=True, help="rosbag2 folder of the lab run")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--bag", help="rosbag2 folder of the lab run")
+    source.add_argument("--lab-run", help="the lab_run.json that run_lab.py wrote (the poses the robots reported)")
     p.add_argument("--schedule", required=True, help="export-schedule's folder (or its schedule.json)")
     p.add_argument("--out", help="Rerun recording to write, the simulation and the real robots "
                    "(default compare-<bag folder>.rrd)")
@@ -490,28 +533,33 @@ def run(argv: list[str] | None = None) -> int:
     warn_if_untested_mujoco()
     if not (math.isfinite(args.tolerance) and 0 < args.tolerance < 1):
         raise GvdnError(f"--tolerance must be in (0, 1) m, got {args.tolerance}")
-    out = None if args.no_record else Path(args.out or f"{_default_name(args.bag)}.rrd")
+    source = args.bag if args.bag is not None else str(Path(args.lab_run).parent)
+    out = None if args.no_record else Path(args.out or f"{_default_name(source)}.rrd")
     report_path = (Path(args.report) if args.report else
-                   out.with_suffix(".json") if out is not None else Path(f"{_default_name(args.bag)}.json"))
+                   out.with_suffix(".json") if out is not None else Path(f"{_default_name(source)}.json"))
     if out is not None and out.resolve() == report_path.resolve():
         raise GvdnError("--out and --report name the same file")
     for what, path in (("--out", out), ("--report", report_path)):
         if path is not None and not path.absolute().parent.is_dir():
             raise GvdnError(f"{what} {path}: its folder does not exist")
     prov = provenance(argv)
-    inputs = input_digests({"--bag": args.bag, "--schedule": args.schedule})
+    inputs = input_digests({"--bag": args.bag, "--schedule": args.schedule} if args.bag is not None else
+                           {"--lab-run": args.lab_run, "--schedule": args.schedule})
     if not args.force:
         refuse_another_runs_outputs(out, report_path, command=prov["command"], inputs=inputs)
     schedule = load_schedule(args.schedule)
-    real, topic = read_tracks(args.bag, schedule, topic=args.topic)
+    if args.bag is not None:
+        real, topic = read_tracks(args.bag, schedule, topic=args.topic)
+    else:
+        real, topic = read_lab_run(args.lab_run, schedule), "the lab run's report"
     layout = layout_of(schedule)
     recorder = CompareRecorder(out, layout=layout, n_agents=len(schedule["robots"]),
                                name=f"compare-run {schedule.get('graph', '')}".strip(), network=_network(schedule))
     report = run_schedule(schedule=schedule, config=RolloutConfig(seed=args.seed), hooks=recorder)
     result = compare(schedule, real, recorder.sim_tracks(), report, tolerance=args.tolerance)
-    result["bag"], result["schedule"], result["topic"] = str(args.bag), str(args.schedule), topic
+    result["bag"], result["schedule"], result["topic"] = args.bag or args.lab_run, str(args.schedule), topic
     result["run"] = {**prov, "inputs": inputs}
-    print(f"compare-run: {args.bag} against the simulation of {args.schedule} "
+    print(f"compare-run: {args.bag or args.lab_run} against the simulation of {args.schedule} "
           f"({len(schedule['robots'])} robots, poses from {topic})")
     print("\n".join(table_lines(result)))
     if out is not None:

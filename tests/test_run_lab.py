@@ -19,6 +19,7 @@ from test_lab_side import python310
 from gvdn import load_policy
 from gvdn.policy import shipped_policy_path
 from gvdn_lab.layout import GridLayout
+from sim2real.compare import main as compare_main
 from sim2real.lab_bundle import lab_files
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, run_schedule
@@ -106,6 +107,18 @@ def test_run_lab_drives_the_plan_through_ros2_to_the_end(plan: Path, tmp_path: P
     assert done.returncode == 0, done.stderr
     _check_against_the_simulation(plan, report, tmp_path / "calls.jsonl")
     assert "error budget holds" in done.stdout and "every waypoint reached" in done.stdout
+    # without a bag, compare-run reads the poses the robots reported from the run's report
+    compared = tmp_path / "compare.json"
+    assert compare_main(["--lab-run", str(tmp_path / "run" / "lab_run.json"), "--schedule", str(plan),
+                         "--no-record", "--report", str(compared)]) == 0
+    result = json.loads(compared.read_text())
+    summary = next(v for v in result.values() if isinstance(v, dict) and "order_agrees" in v)
+    assert summary["order_agrees"] and result["topic"] == "the lab run's report"
+    other = tmp_path / "other.json"
+    doc = json.loads((tmp_path / "run" / "lab_run.json").read_text())
+    doc["schedule"]["sha256"] = "0" * 64
+    other.write_text(json.dumps(doc))
+    assert compare_main(["--lab-run", str(other), "--schedule", str(plan), "--no-record"]) == 2
 
 
 def test_run_lab_runs_under_python_3_10_with_only_numpy(plan: Path, tmp_path: Path) -> None:
