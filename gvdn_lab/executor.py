@@ -13,7 +13,7 @@ every navigator is cancelled and nothing more is sent. Poses and goals are in ea
 frame; the schedule's layout says where each map lies (``GridLayout.from_map``).
 
 No ROS and no MuJoCo here (the standard library and numpy: the lab side): the lab's navigators live in
-``scripts/run_schedule_ros.py``; ``rollout-physics --execution adg`` drives the MuJoCo robots with
+``gvdn_lab.ros2`` (``plan/run_lab.py``); ``rollout-physics --execution adg`` drives the MuJoCo robots with
 this same executor; ``sim2real.executor`` loads and verifies a schedule for it.
 """
 

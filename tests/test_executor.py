@@ -4,8 +4,6 @@ scripted navigators that fail, stall or finish."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -166,19 +164,6 @@ def test_an_executor_needs_a_navigator_per_robot_and_a_schedule(fig2i_schedule: 
         ScheduleExecutor(fig2i_schedule, fleet)
     with pytest.raises(GvdnError, match="not a gvdn schedule"):
         ScheduleExecutor({"schema": "other"}, fleet)
-
-
-def test_the_ros_runner_says_in_one_line_where_it_can_run(fig2i_schedule: dict, tmp_path: Path) -> None:
-    (tmp_path / "schedule.json").write_text(json.dumps(fig2i_schedule))
-    result = subprocess.run([sys.executable, str(ROOT / "scripts" / "run_schedule_ros.py"), "--schedule",
-                             str(tmp_path)], capture_output=True, text=True, check=False)
-    try:
-        import rclpy  # noqa: F401
-    except ImportError:
-        assert result.returncode == 2 and result.stderr.count("\n") == 1
-        assert result.stderr.startswith("error: rclpy is not importable here")
-    else:  # pragma: no cover - only on a ROS 2 machine
-        pytest.skip("rclpy is installed: the runner would talk to real robots")
 
 
 def test_an_uncertain_leaver_holds_the_waiter_and_the_wait_says_why(fig2i_schedule: dict) -> None:

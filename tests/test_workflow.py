@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAB_ONLY = ("scripts/run_schedule_ros.py",)
+LAB_ONLY = ("python3 plan/run_lab.py",)
 """Steps that need the lab's ROS 2 machine; the README names the command to run instead."""
 LONG = ("train-grid", "sweep-physics", "rollout-physics --policy")
 """Steps with a test of their own (training and sweeps take minutes)."""
@@ -31,7 +31,7 @@ def workflow_commands() -> list[str]:
 def test_lab_only_steps_name_what_to_run_instead() -> None:
     text = (ROOT / "README.md").read_text(encoding="utf-8").split("## The workflow", 1)[1]
     for line in text.splitlines():
-        if any(step in line for step in LAB_ONLY):
+        if any(line.split("  #")[0].strip() == step for step in LAB_ONLY):
             assert "lab only" in line and "without a lab" in line, line
 
 
@@ -41,18 +41,18 @@ def test_the_hand_off_runs_as_the_readme_writes_it(tmp_path: Path) -> None:
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     ran = []
     for command in workflow_commands():
-        if any(step in command for step in (*LAB_ONLY, *LONG)):
+        if command in LAB_ONLY or any(step in command for step in LONG):
             continue
         words = shlex.split(command)
-        if words[0] == "python":
+        if words[0] in ("python", "python3"):
             words[0] = sys.executable
         done = subprocess.run(words, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, f"{command}: {done.stderr[-2000:]}"
         ran.append(words[0 if words[0] != sys.executable else 1])
-    assert ran == ["scripts/example_cells.py", "fit-layout", "export-schedule", "rollout-physics",
+    assert ran == ["scripts/example_cells.py", "fit-layout", "export-schedule", "plan/run_lab.py", "rollout-physics",
                    "scripts/example_bag.py", "compare-run"]
-    for made in ("cells.csv", "lab.toml", "plan/schedule.json", "fig2i-schedule.json", "fig2i-schedule.rrd",
-                 "lab_bag/metadata.yaml", "compare-lab_bag.json", "compare-lab_bag.rrd"):
+    for made in ("cells.csv", "lab.toml", "plan/schedule.json", "lab_run/lab_run.json", "fig2i-schedule.json",
+                 "fig2i-schedule.rrd", "lab_bag/metadata.yaml", "compare-lab_bag.json", "compare-lab_bag.rrd"):
         assert (tmp_path / made).exists(), made
 
 
