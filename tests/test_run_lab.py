@@ -102,6 +102,7 @@ def _check_against_the_simulation(plan: Path, report: dict, calls: Path) -> None
         assert goals == [(w["x"], w["y"]) for w in doc["waypoints"]]
 
 
+@pytest.mark.slow  # with two simulations of the plan: the full tier runs it
 def test_run_lab_drives_the_plan_through_ros2_to_the_end(plan: Path, tmp_path: Path) -> None:
     done, report = _run_lab(sys.executable, plan, tmp_path)
     assert done.returncode == 0, done.stderr
@@ -121,6 +122,7 @@ def test_run_lab_drives_the_plan_through_ros2_to_the_end(plan: Path, tmp_path: P
     assert compare_main(["--lab-run", str(other), "--schedule", str(plan), "--no-record"]) == 2
 
 
+@pytest.mark.slow
 def test_run_lab_runs_under_python_3_10_with_only_numpy(plan: Path, tmp_path: Path) -> None:
     exe = lab_python()
     if exe is None:
