@@ -35,6 +35,7 @@ from sim2real.disturbances import LEVELS, load_disturbances
 from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.layout import layout_from
+from sim2real.live import add_live_flags, live_from
 from sim2real.plan import PolicyLike
 from sim2real.recording import Recorder, viewer_hint
 from sim2real.report import LAB_MODE, RolloutReport, StepRecord
@@ -79,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "fig2i.rrd, fig2i-harsh-s36.rrd); the report goes to the same name .json")
     p.add_argument("--report", help="JSON report path (default: --out with .json)")
     p.add_argument("--no-record", action="store_true", help="skip the Rerun recording")
+    add_live_flags(p)
     p.add_argument("--disturb", default="nominal",
                    help=f"disturbances: {', '.join(LEVELS)} or a TOML file (default nominal)")
     p.add_argument("--strict", action="store_true",
@@ -359,6 +361,9 @@ def run(argv: list[str] | None = None) -> int:
     graph = args.graph if args.graph is not None else (resolved.network.label or "rollout")
     stem = output_stem(resolved.network.label)
     name = run_name(resolved.network.label, args, config)
+    live = live_from(args)
+    if live.on and args.no_record:
+        raise GvdnError("--no-record writes no recording to show: drop --connect, --spawn or --serve")
     out = None if args.no_record else Path(args.out or f"{name}.rrd")
     if out is not None:
         _check_writable(out)
@@ -380,7 +385,7 @@ def run(argv: list[str] | None = None) -> int:
           f"disturbances {args.disturb}, seed {config.seed}" + (f", layout {args.layout}" if args.layout else ""))
 
     recorder = (Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem, network=resolved.network,
-                         min_clearance=config.min_clearance) if out else None)
+                         min_clearance=config.min_clearance, live=live) if out else None)
     if schedule is not None:
         report = run_schedule(schedule=schedule, config=config, hooks=recorder,
                               progress=None if args.quiet else _progress)
@@ -409,6 +414,7 @@ def run(argv: list[str] | None = None) -> int:
     if report.warnings:  # the simulation itself went wrong: nothing it says can be trusted
         print(f"FAILED: MuJoCo warnings {report.warnings}: the physics is not trustworthy", file=sys.stderr)
         return 1
+    live.after()
     failures = strict_failures(report)
     if args.strict and failures:
         print(f"strict: {', '.join(failures)}", file=sys.stderr)

@@ -385,3 +385,53 @@ def test_the_same_command_over_a_changed_input_file_is_another_run(tmp_path: Pat
     err = capsys.readouterr().err
     assert "over other input files (--disturb changed)" in err and err.count("\n") == 1
     assert main([*args, "--force"]) == 0
+
+
+# --- the live view ----------------------------------------------------------------------------------------
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connect_sends_the_recording_to_a_running_viewer(tmp_path: Path) -> None:
+    """A receiver as a viewer is one (``rerun --port P --save``) gets what the .rrd file holds."""
+    import signal
+    import socket
+    import time
+
+    port = _free_port()
+    rerun = Path(sys.executable).parent / "rerun"
+    receiver = subprocess.Popen([str(rerun), "--port", str(port), "--save", str(tmp_path / "got.rrd")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        out = tmp_path / "fig2i.rrd"
+        assert main(["--graph", "fig2i", "--quiet", "--out", str(out),
+                     "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
+        time.sleep(1.0)
+    finally:
+        receiver.send_signal(signal.SIGINT)
+        receiver.wait(timeout=30)
+    same = subprocess.run([str(rerun), "rrd", "compare", "--unordered", str(tmp_path / "got.rrd"), str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert same.returncode == 0, same.stderr[-2000:]
+
+
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--spawn", "--serve"], "choose one"),
+    (["--connect", "localhost:9876"], "a Rerun gRPC URL"),
+    (["--no-record", "--connect"], "--no-record writes no recording to show"),
+])
+def test_live_view_flags_are_checked_before_anything_runs(tmp_path: Path, capsys, flags: list[str],
+                                                          message: str) -> None:
+    assert main(["--graph", "fig2i", "--quiet", "--out", str(tmp_path / "x.rrd"), *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
