@@ -19,8 +19,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gvdn_lab.errors import GvdnError
-from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA
+from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from gvdn_lab.kinematic import KinematicRobot
+from gvdn_lab.live import DEFAULT_URL
 from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig
 
 MAX_SCHEDULE_BYTES = 16 * 1024 * 1024
@@ -44,6 +45,10 @@ def parser(plan: Path) -> argparse.ArgumentParser:
     p.add_argument("--preflight-only", action="store_true", help="check every robot, move nothing")
     p.add_argument("--dry-run", action="store_true", help="kinematic robots instead of ROS 2 (no lab needed)")
     p.add_argument("--speed", type=float, default=0.5, help="m/s of the --dry-run robots")
+    p.add_argument("--connect", nargs="?", const=DEFAULT_URL, default=None, metavar="URL",
+                   help=f"live view: stream the run to a Rerun viewer (needs rerun-sdk; default URL {DEFAULT_URL})")
+    p.add_argument("--serve", action="store_true",
+                   help="live view: serve the Rerun web viewer from here (needs rerun-sdk; http://localhost:9090)")
     return p
 
 
@@ -99,8 +104,15 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
             ros = Ros2Fleet(schedule, nav2_timeout=args.nav2_timeout, set_initial_pose=args.set_initial_pose)
             robots = ros.robots
         out = args.out or default_out(args.plan if args.plan.is_dir() else args.plan.parent)
+        if args.connect is not None and args.serve:
+            raise GvdnError("--connect and --serve are two ways to show the run: choose one")
+        view = None
+        if args.connect is not None or args.serve:
+            from gvdn_lab.live import LiveView  # rerun-sdk only where the operator wants the view
+
+            view = LiveView(layout_of(schedule), list(schedule["robots"]), connect=args.connect, serve=args.serve)
         run = LabRun(schedule, robots, out=out, config=config, argv=sys.argv if argv is None else list(argv),
-                     sleep=ros.sleep if ros is not None else time.sleep)
+                     sleep=ros.sleep if ros is not None else time.sleep, view=view)
     except GvdnError as exc:
         print(f"error: {exc}", file=sys.stderr)
         if ros is not None:

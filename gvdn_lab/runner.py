@@ -170,8 +170,9 @@ class LabRun:
     def __init__(self, schedule: Mapping[str, Any], robots: Mapping[str, Navigator], *, out: Path,
                  config: RunnerConfig | None = None, say: Callable[[str], None] | None = None,
                  clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
-                 argv: Sequence[str] | None = None) -> None:
+                 argv: Sequence[str] | None = None, view: Any = None) -> None:
         self.schedule, self.robots, self.out = schedule, robots, Path(out)
+        self.view = view  # a gvdn_lab.live.LiveView, or None
         self.config = config or RunnerConfig()
         self.say = say or (lambda line: print(line, flush=True))
         self.clock, self.sleep, self.argv = clock, sleep, list(argv or sys.argv)
@@ -194,6 +195,8 @@ class LabRun:
         line = f"{t:8.2f} s {level:5} {text}"
         self.log_file.write(line + "\n")
         self.log_file.flush()
+        if self.view is not None:
+            self.view.event(t, level, text)
         if level != "INFO":
             self.say(line)
 
@@ -244,6 +247,8 @@ class LabRun:
         return ex.finished
 
     def _sample(self, t: float) -> None:
+        if self.view is not None:
+            self.view.poses(t, {r: nav.pose() for r, nav in self.robots.items()})
         for r, nav in self.robots.items():
             x, y, yaw = nav.pose()
             for key, v in (("t", t), ("x", x), ("y", y), ("yaw", yaw), ("sigma", nav.uncertainty())):
@@ -307,4 +312,6 @@ class LabRun:
             Path(tmp).unlink(missing_ok=True)
             raise
         self.log_file.close()
+        if self.view is not None:
+            self.view.close()
         return path

@@ -396,6 +396,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow  # a viewer and a rollout: the full tier runs it
 def test_connect_sends_the_recording_to_a_running_viewer(tmp_path: Path) -> None:
     """A receiver as a viewer is one (``rerun --port P --save``) gets what the .rrd file holds."""
     import signal
