@@ -38,7 +38,7 @@ from sim2real.layout import layout_from
 from sim2real.live import add_live_flags, live_from
 from sim2real.plan import PolicyLike
 from sim2real.recording import Recorder, viewer_hint
-from sim2real.report import LAB_MODE, RolloutReport, StepRecord
+from sim2real.report import RolloutReport, StepRecord
 from sim2real.rollout import DEFAULT_EXECUTION, EXECUTIONS, RolloutConfig, check_passable, run_rollout, run_schedule
 
 CONFIG_FLAGS = ("execution", "step_period", "step_timeout", "controller", "min_clearance", "record_rate", "seed",
@@ -254,8 +254,7 @@ def _progress(k: int, r: StepRecord) -> None:
 def summary_table(report: RolloutReport) -> str:
     """The end-of-run table: per robot, grid vs physics; then the totals and the verdict."""
     names = list(report.grid_arrival_step)
-    real = "lab" if report.mode == LAB_MODE else "physics"
-    rows = [("robot", "grid arrival", f"{real} arrival", "arrived at", "crossing (grid)", f"crossing ({real})",
+    rows = [("robot", "grid arrival", "physics arrival", "arrived at", "crossing (grid)", "crossing (physics)",
              "mean move s", "waited s")]
     for name in names:
         moves = [m for m in report.moves if m.robot == name]
@@ -275,9 +274,8 @@ def summary_table(report: RolloutReport) -> str:
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)) for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     makespan = "never (stalled)" if report.makespan is None else f"{report.makespan:.1f} s"
-    contacts = ("contacts not observed (reported poses)" if report.mode == LAB_MODE
-                else f"contacts {report.collisions} (robot-robot {report.robot_collisions})")
-    speed = "" if report.mode == LAB_MODE else f"   real-time factor {report.real_time_factor:.0f}x"
+    contacts = f"contacts {report.collisions} (robot-robot {report.robot_collisions})"
+    speed = f"   real-time factor {report.real_time_factor:.0f}x"
     lines += [
         "",
         f"execution {report.mode}, controller {report.controller}   grid steps {len(report.steps)}   "
@@ -287,8 +285,8 @@ def summary_table(report: RolloutReport) -> str:
         f"min robot clearance {report.min_robot_clearance:.3f} m   min wall clearance {report.min_wall:.3f} m",
         f"divergences {report.divergences}   late moves {report.late_moves}   "
         f"goals re-sent {sum(m.retries for m in report.moves)}"
-        + ("" if report.mode == LAB_MODE else f"   releases into an occupied cell {report.overlapping_releases}"),
-        f"crossing order: grid {', '.join(report.grid_crossing_order) or '(nobody crossed)'} | {real} "
+        + f"   releases into an occupied cell {report.overlapping_releases}",
+        f"crossing order: grid {', '.join(report.grid_crossing_order) or '(nobody crossed)'} | physics "
         f"{', '.join(report.physics_crossing_order) or '(nobody crossed)'}",
     ]
     if report.error_budget:
@@ -313,9 +311,8 @@ def verdict_lines(report: RolloutReport) -> list[str]:
         worst = max(late, key=lambda m: m.late_by or 0.0)
         out.append(f"LATE {len(late)} move(s) after their slot; worst {worst.robot} at step {worst.step}, "
                    f"{worst.late_by:.2f} s late")
-    seen = " on the reported poses (contacts not observed)" if report.mode == LAB_MODE else ""
     if report.agrees and not late:
-        out.append(f"verdict: SAFE{seen} and AGREES with the grid (same crossing order and arrival steps)")
+        out.append("verdict: SAFE and AGREES with the grid (same crossing order and arrival steps)")
     elif report.agrees:
         out.append("verdict: SAFE and AGREES with the grid's order, but LATE")
     elif not report.unsafe and report.completed and not report.divergence:

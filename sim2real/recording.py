@@ -9,9 +9,7 @@ Everything is buffered in memory during the rollout (physics samples at ``record
 plain arrays ``Lab.robot_state`` gives, grid steps and events as small records) and written once
 at the end as columns (``send_columns``): no Rerun stream or writer thread competes with the
 simulation while it runs, and what is derived (forward speeds, clearances) is computed for all
-samples at once (each layer is one function of ``sim2real.rerun_layers``). A run on real robots
-(``sim2real.lab_run``) feeds reported poses (``sample_poses``) instead: the same layers, less the
-wheel and velocity plots it cannot know.
+samples at once (each layer is one function of ``sim2real.rerun_layers``).
 Quaternions are x, y, z, w (Rerun's order).
 """
 
@@ -140,17 +138,9 @@ class Recorder:
         """Keep one sample of the robots (arrays kept as given: pass fresh ones): ``position`` (n, 3) world m,
         ``quat`` (n, 4) x, y, z, w, and when simulated the world ``velocity`` (n, 2) vx, vy (m/s), ``yaw_rate``
         (n,) (rad/s) and ``wheels`` (n, 2) left, right (rad/s). Appends only: ``close`` derives the rest."""
-        if self._rows and (velocity is None) != (self._rows[0][2] is None):
-            raise GvdnError("a recording holds simulated samples (with velocities) or reported poses, not both")
         self._t.append(t)
         self._k.append(step)
         self._rows.append((position, quat, velocity, yaw_rate, wheels))
-
-    def sample_poses(self, *, t: float, step: int, poses: np.ndarray) -> None:
-        """Keep reported world poses (n, 3) x, y (m), yaw (rad) of robots that have no physics (a lab run)."""
-        poses = np.asarray(poses, dtype=float)
-        self.sample(t=t, step=step, position=np.column_stack([poses[:, :2], np.zeros(len(poses))]),
-                    quat=planar_quat(poses[:, 2]))
 
     def grid_step(self, *, t: float, step: int, before: list, after: list, actions: np.ndarray,
                   blocked: list[int], targets: np.ndarray) -> None:

@@ -1,6 +1,6 @@
 """What a run produced, judged: each move and grid step, the stall, the verdict's evidence, and the
-recording callbacks, shared by the simulated rollout (``sim2real.rollout``) and a lab run judged on
-the robots' reported poses (``sim2real.lab_run``).
+recording callbacks of the simulated rollout (``sim2real.rollout``); a lab run's report is
+``gvdn_lab.runner``'s.
 
 ``RolloutReport`` is the one record of a run: ``rollout-physics`` prints it and writes it as JSON,
 ``sweep-physics`` tabulates its ``summary``, and its properties are the verdict (``unsafe``,
@@ -20,9 +20,6 @@ from gvdn.switch import ACTION_NAMES, AGENT_NAMES
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE, NEAR_MISS
 from sim2real.plan import GridPlan
 from sim2real.safety import Interval, SafetyMonitor
-
-LAB_MODE = "lab"
-"""The report's mode for a run on real robots (``sim2real.lab_run``)."""
 
 
 @dataclass

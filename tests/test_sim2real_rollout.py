@@ -154,7 +154,7 @@ def test_recording_has_layers_timelines_safety_and_the_network(fig2i_run) -> Non
     assert verify.returncode == 0, verify.stderr
 
 
-def test_recorder_takes_plain_arrays_and_refuses_to_mix_them_with_reported_poses(tmp_path: Path) -> None:
+def test_recorder_takes_plain_arrays(tmp_path: Path) -> None:
     """No lab needed: robots heading north (+y) at 0.3 m/s have that forward speed, and clearances use ``radius``."""
     recorder = Recorder(tmp_path / "plain.rrd", layout=GridLayout(), n_agents=2, radius=0.1)
     north = np.tile([0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)], (2, 1))  # x, y, z, w: yaw pi/2
@@ -162,8 +162,6 @@ def test_recorder_takes_plain_arrays_and_refuses_to_mix_them_with_reported_poses
         y = 0.03 * k
         recorder.sample(t=0.1 * k, step=1, position=np.array([[0.0, y, 0.0], [1.0, y, 0.0]]), quat=north,
                         velocity=np.array([[0.0, 0.3], [0.0, 0.3]]), yaw_rate=np.zeros(2), wheels=np.ones((2, 2)))
-    with pytest.raises(GvdnError, match="not both"):
-        recorder.sample_poses(t=0.5, step=1, poses=np.zeros((2, 3)))
     recorder.close()
     series = {}
     for chunk in RrdReader(tmp_path / "plain.rrd").store().stream():
