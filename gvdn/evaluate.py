@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gvdn.analysis import crossing_order
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import SwitchOptions, VecSwitch
+from gvdn_lab.crossing import crossing_order
 
 
 @dataclass(frozen=True)

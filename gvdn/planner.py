@@ -13,7 +13,7 @@ Why it cannot drift from the env: successors are computed from ``gvdn.switch``'s
 (``NEXT_CELL``, ``GOAL_CELLS``) with the env's sequential move rule, and the tests replay the
 plans in ``Switch`` and compare rewards.
 
-Per crossing order (see :mod:`gvdn.analysis` for the definition of crossing), the same DP runs
+Per crossing order (see :mod:`gvdn_lab.crossing` for the definition of crossing), the same DP runs
 on states augmented with (agents crossed so far, order still to come), which gives the best
 plan that crosses in exactly that order; every agent must have crossed by the step limit.
 
@@ -33,7 +33,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gvdn.analysis import crossing_order, crossing_steps, goal_side_mask
 from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import (
@@ -54,6 +53,7 @@ from gvdn.switch import (
     SwitchOptions,
     cell_rc,
 )
+from gvdn_lab.crossing import crossing_order, crossing_steps, goal_side_mask
 
 TIE_TOL = 1e-9
 """Two plan values closer than this are a tie (in the paper's game, sums of at most 200 terms of size <= 20)."""

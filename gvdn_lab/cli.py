@@ -19,10 +19,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gvdn_lab.errors import GvdnError
-from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
+from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, SCHEMA_FILE, layout_of
 from gvdn_lab.kinematic import KinematicRobot
 from gvdn_lab.live import DEFAULT_URL
 from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig
+from gvdn_lab.schedule_check import verify_schedule
 
 MAX_SCHEDULE_BYTES = 16 * 1024 * 1024
 
@@ -53,7 +54,8 @@ def parser(plan: Path) -> argparse.ArgumentParser:
 
 
 def read_schedule(plan: Path) -> dict:
-    """The plan's ``schedule.json``, refused in one line when it is not a gvdn schedule."""
+    """The plan's ``schedule.json``, verified as ``rollout-physics --schedule`` verifies it
+    (``gvdn_lab.schedule_check``): refused in one line when it is not exactly its own plan's schedule."""
     path = plan / SCHEDULE_FILE if plan.is_dir() else plan
     try:
         with open(path, "rb") as f:
@@ -68,6 +70,13 @@ def read_schedule(plan: Path) -> dict:
         raise GvdnError(f"{path} is not JSON: {exc}") from None
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA or not isinstance(doc.get("robots"), dict):
         raise GvdnError(f"{path} is not a gvdn schedule (schema {SCHEMA})")
+    schema_file = path.parent / SCHEMA_FILE
+    schema = schema_file.read_text(encoding="utf-8") if schema_file.is_file() else None
+    try:
+        layout = layout_of(doc)
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise GvdnError(f"{path}: malformed schedule layout (missing or mistyped {exc!s:.60})") from None
+    verify_schedule(doc, layout, source=str(path), schema=schema)  # what rollout-physics --schedule checks
     return doc
 
 

@@ -33,7 +33,7 @@ from gvdn_lab.geometry import square_clearance
 from gvdn_lab.layout import GridLayout, parse_layout
 
 IDLE, ACTIVE, SUCCEEDED, FAILED = "idle", "active", "succeeded", "failed"
-SCHEMA, SCHEDULE_FILE = "gvdn.schedule/1", "schedule.json"
+SCHEMA, SCHEDULE_FILE, SCHEMA_FILE = "gvdn.schedule/1", "schedule.json", "schedule.schema.json"
 
 
 class Navigator(Protocol):

@@ -150,7 +150,7 @@ def preflight_table(checks: Sequence[Check]) -> str:
 
 def crossing_order(schedule: Mapping[str, Any], done: Mapping[str, Sequence[float | None]]) -> list[str]:
     """Robots in the order they finished the waypoint that took them into the room on their goal side
-    (``gvdn.analysis``'s crossing, on the executor's times); ``done[robot]`` is each waypoint's done time."""
+    (``gvdn_lab.crossing``'s crossing, on the executor's times); ``done[robot]`` is each waypoint's done time."""
     crossed = []
     for name, doc in schedule["robots"].items():
         i = AGENT_NAMES.index(name)

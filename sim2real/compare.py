@@ -19,7 +19,7 @@ previous arrival) its world pose is in the waypoint's cell (``GridLayout.locate`
 leaves the tolerance circle again. Per robot and waypoint: arrival times real and simulated, the
 step durations (between successive arrivals; the first from t = 0), the end-of-step position
 error against the target and against the simulation's ``end_xy``; per robot their mean and max,
-the makespan (the last arrival) and the crossing order (``gvdn.analysis.crossing_order``) real
+the makespan (the last arrival) and the crossing order (``gvdn_lab.crossing.crossing_order``) real
 against simulated.
 
 It writes one Rerun recording (``--out``, default ``compare-<bag folder>.rrd``; ``--no-record`` skips it):
@@ -46,12 +46,12 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from gvdn.analysis import crossing_order
 from gvdn.checkpoint import atomic_write_json, read_json_file
 from gvdn.cli.common import ArgumentParser, run_cli
 from gvdn.errors import GvdnError
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
+from gvdn_lab.crossing import crossing_order
 from gvdn_lab.executor import layout_of
 from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout

@@ -1,5 +1,5 @@
 """Load an exported schedule (``export-schedule``) for the executor (``gvdn_lab.executor``): read it, verify
-it (``sim2real.schedule_check``) and give back its grid plan."""
+it (``gvdn_lab.schedule_check``) and give back its grid plan."""
 
 from __future__ import annotations
 
@@ -15,14 +15,15 @@ from gvdn.errors import GvdnError
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
+from gvdn_lab.schedule_check import verify_schedule
 from sim2real.plan import GridPlan
-from sim2real.schedule_check import verify_schedule
+from sim2real.schemas import schema_text
 
 
 def load_schedule(path: str | Path) -> dict[str, Any]:
     """``schedule.json`` in the folder ``path`` (or the file ``path`` itself), checked to be a whole
     ``gvdn.schedule/1`` exactly as export-schedule makes it of its own plan and layout
-    (``sim2real.schedule_check``); anything else is one ``GvdnError`` line."""
+    (``gvdn_lab.schedule_check``); anything else is one ``GvdnError`` line."""
     path = Path(path)
     file = path / SCHEDULE_FILE if path.is_dir() else path
     if not os.path.lexists(file):
@@ -37,7 +38,7 @@ def load_schedule(path: str | Path) -> dict[str, Any]:
         raise
     except (KeyError, TypeError, ValueError) as exc:
         raise GvdnError(f"{file}: malformed schedule ({exc!r:.80})") from None
-    verify_schedule(doc, layout, source=str(file))
+    verify_schedule(doc, layout, source=str(file), schema=schema_text())
     return doc
 
 

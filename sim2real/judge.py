@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from gvdn.analysis import crossing_order
 from gvdn.switch import AGENT_NAMES, COLS
+from gvdn_lab.crossing import crossing_order
 from gvdn_lab.facts import SETTLED_SPEED
 from sim2real.release import Rule
 from sim2real.report import MoveRecord, RolloutReport, Stall, send_intervals, send_steps, step_records

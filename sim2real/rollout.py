@@ -10,7 +10,7 @@ through the lab's own executor; ``barrier``; ``period``), after the plan's error
 Judged on the true poses (``sim2real.safety``, ``sim2real.judge``): contact intervals, clearance
 violations below ``min_clearance``, every release audited, a stall when nothing progresses for
 ``step_timeout`` s (who waits for whom since when), moves that end off their grid cell (divergence),
-late moves (period), the makespan, and the crossing order (``gvdn.analysis.crossing_order`` of the
+late moves (period), the makespan, and the crossing order (``gvdn_lab.crossing.crossing_order`` of the
 grid's trace and the physical one, where a robot is in the cell whose centre for that robot is
 nearest, ``GridLayout.locate``), all of it recorded in a ``sim2real.report.RolloutReport``.
 """

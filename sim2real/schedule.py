@@ -46,7 +46,6 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from gvdn.analysis import crossing_order
 from gvdn.checkpoint import (
     MAX_INPUT_BYTES,
     atomic_write_bytes,
@@ -59,12 +58,14 @@ from gvdn.errors import GvdnError, one_line
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES
 from gvdn_lab.adg import Move, build_graph, dispatch_order
+from gvdn_lab.crossing import crossing_order
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
+from gvdn_lab.schedule_check import NAMESPACE, verify_schedule
 from sim2real.lab_bundle import LAB_PACKAGE, RUN_LAB, lab_files
 from sim2real.plan import GridPlan
-from sim2real.schedule_check import NAMESPACE, SCHEMA_FILE, schema_text, verify_schedule
+from sim2real.schemas import SCHEMA_FILE, schema_text
 
 BAG_DIR = "bag"
 BAG_FILES = ("metadata.yaml", "bag.db3")
@@ -323,7 +324,7 @@ def _old_schedule(out: Path) -> dict[str, Any] | None:
     if data != (json.dumps(doc, indent=2) + "\n").encode():
         return None
     try:
-        verify_schedule(doc, layout_of(doc), source=str(out / SCHEDULE_FILE))
+        verify_schedule(doc, layout_of(doc), source=str(out / SCHEDULE_FILE), schema=schema_text())
     except (GvdnError, KeyError, TypeError, ValueError):
         return None
     return doc

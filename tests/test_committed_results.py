@@ -134,11 +134,22 @@ def test_the_stress_sweeps_hold_what_the_release_rule_promises() -> None:
     for name in STRESS:
         trials = _trials(f"stress/{name}")
         assert trials and all(t["summary"]["robot_robot_collisions"] == 0 for t in trials), name
+        assert all(t["summary"]["overlapping_releases"] == 0 for t in trials), name  # beyond the budget too
         if name.startswith("long-delays"):
-            assert all(t["summary"]["overlapping_releases"] == 0 for t in trials), name
             assert all(t["summary"]["min_robot_clearance"] >= 0.05 for t in trials), name
             harsh = [t for t in trials if t["level"] == "harsh"]
             assert sum(t["summary"]["completed"] for t in harsh) >= 0.95 * len(harsh), name
+
+
+def test_the_release_rule_costs_at_most_a_fifth_of_the_makespan_at_harsh() -> None:
+    """fig2i adg at harsh, both controllers: at least 95 % of the trials complete, and the makespan's median is
+    at most 20 % above the baseline rule's."""
+    baseline = json.loads((PHYSICS / "baseline-release-rule.json").read_text())["sweeps"]
+    for name in ("fig2i", "fig2i-tb4-nav2"):
+        cell = next(c for c in json.loads((PHYSICS / name / "sweep.json").read_text())["cells"]
+                    if (c["mode"], c["level"]) == ("adg", "harsh"))
+        assert cell["completed"] >= 0.95 * cell["trials"], name
+        assert cell["makespan_p50"] <= 1.2 * baseline[name]["cells"]["adg harsh"]["makespan_p50"], name
 
 
 @pytest.mark.slow

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from gvdn import RelationalNetwork, Switch, VecSwitch
-from gvdn.analysis import crossing_order, crossing_steps
 from gvdn.errors import GvdnError
 from gvdn.planner import TIE_TOL, _tables, best_plans_by_order, optimal_plan, rank_orders
 from gvdn.switch import GOAL_CELLS, GOAL_REWARD
+from gvdn_lab.crossing import crossing_order, crossing_steps
 
 R, B, G, Y = "red", "blue", "green", "yellow"
 

@@ -227,3 +227,19 @@ def test_the_lab_day_page_shows_what_the_runner_prints_and_only_its_flags(plan: 
 
     for flag in set(re.findall(r"(--[a-z][a-z0-9-]+)", page)) - {"--bag", "--lab-run", "--schedule", "--out"}:
         assert flag in helptext, flag
+
+
+def test_run_lab_refuses_a_tampered_schedule_in_one_line(plan: Path, tmp_path: Path) -> None:
+    """The lab verifies the schedule as rollout-physics --schedule does (gvdn_lab.schedule_check), before anything."""
+    import shutil
+
+    copy = tmp_path / "plan"
+    shutil.copytree(plan, copy)
+    doc = json.loads((copy / "schedule.json").read_text())
+    doc["robots"]["red"]["waypoints"][2]["x"] = 0.39
+    (copy / "schedule.json").write_text(json.dumps(doc))
+    done = subprocess.run([sys.executable, str(copy / "run_lab.py"), "--dry-run"], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    assert done.stderr.startswith("error: schedule: red's waypoint red#2 is at (0.390, ")
+    assert not (copy / "lab_runs").exists()

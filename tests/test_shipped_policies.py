@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from gvdn import GvdnError, RelationalNetwork, Switch, load_policy
-from gvdn.analysis import crossing_order
 from gvdn.relational import PRESETS
+from gvdn_lab.crossing import crossing_order
 
 SHIPPED = Path(str(resources.files("gvdn.policies")))
 NOT_OPTIMUM_ORDER: tuple[str, ...] = ()

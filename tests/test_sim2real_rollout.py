@@ -14,11 +14,11 @@ import pytest
 from rerun.chunk import RrdReader
 
 from gvdn import RelationalNetwork, load_policy, optimal_plan
-from gvdn.analysis import crossing_order
 from gvdn.errors import GvdnError
 from gvdn.policy import GridPolicy
 from gvdn.relational import PRESETS
 from gvdn.switch import AGENT_NAMES, NOOP, Switch, SwitchOptions
+from gvdn_lab.crossing import crossing_order
 from gvdn_lab.layout import GridLayout, parse_layout
 from sim2real.controller import PROFILES, WaypointConfig
 from sim2real.disturbances import LEVELS, Disturbances

@@ -2,9 +2,10 @@
 what ``export-schedule`` makes of its own plan and layout.
 
 A schedule file travels (to the lab, through editors); whatever reads it back checks, in order:
-1. its form against the shipped JSON Schema (``sim2real/schemas/schedule.schema.json``) where
-   ``jsonschema`` is installed, and in any case the types this module reads (integers are integers,
-   coordinates finite numbers), with bounded sizes (``MAX_GRID_STEPS``);
+1. its form against the JSON Schema (``sim2real/schemas/schedule.schema.json``, copied into every plan
+   folder) where the schema is given and ``jsonschema`` is installed, and in any case the types this
+   module reads (integers are integers, coordinates finite numbers), with bounded sizes
+   (``MAX_GRID_STEPS``);
 2. the plan: each robot's waypoints chain from its start cell, one open neighbouring cell per move,
    at increasing grid steps, with indices and ids in order; its arrival step is where its waypoints
    reach its goal, and the plan ends when the last robot arrives; namespaces and topics agree;
@@ -25,18 +26,17 @@ import json
 import math
 import re
 from collections.abc import Mapping
-from importlib import resources
 from typing import Any
 
 import numpy as np
 
-from gvdn.errors import GvdnError
 from gvdn_lab.adg import build_graph, dispatch_order
+from gvdn_lab.crossing import crossing_order
+from gvdn_lab.errors import GvdnError
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open, start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 
-SCHEMA_FILE = "schedule.schema.json"
 NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 """A robot's ROS 2 namespace: one ROS name token (it names ``/<namespace>/plan`` and ``<namespace>.csv``)."""
 MAX_GRID_STEPS = 1_000
@@ -74,19 +74,16 @@ def _cell(value: Any, where: str) -> tuple[int, int]:
     return cell
 
 
-def schema_text() -> str:
-    """The shipped JSON Schema (draft 2020-12) of ``gvdn.schedule/1``."""
-    return resources.files("sim2real.schemas").joinpath(SCHEMA_FILE).read_text(encoding="utf-8")
-
-
-def check_form(doc: Any, *, source: str) -> None:
-    """The JSON Schema's verdict, as one line, where ``jsonschema`` is importable (the lab's plain Python
-    may lack it: the checks below read every field they use with its type)."""
+def check_form(doc: Any, *, source: str, schema: str | None) -> None:
+    """The JSON Schema's verdict (``schema``: its text), as one line, where ``jsonschema`` is importable (the lab's
+    plain Python may lack it: the checks below read every field they use with its type)."""
+    if schema is None:
+        return
     try:
         import jsonschema
     except ImportError:
         return
-    schema = json.loads(schema_text())
+    schema = json.loads(schema)
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
     if error is not None:
         raise GvdnError(f"{source}: {error.json_path}: {error.message:.200}")
@@ -188,8 +185,6 @@ def check_waits(doc: Mapping[str, Any], trace: np.ndarray, robots: list[str]) ->
 
 def check_plan_summary(doc: Mapping[str, Any], trace: np.ndarray) -> None:
     """The plan's summary (crossing order, counts) and the dispatch order are those of its own moves."""
-    from gvdn.analysis import crossing_order  # the grid layer's definition
-
     graph = build_graph(trace)
     plan = doc["plan"]
     want = {"crossing_order": list(crossing_order(trace)), "moves": sum(len(ms) for ms in graph.moves),
@@ -258,10 +253,11 @@ def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
                     raise GvdnError(f"schedule: {where} yaw {yaw:.4g} rad is not its move's heading {heading:.3f} rad")
 
 
-def verify_schedule(doc: Any, layout: GridLayout, *, source: str) -> np.ndarray:
+def verify_schedule(doc: Any, layout: GridLayout, *, source: str, schema: str | None = None) -> np.ndarray:
     """Check ``doc`` (the parsed JSON of ``schedule.json``, whose ``layout`` is ``layout``) as the module
-    docstring says; returns its plan's cell trace (T + 1, n, 2)."""
-    check_form(doc, source=source)
+    docstring says, against the JSON Schema text ``schema`` where given; returns its plan's cell trace
+    (T + 1, n, 2)."""
+    check_form(doc, source=source, schema=schema)
     try:
         trace, robots = _plan_trace(doc)
         check_waits(doc, trace, robots)

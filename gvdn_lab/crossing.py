@@ -1,7 +1,7 @@
 """Reading behaviour off a trajectory: who crossed the bridge when, and in which order.
 
-The planner, the trainer's evaluation and the physics layer all classify rollouts with
-these functions, so "crossing order" means the same thing everywhere.
+The planner, the trainer's evaluation, the physics layer and the lab's runner all classify rollouts
+with these functions, so "crossing order" means the same thing everywhere (plain numpy: the lab side).
 
 **Crossing** (the definition used throughout ``gvdn``): agent j *crosses* at step t when,
 for the first time, it enters the room on its goal side, i.e. moves from the bridge's far
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gvdn.switch import AGENT_NAMES, COLS, GOALS, STARTS
+from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, STARTS
 
 # Column ranges of the two rooms; the bridge is columns 2-4 of row 1.
 LEFT_ROOM_MAX_COL = 1
