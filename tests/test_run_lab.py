@@ -243,3 +243,31 @@ def test_run_lab_refuses_a_tampered_schedule_in_one_line(plan: Path, tmp_path: P
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     assert done.stderr.startswith("error: schedule: red's waypoint red#2 is at (0.390, ")
     assert not (copy / "lab_runs").exists()
+
+
+def test_a_rejected_goal_is_a_failure_retried_then_the_run_aborts(plan: Path, tmp_path: Path) -> None:
+    """nav2's goToPose returns False for a rejected goal (keeping the last result): never taken for success."""
+    done, report = _run_lab(sys.executable, plan, tmp_path, "--retries", "1", yellow={"reject": True})
+    assert done.returncode == 1
+    assert report["aborted"] == "yellow's goal yellow#0 failed 2 times" and not report["finished"]
+    assert report["waypoints"]["yellow"][0]["done"] is None
+
+
+def test_the_preflight_names_a_robot_whose_nav2_is_not_active(plan: Path, tmp_path: Path) -> None:
+    done, report = _run_lab(sys.executable, plan, tmp_path, "--nav2-timeout", "1", "--preflight-only",
+                            yellow={"active": False})
+    assert done.returncode == 1
+    problems = {c["robot"]: c["problems"] for c in report["preflight"]}
+    assert problems["yellow"] == ["bt_navigator in /yellow is inactive, not active"]
+
+
+@pytest.mark.slow  # a whole run
+def test_amcl_is_asked_for_a_fresh_pose_at_every_stop(plan: Path, tmp_path: Path) -> None:
+    """AMCL publishes on filter updates only (0.25 m of motion): the runner asks for a no-motion update once each
+    goal succeeds, so that a stopped leaver's pose is where it stopped and the waiter can confirm it."""
+    done, report = _run_lab(sys.executable, plan, tmp_path)
+    assert done.returncode == 0, done.stderr
+    calls = [json.loads(line) for line in (tmp_path / "calls.jsonl").read_text().splitlines()]
+    for name, logs in report["waypoints"].items():
+        asked = sum(c["call"] == "request_nomotion_update" and c["robot"] == f"/{name}" for c in calls)
+        assert asked == len(logs), name
