@@ -207,3 +207,20 @@ class Dwell:
             self.since.pop(key, None)
             return False
         return t - self.since.setdefault(key, t) >= self.seconds - 1e-9
+
+
+class RecentMean:
+    """Each robot's reported position averaged over the last ``seconds`` (by key): what a leaver is tested on,
+    so that one noisy sample neither confirms it nor resets its confirmation (``Dwell``). Feed it every tick."""
+
+    def __init__(self, seconds: float = CONFIRM_DWELL) -> None:
+        self.seconds = seconds
+        self.track: dict[object, list[tuple[float, np.ndarray]]] = {}
+
+    def update(self, key: object, t: float, xy: np.ndarray) -> np.ndarray:
+        """Add the position ``xy`` (2,) reported at time ``t``; the mean (2,) over the last ``seconds``, it included."""
+        track = self.track.setdefault(key, [])
+        track.append((t, xy))
+        while track and track[0][0] < t - self.seconds - 1e-9:
+            track.pop(0)
+        return np.mean([p for _, p in track], axis=0)

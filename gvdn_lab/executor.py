@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from gvdn_lab.adg import Dwell, has_left, release_clearance
+from gvdn_lab.adg import Dwell, RecentMean, has_left, release_clearance
 from gvdn_lab.errors import GvdnError
 from gvdn_lab.facts import CONFIDENCE, CONFIRM_DWELL, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.geometry import square_clearance
@@ -133,7 +133,7 @@ class ScheduleExecutor:
         self.start_at = dict(start_at or {})
         self.satisfied: set[tuple[str, str]] = set()  # (waiting waypoint, awaited waypoint)
         self.dwell = Dwell(self.config.dwell)  # how long each (waiting, awaited) test has held
-        self._track: dict[str, list[tuple[float, np.ndarray]]] = {r: [] for r in self.robots}  # recent poses
+        self.recent = RecentMean(self.config.dwell)  # each robot's reported position, averaged over the dwell
         self.log = log or (lambda level, text: None)
         self.aborted: str | None = None
         self._blocked: dict[str, list[str]] = {r: [] for r in self.robots}
@@ -195,7 +195,7 @@ class ScheduleExecutor:
     def _release(self, t: float) -> bool:
         progressed = False
         poses = {r: np.asarray(self.layout.from_map(np.array(self.nav[r].pose()[:2]), r)) for r in self.robots}
-        mean = {r: self._recent_mean(r, t, poses[r]) for r in self.robots}
+        mean = {r: self.recent.update(r, t, poses[r]) for r in self.robots}
         for r in self.robots:
             k = self.next[r]
             if k == len(self.waypoints[r]) or t < self.start_at.get(r, 0.0) - 1e-9:
@@ -224,15 +224,6 @@ class ScheduleExecutor:
             self._send(r, k, t)
             progressed = True
         return progressed
-
-    def _recent_mean(self, robot: str, t: float, xy: np.ndarray) -> np.ndarray:
-        """(2,) the mean of ``robot``'s reported positions over the last ``dwell`` seconds, ``xy`` (now) included:
-        what a leaver is tested on, so one noisy sample neither passes nor resets its confirmation."""
-        track = self._track[robot]
-        track.append((t, xy))
-        while track and track[0][0] < t - self.config.dwell - 1e-9:
-            track.pop(0)
-        return np.mean([p for _, p in track], axis=0)
 
     def _satisfy(self, robot: str, k: int, dep: Mapping[str, Any], poses: Mapping[str, np.ndarray],
                  mean: Mapping[str, np.ndarray], t: float) -> str | None:

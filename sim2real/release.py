@@ -24,7 +24,7 @@ import numpy as np
 
 from gvdn.relational import RelationalNetwork
 from gvdn.switch import COLS
-from gvdn_lab.adg import Dwell, Move, has_left
+from gvdn_lab.adg import Dwell, Move, RecentMean, has_left
 from gvdn_lab.executor import ExecutorConfig, ScheduleExecutor
 from gvdn_lab.geometry import square_clearance
 from sim2real.navigation import Fleet
@@ -155,6 +155,7 @@ class BarrierRule(_ClockedRule):
         self.barrier_step = 1
         self.satisfied: set[tuple[int, int, int, int]] = set()  # (robot, move, waiting robot, its move) done
         self.dwell = Dwell()  # how long each departure's test has held
+        self.recent = RecentMean()  # each robot's reported position, averaged over the dwell (as the executor's)
 
     def prepare(self, seen: np.ndarray, arrived: np.ndarray) -> bool:
         self._satisfy(seen)
@@ -178,6 +179,7 @@ class BarrierRule(_ClockedRule):
         """Mark the departures that have happened (``gvdn_lab.adg.has_left``), for each robot whose next
         move waits for one (a follower in the step its leader leaves the cell)."""
         run = self.run
+        mean = [self.recent.update(i, run.t, seen[i, :2]) for i in range(run.n)]
         for j in range(run.n):
             m = run.next_move[j]
             if run.nav[j] != IDLE or m == len(run.moves[j]):
@@ -187,7 +189,7 @@ class BarrierRule(_ClockedRule):
                 key = (b.robot, b.index, j, m)
                 if key in self.satisfied or run.next_move[b.robot] <= b.index:
                     continue
-                clear = has_left(seen[b.robot, :2], seen[j, :2], run.cells.believed_xy(j, dep.cell),
+                clear = has_left(mean[b.robot], seen[j, :2], run.cells.believed_xy(j, dep.cell),
                                  leaver_done=run.records[(b.robot, b.index)].done is not None,
                                  cell_size=run.layout.cell_size, radius=run.radius,
                                  margin=run.config.min_clearance + run.profile.tracking,
