@@ -18,9 +18,10 @@ from sim2real.safety import Interval
 
 
 def attribute(run: Run, iv: Interval, *, by_dependencies: bool = True) -> str:
-    """What brought two robots of a robot-robot interval together: a move still driving into a cell after
-    the other robot left it (released by a dependency, which must not bring them together), or robots in
-    adjacent cells with no dependency between the moves they were on (the error budget's domain).
+    """What brought two robots of a robot-robot interval together: a move released into a cell the other robot
+    had not truly left (its shell still overlapping the cell at the release, as audited: the release rule
+    failed, which must not happen), or robots in adjacent cells, with no dependency between the moves they
+    were on or with it met (the leaver truly out when the waiter went): the error budget's domain.
     ``by_dependencies``: whether the graph's dependencies released the moves (not so for a clock's)."""
     a, b = (run.names.index(w) for w in iv.who)
 
@@ -34,21 +35,29 @@ def attribute(run: Run, iv: Interval, *, by_dependencies: bool = True) -> str:
         return m is not None and (m.done is None or m.done > iv.start)
 
     ma, mb = move_at(a), move_at(b)
+    met = ""
     if by_dependencies:
         for (w, mw), o in (((a, ma), b), ((b, mb), a)):
             if not driving(mw):
                 continue
             for dep in run.graph.deps.get((w, mw.index), ()):
-                if dep.before.robot == o:
-                    return (f"released move: {run.names[w]}'s move into {dep.cell} after {run.names[o]} "
-                            f"left it (released {mw.released:.2f} s)")
+                if dep.before.robot != o:
+                    continue
+                clear = mw.leaver_clearance
+                if clear is None or clear < 0:  # released while the leaver had not truly left: the rule failed
+                    still = ("" if clear is None else
+                             f" while {run.names[o]}'s shell still overlapped it by {-clear:.3f} m")
+                    return (f"released move: {run.names[w]}'s move into {dep.cell}{still} (released "
+                            f"{mw.released:.2f} s)")
+                met = f"; {run.names[w]} was released after {run.names[o]} had left {dep.cell} by {clear:.3f} m"
 
     def where(i: int, m: MoveRecord | None) -> str:
         if m is None:
             return f"{run.names[i]} in its start cell"
         return f"{run.names[i]} into {tuple(m.dst)}" if driving(m) else f"{run.names[i]} in {tuple(m.dst)}"
 
-    return f"adjacent cells, no dependency: {where(a, ma)}, {where(b, mb)}"
+    kind = "the dependency met" if met else "no dependency"
+    return f"adjacent cells, {kind}: {where(a, ma)}, {where(b, mb)}{met}"
 
 
 

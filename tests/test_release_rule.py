@@ -163,7 +163,14 @@ def test_a_robot_robot_interval_is_attributed_to_a_released_move_or_to_adjacent_
     released = run.records[(dep.after.robot, dep.after.index)].released
     iv = Interval(kind="robot-robot", who=[waiter, leaver], start=released + 0.1, end=released + 0.2, value=0.0,
                   position=[0.0, 0.0, 0.0])
-    assert attribute(run, iv).startswith(f"released move: {waiter}'s move into {dep.cell} after {leaver} left it")
+    rec = run.records[(dep.after.robot, dep.after.index)]
+    assert rec.leaver_clearance > 0  # the leaver was truly out: robots side by side, the budget's domain
+    assert attribute(run, iv).startswith("adjacent cells, the dependency met: ")
+    assert attribute(run, iv).endswith(f"; {waiter} was released after {leaver} had left {dep.cell} by "
+                                       f"{rec.leaver_clearance:.3f} m")
+    rec.leaver_clearance = -0.02  # as if released while the leaver's shell still overlapped the cell
+    assert attribute(run, iv) == (f"released move: {waiter}'s move into {dep.cell} while {leaver}'s shell still "
+                                  f"overlapped it by 0.020 m (released {released:.2f} s)")
     iv = Interval(kind="robot-robot", who=["red", "yellow"], start=0.5, end=0.6, value=0.0, position=[0.0, 0.0, 0.0])
     assert attribute(run, iv).startswith("adjacent cells, no dependency")
 
