@@ -111,6 +111,7 @@ def _must_not_pass_quotes() -> list[list[str]]:
     return [re.findall(r"`((?:UNSAFE|STALLED)[^`]+)`", e) for e in examples]
 
 
+@pytest.mark.slow  # a few rollouts: the full tier runs it
 @pytest.mark.parametrize(("north", "example"), [(0.22, 0), (0.25, 1)])
 def test_the_must_not_pass_examples_print_what_the_readme_quotes(tmp_path: Path, capsys, north: float,
                                                                  example: int) -> None:

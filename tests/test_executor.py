@@ -40,6 +40,7 @@ def _facts(report) -> dict:
             "released": [(m.robot, m.index, m.released) for m in report.moves]}
 
 
+@pytest.mark.slow  # a few rollouts: the full tier runs it
 @pytest.mark.parametrize("level", ["nominal", "moderate"])
 def test_the_exported_schedule_in_mujoco_is_rollout_physics_adg(fig2i_schedule: dict, level: str) -> None:
     config = RolloutConfig(execution="adg", disturbances=LEVELS[level], seed=4)

@@ -312,6 +312,7 @@ def test_mujoco_warnings_fail_the_run(tmp_path: Path, capsys, monkeypatch: pytes
     assert "FAILED: MuJoCo warnings {'mjWARN_BADQACC': 2}" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a few rollouts: the full tier runs it
 def test_an_exported_schedule_runs_with_the_same_report_as_its_policy(tmp_path: Path, capsys) -> None:
     from sim2real.schedule_cli import main as export
 

@@ -172,7 +172,8 @@ def test_recorder_takes_plain_arrays(tmp_path: Path) -> None:
     assert np.allclose(series["/plots/clearance/robots/red-blue"], 1.0 - 2 * 0.1)
 
 
-@pytest.mark.parametrize("graph", sorted(PRESETS))
+@pytest.mark.parametrize("graph", [g if g in ("fig2a", "fig2i") else pytest.param(g, marks=pytest.mark.slow)
+                                   for g in sorted(PRESETS)])  # two in the fast tier, all nine in the full one
 def test_every_preset_agrees_without_collisions_and_adg_is_not_slower(graph: str) -> None:
     policy = _plan(graph)
     plan = optimal_plan(policy.network)
@@ -232,6 +233,7 @@ def test_a_near_miss_with_a_wall_is_unsafe_and_names_the_robot() -> None:
     assert report.unsafe and not report.agrees
 
 
+@pytest.mark.slow  # a few rollouts: the full tier runs it
 def test_one_wall_scrape_is_one_contact_interval() -> None:
     report = run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.25))
     walls = [c for c in report.contacts if c.kind == "robot-wall"]
@@ -363,6 +365,7 @@ class _RandomActions:
         return self._rng.integers(0, 5, self.n_agents)
 
 
+@pytest.mark.slow  # a few rollouts: the full tier runs it
 @pytest.mark.parametrize("seed", range(6))
 def test_random_actions_never_collide_or_diverge(seed: int) -> None:
     n_agents = 2 + seed % 3
