@@ -31,10 +31,11 @@ import numpy as np
 
 from gvdn_lab.adg import build_graph
 from gvdn_lab.budget import ErrorBudget, check_error_budget
+from gvdn_lab.crossing import goal_side_mask
 from gvdn_lab.errors import GvdnError
 from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
-from gvdn_lab.grid import AGENT_NAMES, GOALS, STARTS
+from gvdn_lab.grid import AGENT_NAMES, GOALS
 
 SCHEMA, REPORT_FILE, LOG_FILE = "gvdn.lab_run/1", "lab_run.json", "lab_run.log"
 _FIGURES = re.compile(r" \([^()]*needed\)$")
@@ -125,7 +126,8 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
         checks.append(check)
     layout = layout_of(schedule)
     sigma = max(sigmas, default=0.0)
-    verdict = check_error_budget(build_graph(trace_of(schedule)), trace_of(schedule)[0], ErrorBudget(
+    trace = trace_of(schedule)
+    verdict = check_error_budget(build_graph(trace), trace[0], ErrorBudget(
         cell_size=layout.cell_size, goal_tolerance=config.goal_tolerance, tracking=config.tracking,
         sigma=sigma, radius=ROBOT_RADIUS, margin=DEFAULT_MIN_CLEARANCE, tolerance_name="nav2's xy_goal_tolerance"),
         centre=lambda i, c: np.asarray(layout.cell_to_world(*c, robot=AGENT_NAMES[i])))
@@ -152,15 +154,21 @@ def crossing_order(schedule: Mapping[str, Any], done: Mapping[str, Sequence[floa
     """Robots in the order they finished the waypoint that took them into the room on their goal side
     (``gvdn_lab.crossing``'s crossing, on the executor's times); ``done[robot]`` is each waypoint's done time."""
     crossed = []
+    n = len(schedule["robots"])
     for name, doc in schedule["robots"].items():
         i = AGENT_NAMES.index(name)
-        rightward = GOALS[i][1] > STARTS[i][1]
         for w, t in zip(doc["waypoints"], done[name], strict=True):
-            col = int(w["to"][1])
-            if (col >= 5 if rightward else col <= 1) and t is not None:
+            cols = np.zeros(n, dtype=np.int64)
+            cols[i] = int(w["to"][1])
+            if t is not None and goal_side_mask(cols, n)[i]:
                 crossed.append((t, i, name))
                 break
     return [name for _, _, name in sorted(crossed)]
+
+
+def schedule_digest(schedule: Mapping[str, Any]) -> str:
+    """The sha256 a lab run's report names its schedule by (of its JSON with sorted keys)."""
+    return hashlib.sha256(json.dumps(schedule, sort_keys=True).encode()).hexdigest()
 
 
 class LabRun:
@@ -247,10 +255,11 @@ class LabRun:
         return ex.finished
 
     def _sample(self, t: float) -> None:
+        poses = {r: nav.pose() for r, nav in self.robots.items()}
         if self.view is not None:
-            self.view.poses(t, {r: nav.pose() for r, nav in self.robots.items()})
+            self.view.poses(t, poses)
         for r, nav in self.robots.items():
-            x, y, yaw = nav.pose()
+            x, y, yaw = poses[r]
             for key, v in (("t", t), ("x", x), ("y", y), ("yaw", yaw), ("sigma", nav.uncertainty())):
                 self.track[r][key].append(round(float(v), 4) if math.isfinite(v) else None)
 
@@ -285,11 +294,10 @@ class LabRun:
             goal = list(GOALS[AGENT_NAMES.index(name)])
             hit = [(w, t) for w, t in zip(doc["waypoints"], done[name], strict=True) if list(w["to"]) == goal and t]
             arrivals[name] = {"time": hit[-1][1], "step": int(hit[-1][0]["step"])} if hit else None
-        text = json.dumps(self.schedule, sort_keys=True).encode()
         return {
             "schema": SCHEMA, "outcome": self.outcome, "finished": bool(ex is not None and ex.finished),
             "aborted": None if ex is None else ex.aborted,
-            "schedule": {"graph": self.schedule.get("graph"), "sha256": hashlib.sha256(text).hexdigest(),
+            "schedule": {"graph": self.schedule.get("graph"), "sha256": schedule_digest(self.schedule),
                          "crossing_order": self.schedule["plan"]["crossing_order"]},
             "config": asdict(self.config), "preflight": [asdict(c) for c in self.checks], "error_budget": self.budget,
             "waypoints": waypoints, "arrivals": arrivals,

@@ -33,8 +33,6 @@ Bad input: one ``error:`` line and exit status 2.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -56,6 +54,7 @@ from gvdn_lab.executor import layout_of
 from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout
 from gvdn_lab.runner import SCHEMA as LAB_RUN_SCHEMA
+from gvdn_lab.runner import schedule_digest
 from sim2real.cli import input_digests, refuse_another_runs_outputs
 from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
@@ -216,10 +215,10 @@ def read_lab_run(path: str | Path, schedule: Mapping[str, Any]) -> dict[str, Tra
     doc = read_json_file(path, what="lab run report")
     if not isinstance(doc, dict) or doc.get("schema") != LAB_RUN_SCHEMA or not isinstance(doc.get("track"), dict):
         raise GvdnError(f"{path} is not a report of run_lab.py (schema {LAB_RUN_SCHEMA})")
-    digest = hashlib.sha256(json.dumps(schedule, sort_keys=True).encode()).hexdigest()
-    if (doc.get("schedule") or {}).get("sha256") != digest:
+    if (doc.get("schedule") or {}).get("sha256") != schedule_digest(schedule):
         raise GvdnError(f"{path} is the run of another schedule than this one (its sha256 differs)")
-    layout, (lo, hi), tracks = layout_of(schedule), layout_of(schedule).extent(), {}
+    layout, tracks = layout_of(schedule), {}
+    lo, hi = layout.extent()
     for name in schedule["robots"]:
         rows = doc["track"].get(name)
         try:

@@ -16,8 +16,8 @@ from typing import Any
 import rerun as rr
 
 from gvdn.errors import GvdnError
+from gvdn_lab.live import DEFAULT_URL
 
-DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 GRPC_PORT, WEB_PORT = 9876, 9090
 
 

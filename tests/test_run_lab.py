@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+import viewer
 from test_lab_side import python310
 
 from gvdn import load_policy
@@ -185,31 +186,12 @@ def test_ctrl_c_mid_run_cancels_every_goal_and_still_writes_the_report(plan: Pat
 @pytest.mark.slow  # a whole dry run: the full tier runs it
 def test_the_live_view_streams_the_run_as_a_simulated_runs_layout(plan: Path, tmp_path: Path) -> None:
     """``--connect`` sends the robots (where they report themselves), the grid and the event log to a viewer."""
-    import socket
-
     from rerun.chunk import RrdReader
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    rerun = Path(sys.executable).parent / "rerun"
-    receiver = subprocess.Popen([str(rerun), "--port", str(port), "--save", str(tmp_path / "live.rrd")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            time.sleep(0.1)
+    with viewer.receiver(tmp_path / "live.rrd") as url:
         done = subprocess.run([sys.executable, str(plan / "run_lab.py"), "--dry-run", "--speed", "3", "--out",
-                               str(tmp_path / "run"), "--connect", f"rerun+http://127.0.0.1:{port}/proxy"],
-                              capture_output=True, text=True, timeout=120)
+                               str(tmp_path / "run"), "--connect", url], capture_output=True, text=True, timeout=120)
         assert done.returncode == 0, done.stderr
-        time.sleep(1.0)
-    finally:
-        receiver.send_signal(signal.SIGINT)
-        receiver.wait(timeout=30)
     entities = {chunk.entity_path for chunk in RrdReader(tmp_path / "live.rrd").stream().collect().stream()}
     assert {"/world/robots/red", "/world/robots/yellow/body", "/grid/agents", "/events",
             "/plots/clearance/robots/red-blue"} <= entities

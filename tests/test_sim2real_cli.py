@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import viewer
 from rerun.chunk import RrdReader
 
 from gvdn import RelationalNetwork, SwitchOptions, load_policy
@@ -389,40 +390,13 @@ def test_the_same_command_over_a_changed_input_file_is_another_run(tmp_path: Pat
 
 
 # --- the live view ----------------------------------------------------------------------------------------
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow  # a viewer and a rollout: the full tier runs it
 def test_connect_sends_the_recording_to_a_running_viewer(tmp_path: Path) -> None:
     """A receiver as a viewer is one (``rerun --port P --save``) gets what the .rrd file holds."""
-    import signal
-    import socket
-    import time
-
-    port = _free_port()
-    rerun = Path(sys.executable).parent / "rerun"
-    receiver = subprocess.Popen([str(rerun), "--port", str(port), "--save", str(tmp_path / "got.rrd")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            time.sleep(0.1)
-        out = tmp_path / "fig2i.rrd"
-        assert main(["--graph", "fig2i", "--quiet", "--out", str(out),
-                     "--connect", f"rerun+http://127.0.0.1:{port}/proxy"]) == 0
-        time.sleep(1.0)
-    finally:
-        receiver.send_signal(signal.SIGINT)
-        receiver.wait(timeout=30)
-    same = subprocess.run([str(rerun), "rrd", "compare", "--unordered", str(tmp_path / "got.rrd"), str(out)],
+    out = tmp_path / "fig2i.rrd"
+    with viewer.receiver(tmp_path / "got.rrd") as url:
+        assert main(["--graph", "fig2i", "--quiet", "--out", str(out), "--connect", url]) == 0
+    same = subprocess.run([str(viewer.RERUN), "rrd", "compare", "--unordered", str(tmp_path / "got.rrd"), str(out)],
                           capture_output=True, text=True, timeout=120)
     assert same.returncode == 0, same.stderr[-2000:]
 
