@@ -3,27 +3,33 @@
 
 Before anything moves, a preflight checks every robot (nav2 active in its namespace, its localized pose at
 its start cell, its covariance within the error budget) and refuses to start otherwise, naming who and
-why; ``--preflight-only`` stops there. The report and the run log (``lab_run.json``, ``lab_run.log`` in
-``--out``) are written in every case, after an abort or Ctrl-C too. Exit status: 0 finished, 1 aborted or
-refused by the preflight, 2 bad input, 130 Ctrl-C.
+why; ``--preflight-only`` stops there. During the run, a robot whose nav2 stops answering, whose pose goes
+stale or that stops getting nearer its goal is named, and past its bound the run aborts. However the run
+ends (finished, aborted, SIGINT, SIGTERM, SIGHUP, an error in ROS 2), every goal is cancelled and the report
+and the run log (``lab_run.json``, ``lab_run.log`` in ``--out``) say what happened and whether each robot is
+confirmed stopped. Exit status: 0 finished, 1 aborted or refused by the preflight, 2 bad input, 128 + the
+signal's number after a signal (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
-from gvdn_lab.errors import GvdnError
+from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, SCHEMA_FILE, layout_of
-from gvdn_lab.kinematic import KinematicRobot
+from gvdn_lab.kinematic import KinematicFleet
 from gvdn_lab.live import DEFAULT_URL
 from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig
 from gvdn_lab.schedule_check import verify_schedule
+from gvdn_lab.stop import Stopped, StopSignals
 
 MAX_SCHEDULE_BYTES = 16 * 1024 * 1024
 
@@ -34,15 +40,28 @@ def parser(plan: Path) -> argparse.ArgumentParser:
     p.add_argument("--plan", type=Path, default=plan, help="the exported plan folder (its schedule.json)")
     p.add_argument("--out", type=Path, default=None,
                    help="folder of the report and log (default: PLAN/lab_runs/<UTC date-time>)")
-    p.add_argument("--goal-timeout", type=float, default=120.0, help="s a goal may stay active before it is sent again")
-    p.add_argument("--retries", type=int, default=2, help="sends of a failed goal before the run aborts")
-    p.add_argument("--goal-tolerance", type=float, default=0.05,
+    d = RunnerConfig()
+    p.add_argument("--goal-timeout", type=float, default=d.goal_timeout,
+                   help="s a goal may stay active before it is sent again")
+    p.add_argument("--retries", type=int, default=d.retries, help="sends of a failed goal before the run aborts")
+    p.add_argument("--goal-tolerance", type=float, default=d.goal_tolerance,
                    help="m: nav2's xy_goal_tolerance on the robots (for the error budget)")
-    p.add_argument("--start-tolerance", type=float, default=RunnerConfig().start_tolerance,
+    p.add_argument("--start-tolerance", type=float, default=d.start_tolerance,
                    help="m a robot may stand from its start cell at the preflight")
-    p.add_argument("--nav2-timeout", type=float, default=60.0, help="s to wait for each robot's nav2 to be active")
+    p.add_argument("--nav2-timeout", type=float, default=d.nav2_timeout,
+                   help="s the preflight waits for every robot's nav2 to be active and its pose there (or settled)")
+    p.add_argument("--answer-timeout", type=float, default=d.answer_timeout,
+                   help="s nav2, AMCL or a lifecycle node may take to answer: past it, it is dead or hung")
+    p.add_argument("--feedback-timeout", type=float, default=d.feedback_timeout,
+                   help="s a driving robot's nav2 may go without feedback before it counts as dead or hung")
+    p.add_argument("--pose-timeout", type=float, default=d.pose_timeout,
+                   help="s a robot's pose may stay unrefreshed before the run aborts (a warning at a third)")
+    p.add_argument("--progress-timeout", type=float, default=d.progress_timeout,
+                   help="s a driving robot may go without getting 5 cm nearer its goal before the run aborts "
+                        "(a warning at a third)")
     p.add_argument("--set-initial-pose", action="store_true",
-                   help="give each robot's AMCL its start cell's pose before the preflight")
+                   help="give each robot's AMCL its start cell's pose as RViz does (0.5 m of sigma), let it "
+                        "settle, then check where AMCL found it")
     p.add_argument("--preflight-only", action="store_true", help="check every robot, move nothing")
     p.add_argument("--dry-run", action="store_true", help="kinematic robots instead of ROS 2 (no lab needed)")
     p.add_argument("--speed", type=float, default=0.5, help="m/s of the --dry-run robots")
@@ -89,64 +108,86 @@ def default_out(plan: Path) -> Path:
     return out
 
 
-def dry_robots(schedule: dict, speed: float) -> dict[str, KinematicRobot]:
-    """Kinematic robots at their start waypoints."""
-    return {name: KinematicRobot((float(doc["start"]["x"]), float(doc["start"]["y"]), float(doc["start"]["yaw"])),
-                                 clock=time.monotonic, speed=speed)
-            for name, doc in schedule["robots"].items()}
+def _error(line: str) -> None:
+    """One line on stderr; a lost terminal (SIGHUP) loses only the line: the report has it."""
+    with contextlib.suppress(OSError):
+        print(line, file=sys.stderr, flush=True)
 
 
 def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
+    stop = StopSignals().install()  # from the first moment: SIGINT, SIGTERM and SIGHUP alike
     args = parser(plan or Path.cwd()).parse_args(argv)
-    ros = None
+    fleet = None
     try:
         schedule = read_schedule(args.plan)
         config = RunnerConfig(goal_timeout=args.goal_timeout, retries=args.retries, goal_tolerance=args.goal_tolerance,
-                              start_tolerance=args.start_tolerance)
+                              start_tolerance=args.start_tolerance, nav2_timeout=args.nav2_timeout,
+                              answer_timeout=args.answer_timeout, feedback_timeout=args.feedback_timeout,
+                              pose_timeout=args.pose_timeout, progress_timeout=args.progress_timeout)
         if not (math.isfinite(args.speed) and 0 < args.speed <= 5):
             raise GvdnError(f"--speed must be in (0, 5] m/s, got {args.speed}")
+        if args.connect is not None and args.serve:
+            raise GvdnError("--connect and --serve are two ways to show the run: choose one")
+        out = args.out or default_out(args.plan if args.plan.is_dir() else args.plan.parent)
         if args.dry_run:
-            robots = dry_robots(schedule, args.speed)
+            fleet = KinematicFleet(schedule, speed=args.speed, clock=time.monotonic, stop=stop)
         else:
             from gvdn_lab.ros2 import Ros2Fleet  # only here: rclpy exists on the lab's machine alone
 
-            ros = Ros2Fleet(schedule, nav2_timeout=args.nav2_timeout, set_initial_pose=args.set_initial_pose)
-            robots = ros.robots
-        out = args.out or default_out(args.plan if args.plan.is_dir() else args.plan.parent)
-        if args.connect is not None and args.serve:
-            raise GvdnError("--connect and --serve are two ways to show the run: choose one")
+            fleet = Ros2Fleet(schedule, config, stop)
         view = None
         if args.connect is not None or args.serve:
             from gvdn_lab.live import LiveView  # rerun-sdk only where the operator wants the view
 
             view = LiveView(layout_of(schedule), list(schedule["robots"]), connect=args.connect, serve=args.serve)
-        run = LabRun(schedule, robots, out=out, config=config, argv=sys.argv if argv is None else list(argv),
-                     sleep=ros.sleep if ros is not None else time.sleep, view=view)
+        run = LabRun(schedule, fleet, out=out, config=config, argv=sys.argv if argv is None else list(argv),
+                     view=view, stop=stop)
     except GvdnError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        if ros is not None:
-            ros.shutdown()
+        _error(f"error: {exc}")
+        if fleet is not None:
+            fleet.shutdown()
         return 2
+    except Stopped as stopped:
+        _error(f"interrupted ({stopped.name}) before the run was set up: nothing moved")
+        if fleet is not None:
+            fleet.shutdown()
+        return 128 + stopped.number
     status = 1
     try:
-        ready = run.preflight()
-        if not ready:
-            run.outcome = "refused by the preflight: " + "; ".join(
-                f"{c.robot}: {p}" for c in run.checks for p in c.problems)
-            print(f"error: {run.outcome}", file=sys.stderr)
-        elif args.preflight_only:
-            run.outcome, status = "preflight only: every robot ready", 0
-            print(run.outcome)
+        try:
+            if not args.dry_run:
+                fleet.bring_up(schedule, set_initial_pose=args.set_initial_pose)
+            ready = run.preflight()
+        except Stopped as stopped:
+            run.stopped_before_the_run(stopped)
+            _error(f"error: {run.outcome}")
+            status = 128 + stopped.number
+        except Exception as exc:  # an error in ROS 2 before anything was sent
+            run.error = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+            run.outcome = f"failed during the preflight ({type(exc).__name__}: {one_line(exc)}): nothing moved"
+            _error(f"error: {run.outcome}")
         else:
-            finished = run.run()
-            status = 0 if finished else 130 if run.outcome.startswith("interrupted") else 1
-    except KeyboardInterrupt:
-        run.outcome, status = "interrupted (Ctrl-C) before the run started", 130
+            if not ready:
+                run.outcome = "refused by the preflight: " + "; ".join(
+                    f"{c.robot}: {p}" for c in run.checks for p in c.problems)
+                _error(f"error: {run.outcome}")
+            elif args.preflight_only:
+                run.outcome, status = "preflight only: every robot ready", 0
+                run.say(run.outcome)
+            elif run.run():
+                status = 0
+            else:
+                _error(f"error: {run.outcome}")
+                status = 128 + stop.first[1] if run.signal and stop.first else 1
     finally:
-        path = run.write_report()
-        print(f"report: {path}   log: {path.parent / LOG_FILE}")
-        if ros is not None:
-            ros.shutdown()
+        try:
+            path = run.write_report()
+            run.say(f"report: {path}   log: {path.parent / LOG_FILE}")
+        except OSError as exc:
+            _error(f"error: the report could not be written in {run.out} ({exc.strerror or exc}); the run: "
+                   f"{run.outcome}")
+            status = status or 1
+        fleet.shutdown()
     return status
 
 

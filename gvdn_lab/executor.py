@@ -165,9 +165,15 @@ class ScheduleExecutor:
         if self.aborted is not None:
             return
         self.aborted = reason
-        for r in self.robots:
-            self.nav[r].cancel()
+        failed: list[Exception] = []
+        for r in self.robots:  # every robot is asked, whatever one of them raises
+            try:
+                self.nav[r].cancel()
+            except Exception as exc:
+                failed.append(exc)
         self.log("ERROR", f"aborted: {reason}; every robot cancelled")
+        if failed:
+            raise failed[0]
 
     def _follow_goals(self, t: float) -> bool:
         progressed = False

@@ -8,9 +8,12 @@ the tests). Poses are in the robot's map frame; time is the ``clock`` given (sec
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from gvdn_lab.executor import ACTIVE, IDLE, SUCCEEDED
+from gvdn_lab.stop import StopSignals
 
 
 class KinematicRobot:
@@ -55,3 +58,31 @@ class KinematicRobot:
 
     def uncertainty(self) -> float:
         return self.sigma
+
+
+class KinematicFleet:
+    """Kinematic robots at the schedule's start waypoints, as a ``gvdn_lab.runner.Fleet`` (``run_lab.py
+    --dry-run``): their goals are cancelled at once, and they never stop answering."""
+
+    def __init__(self, schedule: Mapping[str, Any], *, speed: float, clock: Callable[[], float],
+                 stop: StopSignals | None = None) -> None:
+        self.robots = {name: KinematicRobot((float(doc["start"]["x"]), float(doc["start"]["y"]),
+                                             float(doc["start"]["yaw"])), clock=clock, speed=speed)
+                       for name, doc in schedule["robots"].items()}
+        self.stop = stop or StopSignals()
+
+    def sleep(self, seconds: float) -> None:
+        self.stop.check()
+        time.sleep(seconds)
+        self.stop.check()
+
+    def faults(self) -> dict[str, str]:
+        return {}
+
+    def halt(self, bound: float) -> dict[str, str]:
+        for robot in self.robots.values():
+            robot.cancel()
+        return dict.fromkeys(self.robots, "stopped")
+
+    def shutdown(self) -> None:
+        pass

@@ -1,9 +1,11 @@
 """Run an exported schedule on robots as the lab does: a preflight before anything moves, then the executor
-(``gvdn_lab.executor``), one status line per robot as it changes, and a report and a log that are written
-whatever happens (the end, an abort, Ctrl-C).
+(``gvdn_lab.executor``), one status line per robot as it changes, watchdogs that name a robot whose navigation
+or localization stops answering, and a report and a log that are written whatever happens (the end, an abort,
+a watchdog, SIGINT, SIGTERM or SIGHUP, an error in the robots' API), after every robot is halted.
 
-The robots are ``Navigator``s (nav2's in ``gvdn_lab.ros2``, kinematic ones in ``gvdn_lab.kinematic`` for a dry
-run); a navigator may also say why it is not ready (``ready()``: None, or the reason). The standard library
+The robots are a ``Fleet`` of ``Navigator``s (nav2's in ``gvdn_lab.ros2``, kinematic ones in
+``gvdn_lab.kinematic`` for a dry run); a navigator may also say why it is not ready (``ready()``: None, or the
+reason) and how old its pose is (``pose_age()``, s). The standard library
 and numpy only: this runs on the lab's ROS 2 machine as it is (Python 3.10 or later).
 
 The report (``lab_run.json``, schema ``gvdn.lab_run/1``): the preflight table, every waypoint's times, attempts
@@ -13,6 +15,7 @@ finished the waypoint that took them into the room on their goal side), whether 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -22,20 +25,22 @@ import re
 import sys
 import tempfile
 import time
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
 from gvdn_lab.adg import build_graph
 from gvdn_lab.budget import ErrorBudget, check_error_budget
 from gvdn_lab.crossing import goal_side_mask
-from gvdn_lab.errors import GvdnError
+from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, GOALS
+from gvdn_lab.stop import Stopped, StopSignals
 
 SCHEMA, REPORT_FILE, LOG_FILE = "gvdn.lab_run/1", "lab_run.json", "lab_run.log"
 _FIGURES = re.compile(r" \([^()]*needed\)$")
@@ -45,7 +50,7 @@ TRACK_PERIOD = 0.1
 
 @dataclass(frozen=True)
 class RunnerConfig:
-    """How the lab runs a schedule (times in seconds, distances in metres)."""
+    """How the lab runs a schedule (times in seconds, distances in metres). Every wait has a bound here."""
 
     goal_timeout: float = 120.0
     """A goal still active after this long is cancelled and sent again."""
@@ -57,20 +62,54 @@ class RunnerConfig:
     """How far off its straight path a robot drives (nav2 on a TurtleBot4: measured in simulation)."""
     start_tolerance: float = CALIBRATION_TOLERANCE + 0.1
     """How far from its start waypoint a robot's localized pose may be at the preflight."""
-    period: float = 0.1
-    """Seconds between two polls of the executor."""
+    period: float = 0.05
+    """Seconds between two polls of the executor (every robot is polled at each)."""
     timeout: float = 3600.0
     """The whole schedule's time limit."""
+    nav2_timeout: float = 60.0
+    """How long the preflight waits for every robot's nav2 to be active and its pose to be there (or settled)."""
+    answer_timeout: float = 5.0
+    """How long nav2 (or AMCL, or a lifecycle node) may take to answer a request: past it, it is dead or hung."""
+    feedback_timeout: float = 3.0
+    """How long a goal may go without nav2's feedback while it executes before its nav2 counts as dead or hung."""
+    pose_timeout: float = 6.0
+    """How old a robot's pose may get before the run aborts (a warning at a third of it)."""
+    progress_timeout: float = 30.0
+    """How long a driving robot may go without getting 5 cm nearer its goal before the run aborts (a warning at a
+    third of it)."""
+    halt_timeout: float = 3.0
+    """How long the runner waits, when it stops, for nav2 to confirm every goal cancelled."""
+
+    LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
+        "goal_timeout": (0.1, 3600.0), "goal_tolerance": (0.0, 0.5), "tracking": (0.0, 0.5),
+        "start_tolerance": (0.0, 1.0), "period": (0.01, 1.0), "timeout": (1.0, 86400.0), "nav2_timeout": (0.1, 600.0),
+        "answer_timeout": (0.1, 60.0), "feedback_timeout": (0.1, 60.0), "pose_timeout": (0.5, 600.0),
+        "progress_timeout": (1.0, 3600.0), "halt_timeout": (0.1, 30.0)}
 
     def __post_init__(self) -> None:
-        for name in ("goal_timeout", "goal_tolerance", "tracking", "start_tolerance", "period", "timeout"):
+        for name, (low, high) in self.LIMITS.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
-                raise GvdnError(f"{name.replace('_', '-')} must be a finite number >= 0, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
+                raise GvdnError(f"{name.replace('_', '-')} must be a number in [{low:g}, {high:g}], got {value!r}")
         if not isinstance(self.retries, int) or isinstance(self.retries, bool) or not 0 <= self.retries <= 100:
             raise GvdnError(f"retries must be an integer 0-100, got {self.retries!r}")
-        if self.period <= 0 or self.goal_timeout <= 0 or self.timeout <= 0:
-            raise GvdnError("period, goal-timeout and timeout must be > 0")
+
+
+class Fleet(Protocol):
+    """The robots of a run and what the runner asks of them as a whole (nav2's in ``gvdn_lab.ros2``, kinematic
+    ones in ``gvdn_lab.kinematic``)."""
+
+    robots: Mapping[str, Navigator]
+
+    def sleep(self, seconds: float) -> None:
+        """Wait between two polls (a ROS fleet spins meanwhile); raises ``gvdn_lab.stop.Stopped`` on a signal."""
+
+    def faults(self) -> dict[str, str]:
+        """The robots whose navigation stack stopped answering, and why."""
+
+    def halt(self, bound: float) -> dict[str, str]:
+        """Cancel every goal, wait at most ``bound`` s for each to be confirmed; each robot's ``stopped`` or what is
+        not confirmed."""
 
 
 @dataclass
@@ -117,8 +156,10 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
             start = doc["start"]
             check.off = math.hypot(x - float(start["x"]), y - float(start["y"]))
             if not (math.isfinite(check.off) and check.off <= config.start_tolerance):
+                told = getattr(nav, "initial_pose_given", False)  # then AMCL settled where the robot truly is
                 check.problems.append(f"{check.off:.2f} m from its start cell {tuple(start['cell'])} (at most "
-                                      f"{config.start_tolerance:g} m): place it there, or set its initial pose")
+                                      f"{config.start_tolerance:g} m): place it there"
+                                      + ("" if told else ", or set its initial pose"))
             if not math.isfinite(sigma):
                 check.problems.append("its localization reports no finite covariance yet")
             else:
@@ -171,40 +212,95 @@ def schedule_digest(schedule: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(schedule, sort_keys=True).encode()).hexdigest()
 
 
-class LabRun:
-    """One run of ``schedule`` on ``robots`` into the folder ``out`` (its report and log); ``say`` prints a line
-    for the operator (default: stdout). ``clock`` and ``sleep`` are the run's time (seconds)."""
+@dataclass
+class LoopStats:
+    """How often the run polled its robots (the report's ``loop``)."""
 
-    def __init__(self, schedule: Mapping[str, Any], robots: Mapping[str, Navigator], *, out: Path,
-                 config: RunnerConfig | None = None, say: Callable[[str], None] | None = None,
-                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
-                 argv: Sequence[str] | None = None, view: Any = None) -> None:
-        self.schedule, self.robots, self.out = schedule, robots, Path(out)
+    polls: int = 0
+    seconds: float = 0.0
+    max_gap: float = 0.0
+    last: float | None = None
+
+    def tick(self, t: float) -> None:
+        if self.last is not None:
+            self.max_gap = max(self.max_gap, t - self.last)
+        self.polls, self.seconds, self.last = self.polls + 1, t, t
+
+    def summary(self) -> dict[str, float]:
+        rate = (self.polls - 1) / self.seconds if self.polls > 1 and self.seconds > 0 else 0.0
+        return {"polls": self.polls, "seconds": round(self.seconds, 3), "rate_hz": round(rate, 2),
+                "max_gap_s": round(self.max_gap, 3)}
+
+
+@dataclass
+class _Progress:
+    """A driving robot's best distance to its goal so far, and since when."""
+
+    waypoint: int
+    best: float
+    since: float
+
+
+PROGRESS_STEP = 0.05
+"""m nearer its goal that counts as progress for the watchdog."""
+REPEAT = 10.0
+"""s between two repeats of a status line that waits or warns (with how long it has lasted)."""
+
+
+class LabRun:
+    """One run of ``schedule`` on ``fleet`` into the folder ``out`` (its report and log); ``say`` prints a line for
+    the operator (default: stdout; a lost terminal loses the line, never the run). ``clock`` is the run's time
+    (seconds). Every way out of ``run`` (the end, an abort, a watchdog, a signal, an error) halts every robot
+    and leaves an outcome that says what happened; ``write_report`` then writes it."""
+
+    def __init__(self, schedule: Mapping[str, Any], fleet: Fleet, *, out: Path, config: RunnerConfig | None = None,
+                 say: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic,
+                 argv: Sequence[str] | None = None, view: Any = None, stop: StopSignals | None = None) -> None:
+        self.schedule, self.fleet, self.robots, self.out = schedule, fleet, fleet.robots, Path(out)
         self.view = view  # a gvdn_lab.live.LiveView, or None
         self.config = config or RunnerConfig()
-        self.say = say or (lambda line: print(line, flush=True))
-        self.clock, self.sleep, self.argv = clock, sleep, list(argv or sys.argv)
+        self.say_line = say or (lambda line: print(line, flush=True))
+        self.clock, self.argv, self.stop = clock, list(argv or sys.argv), stop or StopSignals()
         if (self.out / REPORT_FILE).exists():
             raise GvdnError(f"{self.out} holds another run's report: choose another --out")
         self.out.mkdir(parents=True, exist_ok=True)
         self.log_file = open(self.out / LOG_FILE, "a", encoding="utf-8")  # noqa: SIM115 (closed in write_report)
+        self.log_error: str | None = None
         self.t0: float | None = None
         self.checks: list[Check] = []
         self.budget = ""
         self.executor: ScheduleExecutor | None = None
         self.track: dict[str, dict[str, list[float]]] = {r: {k: [] for k in ("t", "x", "y", "yaw", "sigma")}
                                                          for r in schedule["robots"]}
-        self.status: dict[str, str] = {}
+        self.status: dict[str, tuple[str, float, float]] = {}  # robot: (text, since, next repeat)
+        self.progress: dict[str, _Progress] = {}
+        self.warned: dict[tuple[str, str], float] = {}  # (robot, watchdog): next repeat
+        self.loop = LoopStats()
+        self.halted: dict[str, str] = {}
+        self.signal: str | None = None
+        self.error: str | None = None
         self.outcome = "not started"
 
+    def now(self) -> float:
+        return 0.0 if self.t0 is None else self.clock() - self.t0
+
+    def say(self, line: str) -> None:
+        with contextlib.suppress(OSError):  # the terminal is gone (SIGHUP, ssh): the log and report still have it
+            self.say_line(line)
+
     def log(self, level: str, text: str) -> None:
-        """A line of the run log (and for the operator, unless it is a routine INFO the status lines say)."""
-        t = 0.0 if self.t0 is None else self.clock() - self.t0
-        line = f"{t:8.2f} s {level:5} {text}"
-        self.log_file.write(line + "\n")
-        self.log_file.flush()
+        """A line of the run log (and for the operator, unless it is a routine INFO the status lines say). A log
+        that cannot be written (a full disk) is remembered: the run aborts on it (``log_error``)."""
+        line = f"{self.now():8.2f} s {level:5} {text}"
+        if self.log_error is None:
+            try:
+                self.log_file.write(line + "\n")
+                self.log_file.flush()
+            except OSError as exc:
+                self.log_error = f"the run log {self.out / LOG_FILE} cannot be written ({exc.strerror or exc})"
+                self.say(f"error: {self.log_error}")
         if self.view is not None:
-            self.view.event(t, level, text)
+            self.view.event(self.now(), level, text)
         if level != "INFO":
             self.say(line)
 
@@ -218,9 +314,16 @@ class LabRun:
                 self.log("ERROR", f"preflight: {c.robot} ({c.namespace}): {p}")
         return all(not c.problems for c in self.checks)
 
+    def stopped_before_the_run(self, stop: Stopped) -> None:
+        """A signal before any goal was sent: the outcome says so."""
+        self.signal = stop.name
+        self.outcome = f"interrupted ({stop.name}) during the preflight: nothing moved"
+        self.log("ERROR", self.outcome)
+
     def run(self) -> bool:
-        """Execute the schedule until it is done, aborts, times out or Ctrl-C; the report is written in every
-        case. Returns whether it finished."""
+        """Execute the schedule until it is done, aborts, times out, a watchdog fires or a signal arrives; every
+        robot is halted on the way out and the outcome says which of these happened. Returns whether it
+        finished."""
         cfg = self.config
         ex = self.executor = ScheduleExecutor(
             self.schedule, self.robots, log=self.log,
@@ -230,29 +333,110 @@ class LabRun:
         self.outcome = "running"
         try:
             while not ex.finished and ex.aborted is None:
-                t = self.clock() - self.t0
+                self.stop.check()
+                t = self.now()
                 ex.poll(t)
+                self.loop.tick(t)
+                self._watch(t)
                 if t >= next_sample:
                     self._sample(t)
                     next_sample = t + TRACK_PERIOD
-                self._status_lines()
+                self._status_lines(t)
                 if t > cfg.timeout:
                     ex.abort(f"the schedule did not finish within {cfg.timeout:g} s")
                     break
-                self.sleep(cfg.period)
-        except KeyboardInterrupt:
-            ex.abort("Ctrl-C")
-            self.outcome = "interrupted (Ctrl-C): every goal cancelled"
-        else:
-            self.outcome = "finished" if ex.finished else f"aborted: {ex.aborted}"
-        finally:
-            if ex.aborted is not None and not self.outcome.startswith("interrupted"):
-                self.outcome = f"aborted: {ex.aborted}"
-            self._sample(self.clock() - self.t0)
-            self._status_lines()
-        self.log("INFO", self.outcome)
-        self.say(self.outcome)
+                self.fleet.sleep(cfg.period)
+        except Stopped as stop:
+            self.signal = stop.name
+            self._abort(stop.name)
+        except Exception as exc:  # an error in the robots' API (rclpy's), or a bug: the robots stop all the same
+            self.error = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+            self._abort(f"{type(exc).__name__}: {one_line(exc)}")
+        self.halted = self.fleet.halt(cfg.halt_timeout)
+        self.outcome = self._outcome()
+        self.log("INFO" if ex.finished else "ERROR", self.outcome)
+        if ex.finished:
+            self.say(self.outcome)
+        try:
+            self._sample(self.now())
+            self._status_lines(self.now())
+        except Exception:
+            pass
         return ex.finished
+
+    def _abort(self, reason: str) -> None:
+        """Abort the executor (it cancels every robot) without letting a second failure hide the first."""
+        ex = self.executor
+        assert ex is not None
+        try:
+            ex.abort(reason)
+        except Exception as exc:
+            ex.aborted = ex.aborted or reason
+            self.log("ERROR", f"cancelling every robot failed: {type(exc).__name__}: {one_line(exc)}")
+
+    def _outcome(self) -> str:
+        """What happened, who was doing what, and whether every robot is confirmed stopped."""
+        ex = self.executor
+        assert ex is not None
+        if ex.finished:
+            return "finished"
+        t = self.now()
+        driving = [f"{r} to {ex.waypoints[r][k]['id']}" for r in ex.robots
+                   if (k := next((j for j, w in enumerate(ex.logs[r]) if w.sent is not None and w.done is None),
+                                 None)) is not None]
+        head = (f"interrupted ({self.signal}) at {t:.1f} s" if self.signal else f"aborted at {t:.1f} s: {ex.aborted}")
+        during = f" (driving: {', '.join(driving)})" if driving else ""
+        loose = [f"{r} ({why})" for r, why in self.halted.items() if why != "stopped"]
+        tail = ("; NOT CONFIRMED STOPPED: " + ", ".join(loose) + ": stop them by hand") if loose else \
+            "; every goal cancelled"
+        return head + during + tail
+
+    def _watch(self, t: float) -> None:
+        """The watchdogs: a robot whose navigation stopped answering, whose pose is stale, or that drives without
+        getting nearer its goal is named (a line every ``REPEAT`` s), and past its bound the run aborts."""
+        ex, cfg = self.executor, self.config
+        assert ex is not None
+        if self.log_error:
+            ex.abort(self.log_error)
+            return
+        for robot, why in self.fleet.faults().items():
+            ex.abort(f"{robot}: {why}")
+            return
+        for r, nav in self.robots.items():
+            age = nav.pose_age() if hasattr(nav, "pose_age") else 0.0
+            if age > cfg.pose_timeout:
+                ex.abort(f"{r}: no fresh pose for {age:.1f} s (its localization stopped publishing)")
+                return
+            self._warn(t, r, "pose", age > cfg.pose_timeout / 3,
+                       f"{r}: no fresh pose for {age:.1f} s (the run aborts at {cfg.pose_timeout:g} s)")
+            k = ex.active[r]
+            if k is None:
+                self.progress.pop(r, None)
+                self._warn(t, r, "progress", False, "")
+                continue
+            w = ex.waypoints[r][k]
+            x, y, _ = nav.pose()
+            d = math.hypot(x - float(w["x"]), y - float(w["y"]))
+            p = self.progress.get(r)
+            if p is None or p.waypoint != k:
+                p = self.progress[r] = _Progress(k, d, t)
+            elif d < p.best - PROGRESS_STEP:
+                p.best, p.since = d, t
+            idle = t - p.since
+            if idle > cfg.progress_timeout:
+                ex.abort(f"{r}: no progress toward {w['id']} for {idle:.0f} s, {d:.2f} m from it")
+                return
+            self._warn(t, r, "progress", idle > cfg.progress_timeout / 3,
+                       f"{r}: no progress toward {w['id']} for {idle:.0f} s, {d:.2f} m from it (the run aborts at "
+                       f"{cfg.progress_timeout:g} s)")
+
+    def _warn(self, t: float, robot: str, kind: str, on: bool, text: str) -> None:
+        key = (robot, kind)
+        if not on:
+            self.warned.pop(key, None)
+        elif t >= self.warned.get(key, -math.inf):
+            self.warned[key] = t + REPEAT
+            self.log("WARN", text)
 
     def _sample(self, t: float) -> None:
         poses = {r: nav.pose() for r, nav in self.robots.items()}
@@ -263,8 +447,9 @@ class LabRun:
             for key, v in (("t", t), ("x", x), ("y", y), ("yaw", yaw), ("sigma", nav.uncertainty())):
                 self.track[r][key].append(round(float(v), 4) if math.isfinite(v) else None)
 
-    def _status_lines(self) -> None:
-        """One line per robot whenever what it does changes."""
+    def _status_lines(self, t: float) -> None:
+        """One line per robot whenever what it does changes; a line that waits is repeated every ``REPEAT`` s with
+        how long it has waited."""
         ex = self.executor
         assert ex is not None
         for r in ex.robots:
@@ -278,10 +463,14 @@ class LabRun:
                 text = "; ".join(_FIGURES.sub("", b).removeprefix(f"{r} ") for b in ex.blocked(r))
             else:
                 text = "ready"
-            if self.status.get(r) != text:
-                self.status[r] = text
+            last = self.status.get(r)
+            if last is None or last[0] != text:
+                self.status[r] = (text, t, t + REPEAT)
                 self.log("INFO", f"{r}: {text}")
                 self.say(f"{r:6} {text}")
+            elif text.startswith("waits") and t >= last[2]:
+                self.status[r] = (text, last[1], t + REPEAT)
+                self.say(f"{r:6} {text} (for {t - last[1]:.0f} s)")
 
     def report(self) -> dict[str, Any]:
         """The run as plain data (schema ``gvdn.lab_run/1``)."""
@@ -296,13 +485,15 @@ class LabRun:
             arrivals[name] = {"time": hit[-1][1], "step": int(hit[-1][0]["step"])} if hit else None
         return {
             "schema": SCHEMA, "outcome": self.outcome, "finished": bool(ex is not None and ex.finished),
-            "aborted": None if ex is None else ex.aborted,
+            "aborted": None if ex is None else ex.aborted, "signal": self.signal, "error": self.error,
+            "halted": self.halted,
             "schedule": {"graph": self.schedule.get("graph"), "sha256": schedule_digest(self.schedule),
                          "crossing_order": self.schedule["plan"]["crossing_order"]},
-            "config": asdict(self.config), "preflight": [asdict(c) for c in self.checks], "error_budget": self.budget,
+            "config": {k: v for k, v in asdict(self.config).items()},
+            "preflight": [asdict(c) for c in self.checks], "error_budget": self.budget,
             "waypoints": waypoints, "arrivals": arrivals,
             "crossing_order": crossing_order(self.schedule, done) if ex is not None else [],
-            "track": self.track,
+            "loop": self.loop.summary(), "track": self.track,
             "provenance": {"argv": self.argv, "python": platform.python_version(), "numpy": np.__version__,
                            "platform": platform.platform(), "started_unix": time.time()},
         }
@@ -310,16 +501,19 @@ class LabRun:
     def write_report(self) -> Path:
         """Write the report atomically (a temporary file moved into place) and close the log."""
         path = self.out / REPORT_FILE
-        fd, tmp = tempfile.mkstemp(dir=self.out, prefix=f".{REPORT_FILE}.", suffix=".tmp")
         try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(self.report(), f, indent=1)
-                f.write("\n")
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        self.log_file.close()
-        if self.view is not None:
-            self.view.close()
+            fd, tmp = tempfile.mkstemp(dir=self.out, prefix=f".{REPORT_FILE}.", suffix=".tmp")
+            try:
+                with os.fdopen(fd, "w", encoding="utf-8") as f:
+                    json.dump(self.report(), f, indent=1)
+                    f.write("\n")
+                os.replace(tmp, path)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
+        finally:
+            with contextlib.suppress(OSError):
+                self.log_file.close()
+            if self.view is not None:
+                self.view.close()
         return path

@@ -1,6 +1,6 @@
-"""Stand-in of rclpy (Humble): ``init``, ``ok``, ``shutdown``, ``spin_once`` and ``spin_until_future_complete``
-with Humble's signatures. As the real ``init`` does by default, it installs a SIGINT handler that shuts the
-context down before Python's KeyboardInterrupt (``signal_handler_options=SignalHandlerOptions.NO`` does not)."""
+"""Stand-in of rclpy (Humble): ``init``, ``ok``, ``shutdown``, ``try_shutdown`` with Humble's signatures. As the
+real ``init`` does by default, it installs handlers that shut the context down on SIGINT (and SIGTERM) before
+Python's own handling; ``signal_handler_options=SignalHandlerOptions.NO`` installs none."""
 
 import signal as _signal
 
@@ -18,15 +18,18 @@ def init(*, args=None, context=None, domain_id=None, signal_handler_options=None
     if _context["ok"]:
         raise RuntimeError("Context.init() must only be called once")
     _context["ok"] = True
-    if signal_handler_options in (None, SignalHandlerOptions.SIGINT, SignalHandlerOptions.ALL):
-        previous = _signal.getsignal(_signal.SIGINT)
+    options = SignalHandlerOptions.ALL if signal_handler_options is None else signal_handler_options
+    wanted = {SignalHandlerOptions.SIGINT: [_signal.SIGINT], SignalHandlerOptions.SIGTERM: [_signal.SIGTERM],
+              SignalHandlerOptions.ALL: [_signal.SIGINT, _signal.SIGTERM]}.get(options, [])
+    for signum in wanted:
+        previous = _signal.getsignal(signum)
 
-        def handler(signum, frame):
+        def handler(number, frame, previous=previous):
             _context["ok"] = False  # rclpy shuts every context down first
             if callable(previous):
-                previous(signum, frame)
+                previous(number, frame)
 
-        _signal.signal(_signal.SIGINT, handler)
+        _signal.signal(signum, handler)
 
 
 def ok(*, context=None):
@@ -39,12 +42,5 @@ def shutdown(*, context=None, uninstall_handlers=None):
     _context["ok"] = False
 
 
-def spin_once(node, *, executor=None, timeout_sec=None):
-    """Executes one ready callback of ``node`` at most, as the real one does."""
-    _check()
-    node._spin_one()
-
-
-def spin_until_future_complete(node, future, executor=None, timeout_sec=None):
-    _check()
-    node._spin_one()
+def try_shutdown(*, context=None, uninstall_handlers=None):
+    _context["ok"] = False

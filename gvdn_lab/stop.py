@@ -1,0 +1,46 @@
+"""One way to stop a lab run: SIGINT (Ctrl-C), SIGTERM (``kill``, a service manager) and SIGHUP (a closed terminal,
+a dropped ssh session) are handled alike.
+
+The handler only records the signal; the runner looks at it between two steps (``check``), where nothing is half
+sent, so a goal is never sent without the runner knowing it, and a signal that arrives while the runner
+shuts down (a second Ctrl-C) is recorded without breaking the shutdown. Every wait of the runner is bounded
+(at most a poll period), so a signal is acted on within that.
+"""
+
+from __future__ import annotations
+
+import signal
+from types import FrameType
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Stopped(Exception):
+    """Raised by ``StopSignals.check`` once a stop signal has arrived."""
+
+    def __init__(self, name: str, number: int) -> None:
+        super().__init__(name)
+        self.name, self.number = name, number
+
+
+class StopSignals:
+    """Records SIGINT, SIGTERM and SIGHUP once ``install``-ed; ``check()`` raises ``Stopped`` for the first."""
+
+    def __init__(self) -> None:
+        self.received: list[tuple[str, int]] = []
+
+    def install(self) -> StopSignals:
+        for number in SIGNALS:
+            signal.signal(number, self._handler)
+        return self
+
+    def _handler(self, number: int, frame: FrameType | None) -> None:
+        self.received.append((signal.Signals(number).name, number))
+
+    @property
+    def first(self) -> tuple[str, int] | None:
+        return self.received[0] if self.received else None
+
+    def check(self) -> None:
+        if self.received:
+            raise Stopped(*self.received[0])
