@@ -152,7 +152,7 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
         if fleet is not None:
             fleet.shutdown()
         return 128 + stopped.number
-    status = 1
+    status, problem = 1, None  # problem: the one line that says why the run did not finish
     try:
         try:
             if not args.dry_run:
@@ -160,33 +160,33 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
             ready = run.preflight()
         except Stopped as stopped:
             run.stopped_before_the_run(stopped)
-            _error(f"error: {run.outcome}")
-            status = 128 + stopped.number
+            status, problem = 128 + stopped.number, run.outcome
         except Exception as exc:  # an error in ROS 2 before anything was sent
             run.error = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
-            run.outcome = f"failed during the preflight ({type(exc).__name__}: {one_line(exc)}): nothing moved"
-            _error(f"error: {run.outcome}")
+            run.outcome = problem = (f"failed during the preflight ({type(exc).__name__}: {one_line(exc)}): "
+                                     "nothing moved")
         else:
             if not ready:
-                run.outcome = "refused by the preflight: " + "; ".join(
+                run.outcome = problem = "refused by the preflight: " + "; ".join(
                     f"{c.robot}: {p}" for c in run.checks for p in c.problems)
-                _error(f"error: {run.outcome}")
             elif args.preflight_only:
                 run.outcome, status = "preflight only: every robot ready", 0
                 run.say(run.outcome)
             elif run.run():
                 status = 0
             else:
-                _error(f"error: {run.outcome}")
+                problem = run.outcome
                 status = 128 + stop.first[1] if run.signal and stop.first else 1
     finally:
         try:
             path = run.write_report()
             run.say(f"report: {path}   log: {path.parent / LOG_FILE}")
         except OSError as exc:
-            _error(f"error: the report could not be written in {run.out} ({exc.strerror or exc}); the run: "
-                   f"{run.outcome}")
+            problem = (f"{problem or run.outcome}; the report could not be written in {run.out} "
+                       f"({exc.strerror or exc})")
             status = status or 1
+        if problem:
+            _error(f"error: {problem}")
         fleet.shutdown()
     return status
 

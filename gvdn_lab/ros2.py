@@ -211,13 +211,15 @@ class Nav2Robot:
         g, now, cfg = self.goal, time.monotonic(), self.config
         if g is None or self.fault:
             return
+        silent = None
         if g.handle is None and now - g.sent > cfg.answer_timeout:
-            self.fault = (f"its nav2 did not answer a goal within {cfg.answer_timeout:g} s (is /{self.namespace}'s "
-                          "nav2 dead or hung?)")
+            silent = f"no answer from /{self.namespace}/navigate_to_pose to a goal for {now - g.sent:.1f} s"
         elif g.handle is not None and now - g.feedback_at > cfg.feedback_timeout:
+            silent = (f"no feedback from /{self.namespace}/navigate_to_pose for {now - g.feedback_at:.1f} s while it "
+                      "drives")
+        if silent:
             gone = "" if self.action.server_is_ready() else ", its navigate_to_pose server is gone"
-            self.fault = (f"no feedback from /{self.namespace}/navigate_to_pose for {now - g.feedback_at:.1f} s "
-                          f"while it drives{gone} (its nav2 is dead or hung)")
+            self.fault = f"{silent}{gone} (its nav2 is dead or hung)"
 
     def _cancel_stopping(self) -> None:
         for g in self.stopping:

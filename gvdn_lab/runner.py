@@ -278,6 +278,7 @@ class LabRun:
         self.loop = LoopStats()
         self.halted: dict[str, str] = {}
         self.signal: str | None = None
+        self.ended = 0.0
         self.error: str | None = None
         self.outcome = "not started"
 
@@ -352,6 +353,7 @@ class LabRun:
         except Exception as exc:  # an error in the robots' API (rclpy's), or a bug: the robots stop all the same
             self.error = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
             self._abort(f"{type(exc).__name__}: {one_line(exc)}")
+        self.ended = self.now()
         self.halted = self.fleet.halt(cfg.halt_timeout)
         self.outcome = self._outcome()
         self.log("INFO" if ex.finished else "ERROR", self.outcome)
@@ -380,14 +382,14 @@ class LabRun:
         assert ex is not None
         if ex.finished:
             return "finished"
-        t = self.now()
+        t = self.ended
         driving = [f"{r} to {ex.waypoints[r][k]['id']}" for r in ex.robots
                    if (k := next((j for j, w in enumerate(ex.logs[r]) if w.sent is not None and w.done is None),
                                  None)) is not None]
         head = (f"interrupted ({self.signal}) at {t:.1f} s" if self.signal else f"aborted at {t:.1f} s: {ex.aborted}")
         during = f" (driving: {', '.join(driving)})" if driving else ""
         loose = [f"{r} ({why})" for r, why in self.halted.items() if why != "stopped"]
-        tail = ("; NOT CONFIRMED STOPPED: " + ", ".join(loose) + ": stop them by hand") if loose else \
+        tail = ("; NOT CONFIRMED STOPPED: " + ", ".join(loose) + ": see to them by hand") if loose else \
             "; every goal cancelled"
         return head + during + tail
 

@@ -75,6 +75,16 @@ def _run_lab(exe: str, plan: Path, tmp: Path, *args: str, **world: dict) -> tupl
     return done, report
 
 
+def _calls(tmp: Path) -> list[dict]:
+    """What the runner asked of the stand-in's robots, and each goal's end, in order."""
+    path = tmp / "calls.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def _goals_sent(tmp: Path) -> int:
+    return sum(c["call"] == "send_goal" for c in _calls(tmp))
+
+
 def test_the_plan_folder_carries_the_lab_side_byte_for_byte(plan: Path) -> None:
     copied = {str(p.relative_to(plan)): p.read_bytes() for p in (plan / "gvdn_lab").iterdir()}
     package = {name: data for name, data in lab_files().items() if name.startswith("gvdn_lab/")}
@@ -99,7 +109,7 @@ def _check_against_the_simulation(plan: Path, report: dict, calls: Path) -> None
     assert {r: a["step"] for r, a in report["arrivals"].items()} == sim.physics_arrival_step
     sent = [json.loads(line) for line in calls.read_text().splitlines()]
     for doc in schedule["robots"].values():
-        goals = [(c["x"], c["y"]) for c in sent if c["robot"] == f"/{doc['namespace']}" and c["call"] == "goToPose"]
+        goals = [(c["x"], c["y"]) for c in sent if c["robot"] == f"/{doc['namespace']}" and c["call"] == "send_goal"]
         assert goals == [(w["x"], w["y"]) for w in doc["waypoints"]]
 
 
@@ -137,7 +147,7 @@ def test_run_lab_runs_under_python_3_10_with_only_numpy(plan: Path, tmp_path: Pa
 def test_the_preflight_refuses_a_robot_off_its_start_and_a_namespace_without_nav2(plan: Path, tmp_path: Path) -> None:
     done, report = _run_lab(sys.executable, plan, tmp_path, "--nav2-timeout", "1", red={"x": 1.3},
                             green={"nav2": False})
-    assert done.returncode == 1 and not (tmp_path / "calls.jsonl").exists()  # nothing was sent
+    assert done.returncode == 1 and _goals_sent(tmp_path) == 0  # nothing was sent
     problems = {c["robot"]: c["problems"] for c in report["preflight"]}
     assert problems["red"] == ["0.50 m from its start cell (0, 1) (at most 0.15 m): place it there, or set its "
                                "initial pose"]
@@ -150,37 +160,7 @@ def test_the_preflight_refuses_a_robot_off_its_start_and_a_namespace_without_nav
 def test_preflight_only_moves_nothing(plan: Path, tmp_path: Path) -> None:
     done, report = _run_lab(sys.executable, plan, tmp_path, "--preflight-only")
     assert done.returncode == 0 and report["outcome"] == "preflight only: every robot ready"
-    assert not (tmp_path / "calls.jsonl").exists()
-
-
-def test_set_initial_pose_gives_each_amcl_its_start(plan: Path, tmp_path: Path) -> None:
-    done, report = _run_lab(sys.executable, plan, tmp_path, "--set-initial-pose", "--preflight-only",
-                            red={"x": 1.3})  # off its start until its initial pose is set
-    assert done.returncode == 0, done.stderr
-    assert [c["off"] for c in report["preflight"]] == [0.0] * 4
-    calls = [json.loads(line) for line in (tmp_path / "calls.jsonl").read_text().splitlines()]
-    assert sorted(c["robot"] for c in calls if c["call"] == "setInitialPose") == ["/blue", "/green", "/red", "/yellow"]
-
-
-def test_ctrl_c_mid_run_cancels_every_goal_and_still_writes_the_report(plan: Path, tmp_path: Path) -> None:
-    out, calls = tmp_path / "run", tmp_path / "calls.jsonl"
-    world = _world(plan, tmp_path, **{ns: {"speed": 0.3} for ns in ("red", "blue", "green", "yellow")})
-    proc = subprocess.Popen([sys.executable, str(plan / "run_lab.py"), "--out", str(out)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=_env(world, calls))
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (calls.exists() and calls.read_text().count("goToPose") >= 3):
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=60)
-    assert proc.returncode == 130
-    report = json.loads((out / "lab_run.json").read_text())
-    assert report["outcome"] == "interrupted (Ctrl-C): every goal cancelled" and not report["finished"]
-    events = [json.loads(line) for line in calls.read_text().splitlines()]
-    for name, logs in report["waypoints"].items():
-        mine = [e["call"] for e in events if e["robot"] == f"/{name}"]
-        driving = any(w["sent"] is not None and w["done"] is None for w in logs)
-        assert not driving or mine[-1] == "cancelTask", name  # each goal still active was cancelled
-    assert "aborted: Ctrl-C; every robot cancelled" in (out / "lab_run.log").read_text()
+    assert _goals_sent(tmp_path) == 0
 
 
 @pytest.mark.slow  # a whole dry run: the full tier runs it
@@ -228,7 +208,7 @@ def test_run_lab_refuses_a_tampered_schedule_in_one_line(plan: Path, tmp_path: P
 
 
 def test_a_rejected_goal_is_a_failure_retried_then_the_run_aborts(plan: Path, tmp_path: Path) -> None:
-    """nav2's goToPose returns False for a rejected goal (keeping the last result): never taken for success."""
+    """A goal nav2 rejects is a failure, retried, never taken for success."""
     done, report = _run_lab(sys.executable, plan, tmp_path, "--retries", "1", yellow={"reject": True})
     assert done.returncode == 1
     assert report["aborted"] == "yellow's goal yellow#0 failed 2 times" and not report["finished"]
@@ -251,5 +231,213 @@ def test_amcl_is_asked_for_a_fresh_pose_at_every_stop(plan: Path, tmp_path: Path
     assert done.returncode == 0, done.stderr
     calls = [json.loads(line) for line in (tmp_path / "calls.jsonl").read_text().splitlines()]
     for name, logs in report["waypoints"].items():
-        asked = sum(c["call"] == "request_nomotion_update" and c["robot"] == f"/{name}" for c in calls)
-        assert asked == len(logs), name
+        asked = [k for k, c in enumerate(calls) if c["call"] == "request_nomotion_update" and c["robot"] == f"/{name}"]
+        ends = [k for k, c in enumerate(calls) if c["call"] == "goal_end" and c["robot"] == f"/{name}"]
+        assert len(ends) == len(logs) and all(any(j > k for j in asked) for k in ends), name  # one after each stop
+
+
+# -- when things go wrong: one contract test per failure a lab meets, on fig2h's plan ---------------------------
+
+@pytest.fixture(scope="module")
+def plan_h(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """fig2h's plan folder, as export-schedule writes it."""
+    policy = load_policy("fig2h")
+    schedule = build_schedule(play_grid(policy), GridLayout(), network=policy.network, graph_name="fig2h",
+                              policy_label="shipped policy fig2h", policy_file=shipped_policy_path("fig2h"))
+    out = tmp_path_factory.mktemp("export-h") / "plan"
+    write_schedule(schedule, out)
+    return out
+
+
+def _interpreter() -> str:
+    """The lab's Python 3.10 with numpy 1.21 where there is one, else the project's."""
+    return lab_python() or sys.executable
+
+
+def _every_goal_ended(tmp: Path, but: tuple[str, ...] = ()) -> None:
+    """Every goal nav2 accepted, for every robot not in ``but``, ended (succeeded, cancelled or preempted): none is
+    left driving."""
+    calls = _calls(tmp)
+    for ns in {c["robot"] for c in calls} - {f"/{r}" for r in but}:
+        accepted = sum(c["call"] == "send_goal" and c["accepted"] and c["robot"] == ns for c in calls)
+        ended = sum(c["call"] == "goal_end" and c["robot"] == ns for c in calls)
+        assert accepted == ended, ns
+
+
+def _one_error_line(done: subprocess.CompletedProcess, *parts: str) -> None:
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and all(p in lines[0] for p in parts), done.stderr
+
+
+def _signal_when(proc: subprocess.Popen, tmp: Path, goals: int, signals: list[signal.Signals],
+                 delay: float = 0.0) -> float:
+    """Send ``signals`` (0.2 s apart) once ``goals`` goals were sent and ``delay`` s more; the time of the first."""
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _goals_sent(tmp) < goals:
+        time.sleep(0.02)
+    time.sleep(delay)
+    first = time.monotonic()
+    for k, sig in enumerate(signals):
+        if k:
+            time.sleep(0.2)
+        proc.send_signal(sig)
+    return first
+
+
+@pytest.mark.slow
+def test_a_nav2_that_dies_mid_goal_is_named_within_seconds_and_the_run_aborts(plan_h: Path, tmp_path: Path) -> None:
+    """green's action server dies while it drives (a Create 3 stops without cmd_vel; nothing answers): named by
+    its silence within the feedback timeout, every other goal cancelled, the report written, exit 1."""
+    start = time.monotonic()
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, "--goal-timeout", "20",
+                            green={"nav2_dies": 0.5, "speed": 0.5})  # 1.6 s a cell: mid-goal
+    assert done.returncode == 1 and time.monotonic() - start < 30
+    assert report["aborted"].startswith("green: no feedback from /green/navigate_to_pose for 3.0 s while it drives, "
+                                        "its navigate_to_pose server is gone (its nav2 is dead or hung)")
+    _one_error_line(done, "aborted at", "green: no feedback", "NOT CONFIRMED STOPPED: green")
+    assert report["halted"] == {"red": "stopped", "blue": "stopped", "green": "its cancel was not answered",
+                                "yellow": "stopped"}
+    _every_goal_ended(tmp_path, but=("green",))
+
+
+@pytest.mark.slow
+def test_a_hung_nav2_and_two_ctrl_c_end_the_run_within_seconds(plan_h: Path, tmp_path: Path) -> None:
+    """blue's nav2 stops answering (still listed, driving on) and the operator presses Ctrl-C twice: the runner
+    stops within the halt bound, cancels every goal it can, names blue as not confirmed stopped, exit 130."""
+    proc = subprocess.Popen([_interpreter(), str(plan_h / "run_lab.py"), "--out", str(tmp_path / "run")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_env(_world(plan_h, tmp_path, blue={"nav2_hangs": 0.5}), tmp_path / "calls.jsonl"))
+    first = _signal_when(proc, tmp_path, 3, [signal.SIGINT, signal.SIGINT], delay=0.6)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 130 and time.monotonic() - first < 3.0 + 2.0  # the halt's bound and a margin
+    report = json.loads((tmp_path / "run" / "lab_run.json").read_text())
+    assert report["signal"] == "SIGINT" and report["outcome"].startswith("interrupted (SIGINT) at ")
+    assert "before the run started" not in report["outcome"] and "running" not in report["outcome"]
+    assert report["halted"]["blue"] != "stopped" and "blue (its" in report["outcome"]
+    assert {r: v for r, v in report["halted"].items() if r != "blue"} == dict.fromkeys(("red", "green", "yellow"),
+                                                                                        "stopped")
+    _every_goal_ended(tmp_path, but=("blue",))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_cancel_every_goal_and_write_the_report(plan_h: Path, tmp_path: Path,
+                                                                 sig: signal.Signals) -> None:
+    """A closed terminal or a kill is handled as Ctrl-C is: every goal cancelled and confirmed, the report says
+    which signal and who was driving, exit 128 + the signal's number."""
+    proc = subprocess.Popen([_interpreter(), str(plan_h / "run_lab.py"), "--out", str(tmp_path / "run")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_env(_world(plan_h, tmp_path, **{ns: {"speed": 0.5} for ns in
+                                                                  ("red", "blue", "green", "yellow")}),
+                                     tmp_path / "calls.jsonl"))
+    first = _signal_when(proc, tmp_path, 3, [sig])
+    proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig and time.monotonic() - first < 2.0
+    report = json.loads((tmp_path / "run" / "lab_run.json").read_text())
+    assert report["outcome"].startswith(f"interrupted ({sig.name}) at ") and "(driving: " in report["outcome"]
+    assert report["outcome"].endswith("every goal cancelled") and set(report["halted"].values()) == {"stopped"}
+    _every_goal_ended(tmp_path)
+    calls = _calls(tmp_path)
+    assert any(c["call"] == "cancel_goal" for c in calls)
+    assert f"aborted: {sig.name}; every robot cancelled" in (tmp_path / "run" / "lab_run.log").read_text()
+
+
+def test_set_initial_pose_refuses_a_robot_truly_off_its_cell(plan_h: Path, tmp_path: Path) -> None:
+    """red stands 0.5 m off its start cell: it is sent its start pose as RViz sends one (0.5 m sigma), AMCL settles
+    where red truly is, and the preflight refuses red, naming its offset, before anything moves."""
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, "--set-initial-pose", red={"x": 1.3})
+    assert done.returncode == 1 and _goals_sent(tmp_path) == 0
+    problems = {c["robot"]: c["problems"] for c in report["preflight"]}
+    assert problems == {"red": ["0.50 m from its start cell (0, 1) (at most 0.15 m): place it there"], "blue": [],
+                        "green": [], "yellow": []}
+    sent = [c for c in _calls(tmp_path) if c["call"] == "initialpose"]
+    assert {c["robot"] for c in sent} == {"/red", "/blue", "/green", "/yellow"} and {c["sigma"] for c in sent} == {0.5}
+    _one_error_line(done, "refused by the preflight: red: 0.50 m from its start cell")
+
+
+@pytest.mark.slow  # a whole run
+def test_set_initial_pose_with_every_robot_on_its_cell_runs_the_plan_to_the_end(plan_h: Path, tmp_path: Path) -> None:
+    """AMCL not yet localized (red) or 0.3 m wrong (blue): the initial pose and the no-motion updates settle it
+    on the truth, and the plan runs to the end in the schedule's crossing order."""
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, "--set-initial-pose", red={"localized": False},
+                            blue={"bias": [0.3, 0.0]})
+    assert done.returncode == 0, done.stderr
+    assert report["finished"] and all(c["off"] < 0.02 for c in report["preflight"])
+    assert report["crossing_order"] == json.loads((plan_h / "schedule.json").read_text())["plan"]["crossing_order"]
+
+
+@pytest.mark.slow
+def test_a_localization_that_stops_publishing_is_named_then_the_run_aborts(plan_h: Path, tmp_path: Path) -> None:
+    """blue's AMCL stops (no pose, no answer to a no-motion update) while blue drives on: a warning line names
+    blue and the pose's age, then the run aborts at the pose timeout."""
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, blue={"amcl_dies": 1.0})
+    assert done.returncode == 1
+    assert report["aborted"] == "blue: no fresh pose for 6.0 s (its localization stopped publishing)"
+    assert "WARN  blue: no fresh pose for 2.0 s (the run aborts at 6 s)" in done.stdout
+    _every_goal_ended(tmp_path)
+
+
+@pytest.mark.slow
+def test_a_robot_that_stalls_short_of_its_goal_is_named_then_the_run_aborts(plan_h: Path, tmp_path: Path) -> None:
+    """red stops 0.3 m short of its goal with nav2 keeping the goal active: named at a third of the progress
+    timeout, aborted at it."""
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, "--progress-timeout", "6",
+                            red={"stall": 0.3, "stall_goal": 1})
+    assert done.returncode == 1
+    assert report["aborted"] == "red: no progress toward red#1 for 6 s, 0.30 m from it"
+    assert "WARN  red: no progress toward red#1 for 2 s, 0.30 m from it (the run aborts at 6 s)" in done.stdout
+    _every_goal_ended(tmp_path)
+
+
+@pytest.mark.slow
+def test_an_rclpy_error_mid_run_halts_every_robot_and_says_so(plan_h: Path, tmp_path: Path) -> None:
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, green={"raise_after": 1.0})
+    assert done.returncode == 1
+    assert report["outcome"].startswith("aborted at ") and "RCLError: failed to take response" in report["outcome"]
+    assert report["outcome"].endswith("every goal cancelled") and "RCLError" in report["error"]
+    _every_goal_ended(tmp_path)
+    _one_error_line(done, "RCLError")
+
+
+def test_a_signal_during_the_preflight_says_nothing_moved(plan_h: Path, tmp_path: Path) -> None:
+    """Ctrl-C twice while the preflight waits for a nav2 that is not active: out within a poll, honest report."""
+    proc = subprocess.Popen([_interpreter(), str(plan_h / "run_lab.py"), "--out", str(tmp_path / "run"),
+                             "--nav2-timeout", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_env(_world(plan_h, tmp_path, green={"active": False}), tmp_path / "calls.jsonl"))
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not any(c["call"] == "request_nomotion_update" for c in _calls(tmp_path)):
+        time.sleep(0.02)
+    first = _signal_when(proc, tmp_path, 0, [signal.SIGINT, signal.SIGINT])
+    proc.communicate(timeout=30)
+    assert proc.returncode == 130 and time.monotonic() - first < 2.0
+    report = json.loads((tmp_path / "run" / "lab_run.json").read_text())
+    assert report["outcome"] == "interrupted (SIGINT) during the preflight: nothing moved"
+    assert _goals_sent(tmp_path) == 0
+
+
+@pytest.mark.slow
+def test_a_full_disk_mid_run_halts_every_robot_and_says_so_in_one_line(plan: Path, tmp_path: Path) -> None:
+    """The run log cannot be written (here: a file-size limit, EFBIG, as ENOSPC would): the run aborts, every robot
+    is halted, and the one line says what happened and that the report could not be written."""
+    import resource
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (6000, 6000))
+
+    done = subprocess.run([_interpreter(), str(plan / "run_lab.py"), "--dry-run", "--speed", "2", "--out",
+                           str(tmp_path / "run")], capture_output=True, text=True, timeout=120, preexec_fn=limit)
+    assert done.returncode == 1
+    _one_error_line(done, "the report could not be written", "aborted at", "cannot be written (File too large)",
+                    "every goal cancelled")
+
+
+@pytest.mark.slow  # two whole runs
+@pytest.mark.parametrize("graph", ["fig2h", "fig2i"])
+def test_a_nominal_plan_runs_to_the_end_polling_every_robot_ten_times_a_second(
+        plan: Path, plan_h: Path, tmp_path: Path, graph: str) -> None:
+    folder = plan_h if graph == "fig2h" else plan
+    done, report = _run_lab(_interpreter(), folder, tmp_path)
+    assert done.returncode == 0, done.stderr
+    schedule = json.loads((folder / "schedule.json").read_text())
+    assert report["finished"] and report["crossing_order"] == schedule["plan"]["crossing_order"]
+    assert report["loop"]["rate_hz"] >= 10 and report["loop"]["max_gap_s"] <= 0.1
+    _every_goal_ended(tmp_path)

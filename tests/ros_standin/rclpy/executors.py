@@ -42,7 +42,7 @@ class SingleThreadedExecutor:
             held = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
             try:
                 while callback is None and (deadline is None or time.monotonic() < deadline):
-                    time.sleep(0.002)
+                    time.sleep(0.005)
                     callback = self._ready()
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, held)
