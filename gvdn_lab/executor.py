@@ -37,7 +37,8 @@ SCHEMA, SCHEDULE_FILE, SCHEMA_FILE = "gvdn.schedule/1", "schedule.json", "schedu
 
 
 class Navigator(Protocol):
-    """One robot's navigation stack, as the executor sees it (nav2's BasicNavigator has the same shape)."""
+    """One robot's navigation stack, as the executor sees it (nav2's in ``gvdn_lab.ros2``, the simulated ones in
+    ``sim2real.navigation``)."""
 
     def go_to(self, x: float, y: float, yaw: float) -> None:
         """Start driving to a map-frame pose (non-blocking)."""

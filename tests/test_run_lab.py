@@ -189,6 +189,13 @@ def test_the_lab_day_page_shows_what_the_runner_prints_and_only_its_flags(plan: 
 
     for flag in set(re.findall(r"(--[a-z][a-z0-9-]+)", page)) - {"--bag", "--lab-run", "--schedule", "--out"}:
         assert flag in helptext, flag
+    # the failures' lines the page quotes are the ones the contract tests below hold the runner to
+    for line in ("its navigate_to_pose server is gone (its nav2 is dead or hung)", "NOT CONFIRMED STOPPED: green",
+                 "WARN  blue: no fresh pose for 2.0 s (the run aborts at 6 s)",
+                 "blue: no fresh pose for 6.0 s (its localization stopped publishing)",
+                 "red: no progress toward red#1 for", "RCLError", "cannot be written",
+                 "0.50 m from its start cell (0, 1) (at most 0.15 m): place it there`"):
+        assert line in page, line
 
 
 def test_run_lab_refuses_a_tampered_schedule_in_one_line(plan: Path, tmp_path: Path) -> None:
