@@ -4,7 +4,8 @@ Per robot namespace ``ns``: ``/<ns>/amcl_pose`` (``geometry_msgs/msg/PoseWithCov
 frame ``map``, as nav2's AMCL publishes it) and, on ``/tf``, ``map`` -> ``<ns>/base_link``
 (``tf2_msgs/msg/TFMessage``). The lab records them with
 
-    ros2 bag record -o lab_bag /tf /red/amcl_pose /blue/amcl_pose /green/amcl_pose /yellow/amcl_pose
+    ros2 bag record -o lab_bag /tf /red/tf /red/amcl_pose /blue/tf /blue/amcl_pose /green/tf /green/amcl_pose \
+        /yellow/tf /yellow/amcl_pose
 
 (``record_command`` writes that line for a schedule); ``write_pose_bag`` writes such a bag without ROS
 (``scripts/example_bag.py``: a simulated run with known offsets and delays, to try ``compare-run``
@@ -49,8 +50,11 @@ def namespaces(schedule: Mapping[str, Any]) -> dict[str, str]:
 
 
 def record_command(schedule: Mapping[str, Any], *, out: str = "lab_bag") -> str:
-    """The ``ros2 bag record`` line that records every topic ``compare-run`` can read for this schedule."""
-    topics = [TF_TOPIC, *(amcl_topic(ns) for ns in namespaces(schedule).values())]
+    """The ``ros2 bag record`` line for a lab run: every topic ``compare-run`` can read for this schedule (each
+    robot's ``amcl_pose``; ``/tf`` where a tracking system publishes map -> ``<namespace>/base_link``), and each
+    namespaced robot's own transform tree (``/<namespace>/tf``, for the record)."""
+    per_robot = [t for ns in namespaces(schedule).values() for t in (f"/{ns.strip('/')}/tf", amcl_topic(ns))]
+    topics = [TF_TOPIC, *per_robot]
     return f"ros2 bag record -o {out} " + " ".join(topics)
 
 

@@ -117,7 +117,8 @@ def test_compare_run_reads_tf_when_the_bag_has_no_amcl(lab: tuple[Path, dict[str
 def test_the_recording_command_records_what_compare_run_reads(lab: tuple[Path, dict[str, Any]]) -> None:
     _, doc = lab
     line = record_command(doc)
-    assert line == "ros2 bag record -o lab_bag /tf /red/amcl_pose /blue/amcl_pose /green/amcl_pose /yellow/amcl_pose"
+    assert line == ("ros2 bag record -o lab_bag /tf /red/tf /red/amcl_pose /blue/tf /blue/amcl_pose /green/tf "
+                    "/green/amcl_pose /yellow/tf /yellow/amcl_pose")
     assert pick_topic({"/tf": TF_TYPE}, doc) == "tf"
     assert pick_topic({"/tf": TF_TYPE, **{f"/{r}/amcl_pose": AMCL_TYPE for r in doc["robots"]}}, doc) == "amcl"
     readme = (Path(__file__).resolve().parents[1] / "sim2real" / "README.md").read_text(encoding="utf-8")

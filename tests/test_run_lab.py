@@ -180,8 +180,9 @@ def test_the_live_view_streams_the_run_as_a_simulated_runs_layout(plan: Path, tm
 def test_the_lab_day_page_shows_what_the_runner_prints_and_only_its_flags(plan: Path, tmp_path: Path) -> None:
     page = (ROOT / "sim2real" / "README.md").read_text(encoding="utf-8").split("## Lab day", 1)[1].split("\n## ", 1)[0]
     done, _ = _run_lab(sys.executable, plan, tmp_path, "--nav2-timeout", "1", red={"x": 1.3}, green={"nav2": False})
-    table = [line.strip() for line in page.splitlines() if line.strip().startswith(("robot ", "red ", "blue ",
-                                                                                      "green ", "yellow "))]
+    lines = [line.strip() for line in page.splitlines()]
+    first = next(k for k, line in enumerate(lines) if line.startswith("robot   namespace"))
+    table = lines[first:first + 5]
     assert len(table) == 5 and all(line in done.stdout for line in table)
     helptext = subprocess.run([sys.executable, str(plan / "run_lab.py"), "--help"], capture_output=True, text=True,
                               check=True, timeout=60).stdout
