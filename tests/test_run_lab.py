@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -19,7 +20,9 @@ from test_lab_side import python310
 
 from gvdn import load_policy
 from gvdn.policy import shipped_policy_path
+from gvdn_lab.kinematic import KinematicFleet
 from gvdn_lab.layout import GridLayout
+from gvdn_lab.runner import LabRun, RunnerConfig
 from sim2real.compare import main as compare_main
 from sim2real.lab_bundle import lab_files
 from sim2real.plan import play_grid
@@ -186,8 +189,6 @@ def test_the_lab_day_page_shows_what_the_runner_prints_and_only_its_flags(plan: 
     assert len(table) == 5 and all(line in done.stdout for line in table)
     helptext = subprocess.run([sys.executable, str(plan / "run_lab.py"), "--help"], capture_output=True, text=True,
                               check=True, timeout=60).stdout
-    import re
-
     for flag in set(re.findall(r"(--[a-z][a-z0-9-]+)", page)) - {"--bag", "--lab-run", "--schedule", "--out"}:
         assert flag in helptext, flag
     # the failures' lines the page quotes are the ones the contract tests below hold the runner to
@@ -385,6 +386,16 @@ def test_a_localization_that_stops_publishing_is_named_then_the_run_aborts(plan_
 
 
 @pytest.mark.slow
+def test_poses_that_keep_arriving_with_one_old_stamp_are_stale(plan_h: Path, tmp_path: Path) -> None:
+    """A pose's age is read by its header stamp as well as by its arrival: poses that keep arriving with one
+    frozen stamp are no fresher than none."""
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, yellow={"stamps_freeze": 1.0})
+    assert done.returncode == 1
+    assert report["aborted"].startswith("yellow: no fresh pose for 6.0 s")
+    _every_goal_ended(tmp_path)
+
+
+@pytest.mark.slow
 def test_a_robot_that_stalls_short_of_its_goal_is_named_then_the_run_aborts(plan_h: Path, tmp_path: Path) -> None:
     """red stops 0.3 m short of its goal with nav2 keeping the goal active: named at a third of the progress
     timeout, aborted at it."""
@@ -449,3 +460,26 @@ def test_a_nominal_plan_runs_to_the_end_polling_every_robot_ten_times_a_second(
     assert report["finished"] and report["crossing_order"] == schedule["plan"]["crossing_order"]
     assert report["loop"]["rate_hz"] >= 10 and report["loop"]["max_gap_s"] <= 0.1
     _every_goal_ended(tmp_path)
+
+
+class _SimulatedTimeFleet(KinematicFleet):
+    """The dry run's kinematic robots on a simulated clock: ``sleep`` advances it instead of waiting."""
+
+    def __init__(self, schedule: dict, speed: float) -> None:
+        self.now = 0.0
+        super().__init__(schedule, speed=speed, clock=lambda: self.now)
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def test_a_waiting_robots_line_says_for_how_long_every_ten_seconds(plan: Path, tmp_path: Path) -> None:
+    """Slow robots (5 cm/s, 16 s a cell) keep others waiting: each waiting line is repeated with its duration."""
+    schedule = json.loads((plan / "schedule.json").read_text())
+    fleet, lines = _SimulatedTimeFleet(schedule, speed=0.05), []
+    run = LabRun(schedule, fleet, out=tmp_path / "run", config=RunnerConfig(timeout=40.0), say=lines.append,
+                 clock=lambda: fleet.now)
+    assert not run.run() and run.outcome.startswith("aborted at 40.0 s: the schedule did not finish within 40 s")
+    repeats = [line for line in lines if line.endswith(" s)") and " waits until " in line]
+    assert repeats and all(re.search(r"\(for (1\d|2\d|3\d) s\)$", line) for line in repeats)
+    assert any(line.startswith(("red", "blue", "green", "yellow")) and "(for 10 s)" in line for line in repeats)

@@ -16,7 +16,9 @@ that a runner must survive is modelled, on the robot's time since its first acce
   pulls the estimate towards the truth (when the particles cover it) and narrows it. A zero covariance puts
   every particle on one point: AMCL believes that pose for good (nav2's ``recovery_alpha`` defaults are 0).
   ``"amcl_dies": s`` stops AMCL (no pose, no service answers); ``"bias": [x, y]`` m is its estimate's error.
-- ``"raise_after": s``: the next ``spin_once`` raises an ``RCLError``, once.
+- ``"raise_after": s``: the next ``spin_once`` raises an ``RCLError``, once;
+- ``"stamps_freeze": s``: every ``amcl_pose`` from then on carries the same header stamp (poses keep arriving,
+  none is new).
 
 Also ``"nav2": false`` (no nav2 at all), ``"active": false`` (lifecycle nodes inactive) and ``"reject": true``
 (every goal rejected). Every request the runner makes and every goal's end is appended to the JSON-lines
@@ -48,7 +50,9 @@ class Robot:
         self.speed, self.base_sigma = float(doc.get("speed", 1.0)), float(doc.get("sigma", 0.02))
         self.nav2, self.active = bool(doc.get("nav2", True)), bool(doc.get("active", True))
         self.reject = bool(doc.get("reject", False))
-        self.faults = {k: float(doc[k]) for k in ("nav2_dies", "nav2_hangs", "amcl_dies", "raise_after") if k in doc}
+        self.faults = {k: float(doc[k]) for k in ("nav2_dies", "nav2_hangs", "amcl_dies", "raise_after",
+                                                  "stamps_freeze") if k in doc}
+        self.frozen = None
         self.stall, self.stall_goal = doc.get("stall"), int(doc.get("stall_goal", 0))
         bias = doc.get("bias", [0.0, 0.0])
         localized = bool(doc.get("localized", True))
@@ -93,7 +97,11 @@ class Robot:
     def publish(self):
         self.serial += 1
         ex, ey = self.estimate()
-        self.published = (ex, ey, self.yaw, 0.0 if self.collapsed else self.sigma, time.time_ns(), self.serial)
+        stamp = time.time_ns()
+        if self._past("stamps_freeze"):  # a relay republishing one old message, a stopped sensor clock
+            self.frozen = self.frozen or stamp
+            stamp = self.frozen
+        self.published = (ex, ey, self.yaw, 0.0 if self.collapsed else self.sigma, stamp, self.serial)
 
     def filter_update(self):
         if self.err is None or not self.amcl_alive():
