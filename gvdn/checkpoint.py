@@ -1,4 +1,5 @@
-"""Safe files: the one place where the package's files are read and written.
+"""Safe files: the one place where the package's files are read and written (the generic layer is the lab
+side's ``gvdn_lab.safe_files``, re-exported here; this module adds TOML, npz checkpoints and folder locks).
 
 - Reading: ``open_regular`` / ``read_bytes_file`` / ``read_text_file`` / ``read_json_file`` take
   regular files only (a FIFO, a device such as ``/dev/zero``, a socket or a folder is refused
@@ -16,14 +17,11 @@
 from __future__ import annotations
 
 import contextlib
-import errno
 import fcntl
-import hashlib
 import io
 import json
 import os
 import stat
-import tempfile
 import tomllib
 import zipfile
 import zlib
@@ -33,125 +31,29 @@ from typing import Any
 
 import numpy as np
 
-from gvdn.errors import GvdnError, one_line
+from gvdn.errors import GvdnError
+from gvdn_lab.safe_files import (  # noqa: F401 (re-exported: the project's one safe-file layer)
+    MAX_INPUT_BYTES,
+    MAX_JSON_BYTES,
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    check_output_file,
+    check_output_tree,
+    file_kind,
+    make_output_folder,
+    open_append,
+    open_regular,
+    parse_json,
+    parse_reason,
+    read_bytes_file,
+    read_json_file,
+    read_text_file,
+    sha256_file,
+)
 
 META_KEY = "__meta__"
 FORMAT = "gvdn"
-
-
-MAX_JSON_BYTES = 64 * 2**20
-"""Cap on a run folder's JSON records (config.json, reproduce.json): far above any real one."""
-MAX_INPUT_BYTES = 2**20
-"""Cap on a hand-written input file (a layout, a disturbance level, measured cells): far above any real one."""
-
-# What a path is, for the errors that refuse it (``stat.S_IFMT`` -> words).
-_KINDS = {stat.S_IFLNK: "a symbolic link", stat.S_IFDIR: "a folder", stat.S_IFIFO: "a FIFO (named pipe)",
-          stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket"}
-
-
-def file_kind(mode: int) -> str:
-    """``a symbolic link``, ``a folder``, ``a FIFO (named pipe)``, ... for an ``st_mode``."""
-    return _KINDS.get(stat.S_IFMT(mode), "not a regular file")
-
-
-def _refusal(path: Path, mode: int, what: str) -> GvdnError:
-    if stat.S_ISLNK(mode):
-        return GvdnError(f"cannot read {what} {path}: it is a symbolic link, not a regular file (files in an "
-                         "output folder are never read or written through links)")
-    return GvdnError(f"cannot read {what} {path}: it is {file_kind(mode)}, not a regular file")
-
-
-def open_regular(path: str | Path, *, what: str = "file", follow_links: bool = True,
-                 mode: str = "rb") -> io.BufferedIOBase:
-    """``path`` opened in binary (``mode`` ``rb``, or ``r+b`` to also write it), if it is a regular file;
-    else one ``GvdnError`` line.
-
-    A FIFO, a device (``/dev/zero``), a socket or a folder is refused before it is opened, and the
-    open itself never blocks (``O_NONBLOCK``) and is checked again on the descriptor (``fstat``),
-    so nothing can swap a FIFO in between. ``follow_links=False`` (files in an output folder) also
-    refuses a symbolic link (``O_NOFOLLOW``)."""
-    if mode not in ("rb", "r+b"):
-        raise ValueError(f"open_regular reads (rb) or updates (r+b), not {mode!r}")
-    path = Path(path)
-    try:
-        st = os.stat(path) if follow_links else os.lstat(path)
-    except OSError as exc:
-        raise GvdnError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise _refusal(path, st.st_mode, what)
-    flags = (os.O_RDONLY if mode == "rb" else os.O_RDWR) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
-    if not follow_links:
-        flags |= getattr(os, "O_NOFOLLOW", 0)
-    try:
-        fd = os.open(path, flags)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP and not follow_links:
-            raise _refusal(path, stat.S_IFLNK, what) from None
-        raise GvdnError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    f = os.fdopen(fd, mode)
-    kind = os.fstat(fd).st_mode
-    if not stat.S_ISREG(kind):
-        f.close()
-        raise _refusal(path, kind, what)
-    os.set_blocking(fd, True)  # a regular file: reads and writes as usual
-    return f
-
-
-def read_bytes_file(path: str | Path, *, what: str = "file", max_bytes: int | None = MAX_JSON_BYTES,
-                    follow_links: bool = True) -> bytes:
-    """The bytes of a regular file of at most ``max_bytes`` (None: any size), else ``GvdnError``
-    (``open_regular`` says what is refused); a file that is too big is refused without reading it."""
-    path = Path(path)
-    with open_regular(path, what=what, follow_links=follow_links) as f:
-        too_big = f"{what} {path} is larger than {(max_bytes or 0) // 2**10} KiB"
-        if max_bytes is not None and os.fstat(f.fileno()).st_size > max_bytes:
-            raise GvdnError(too_big)
-        try:
-            data = f.read() if max_bytes is None else f.read(max_bytes + 1)
-        except OSError as exc:
-            raise GvdnError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    if max_bytes is not None and len(data) > max_bytes:
-        raise GvdnError(too_big)
-    return data
-
-
-def read_text_file(path: str | Path, *, what: str = "file", max_bytes: int = MAX_JSON_BYTES,
-                   follow_links: bool = True) -> str:
-    """The UTF-8 text of a regular file of at most ``max_bytes``, else ``GvdnError``: a device
-    (``/dev/zero``), a FIFO (which would block) or a huge file is refused without reading it all."""
-    data = read_bytes_file(path, what=what, max_bytes=max_bytes, follow_links=follow_links)
-    try:
-        return data.decode()
-    except UnicodeDecodeError as exc:
-        raise GvdnError(f"{what} {path} is not a text file (not UTF-8, byte {exc.start})") from None
-
-
-def _reason(exc: Exception) -> str:
-    """A parser's complaint in one line; Python's integer-digits limit as what it means here."""
-    text = one_line(exc)
-    return "an integer with more digits than any quantity needs" if "int_max_str_digits" in text else text
-
-
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    """A JSON object whose keys are all different (``json`` would silently keep the last of a repeated key)."""
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"the key {key!r:.40} appears twice in one object")
-        out[key] = value
-    return out
-
-
-def parse_json(text: str | bytes, *, what: str, **kwargs: Any) -> Any:
-    """``json.loads``, with bad JSON (a repeated key, an integer of more digits than Python converts,
-    absurd nesting) as one ``GvdnError`` line."""
-    kwargs.setdefault("object_pairs_hook", _unique_keys)
-    try:
-        return json.loads(text, **kwargs)
-    except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError, a repeated key, int digits limit
-        raise GvdnError(f"corrupted {what}: {_reason(exc)}") from None
-    except RecursionError:
-        raise GvdnError(f"corrupted {what}: nested too deeply") from None
 
 
 def parse_toml(text: str, *, what: str) -> dict[str, Any]:
@@ -159,127 +61,9 @@ def parse_toml(text: str, *, what: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError, or an integer of more digits than Python converts
-        raise GvdnError(f"{what} is not valid TOML: {_reason(exc)}") from None
+        raise GvdnError(f"{what} is not valid TOML: {parse_reason(exc)}") from None
     except RecursionError:
         raise GvdnError(f"{what} is not valid TOML: nested too deeply") from None
-
-
-def read_json_file(path: str | Path, *, what: str | None = None, max_bytes: int = MAX_JSON_BYTES,
-                   follow_links: bool = True) -> Any:
-    """A regular, size-capped JSON file's content; every failure is one ``GvdnError`` line."""
-    text = read_text_file(path, what="file", max_bytes=max_bytes, follow_links=follow_links)
-    return parse_json(text, what=what or str(path))
-
-
-def sha256_file(path: str | Path, *, what: str = "file") -> str:
-    """Hex sha256 of a regular file's bytes (outputs record the files they came from); else one line."""
-    digest = hashlib.sha256()
-    with open_regular(path, what=what) as f:
-        try:
-            for block in iter(lambda: f.read(2**20), b""):
-                digest.update(block)
-        except OSError as exc:
-            raise GvdnError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    return digest.hexdigest()
-
-
-def check_output_file(path: str | Path, *, what: str | None = None) -> None:
-    """Refuse an output path that exists and is not a regular file, looking at the path itself (a link is
-    not followed): a symbolic link, a folder, a FIFO, a device or a socket is never replaced or written
-    through. An absent path (or one whose folder is missing) passes; the write makes it."""
-    path = Path(path)
-    try:
-        mode = os.lstat(path).st_mode
-    except (FileNotFoundError, NotADirectoryError):
-        return
-    except OSError as exc:
-        raise GvdnError(f"cannot write {what or path}: {exc.strerror or exc}") from None
-    if stat.S_ISREG(mode):
-        return
-    if stat.S_ISLNK(mode):
-        raise GvdnError(f"cannot write {what or path}: it is a symbolic link; outputs are never written through "
-                        "links (remove it, or name the file it points to)")
-    raise GvdnError(f"cannot write {what or path}: it is {file_kind(mode)}, not a regular file")
-
-
-def check_output_tree(folder: str | Path) -> None:
-    """Refuse an output folder that holds a symbolic link or a special file (a FIFO, a device, a socket)
-    anywhere below it, so no output is ever written through a link, nor into something that is not a
-    file. ``folder`` itself may be a link (the user's own choice of where outputs go)."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        return
-    for root, dirs, files in os.walk(folder, followlinks=False):
-        for name in (*dirs, *files):
-            path = Path(root) / name
-            try:
-                mode = os.lstat(path).st_mode
-            except FileNotFoundError:
-                continue
-            except OSError as exc:
-                raise GvdnError(f"cannot read {path}: {exc.strerror or exc}") from None
-            if stat.S_ISLNK(mode):
-                raise GvdnError(f"{folder} holds a symbolic link, {path}: outputs are never written through "
-                                "links; remove it or choose another --out")
-            if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
-                raise GvdnError(f"{folder} holds {path}, {file_kind(mode)}: an output folder holds only files "
-                                "and folders; remove it or choose another --out")
-
-
-def open_append(path: str | Path) -> io.TextIOWrapper:
-    """``path`` opened for appending text (made if absent), never through a link (``O_NOFOLLOW``) and
-    never blocking on a FIFO; anything but a regular file is one ``GvdnError`` line."""
-    path = Path(path)
-    check_output_file(path)
-    flags = (os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
-             | getattr(os, "O_CLOEXEC", 0))
-    try:
-        fd = os.open(path, flags, 0o666)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            check_output_file(path)  # a link made since: the same one line
-        raise GvdnError(f"cannot write {path}: {exc.strerror or exc}") from None
-    mode = os.fstat(fd).st_mode
-    if not stat.S_ISREG(mode):
-        os.close(fd)
-        raise GvdnError(f"cannot write {path}: it is {file_kind(mode)}, not a regular file")
-    os.set_blocking(fd, True)
-    return open(fd, "a", encoding="utf-8")  # the caller closes it
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``.
-
-    An existing ``path`` must be a regular file (``check_output_file``): a link, a device or a FIFO
-    is refused, never replaced. The temporary file is made with ``O_EXCL`` (never through a link),
-    and the rename replaces the name itself, so nothing outside the folder is ever written."""
-    path = Path(path)
-    check_output_file(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private (0600); outputs are for sharing
-    except OSError as exc:
-        raise GvdnError(f"cannot write {path}: {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode())
-
-
-def atomic_write_json(path: str | Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
 def save_npz(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str, Any], *, kind: str,

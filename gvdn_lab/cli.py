@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
+import os
 import sys
 import time
 import traceback
@@ -27,11 +27,13 @@ from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, SCHEMA_FILE, layout_of
 from gvdn_lab.kinematic import KinematicFleet
 from gvdn_lab.live import DEFAULT_URL
+from gvdn_lab.plan_manifest import LAB_RUNS
 from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig
+from gvdn_lab.safe_files import MAX_INPUT_BYTES, make_output_folder, parse_json, read_bytes_file, read_text_file
 from gvdn_lab.schedule_check import verify_schedule
 from gvdn_lab.stop import Stopped, StopSignals
 
-MAX_SCHEDULE_BYTES = 16 * 1024 * 1024
+MAX_SCHEDULE_BYTES = 16 * 2**20
 
 
 def parser(plan: Path) -> argparse.ArgumentParser:
@@ -69,28 +71,22 @@ def parser(plan: Path) -> argparse.ArgumentParser:
                    help=f"live view: stream the run to a Rerun viewer (needs rerun-sdk; default URL {DEFAULT_URL})")
     p.add_argument("--serve", action="store_true",
                    help="live view: serve the Rerun web viewer from here (needs rerun-sdk; http://localhost:9090)")
+    p.add_argument("--allow-modified-plan", action="store_true",
+                   help="run a plan whose files differ from its manifest (research only: the report lists them)")
     return p
 
 
 def read_schedule(plan: Path) -> dict:
     """The plan's ``schedule.json``, verified as ``rollout-physics --schedule`` verifies it
-    (``gvdn_lab.schedule_check``): refused in one line when it is not exactly its own plan's schedule."""
+    (``gvdn_lab.schedule_check``): refused in one line when it is not exactly its own plan's schedule, or not a
+    regular file of at most ``MAX_SCHEDULE_BYTES`` (a FIFO or a device is refused before it is opened)."""
     path = plan / SCHEDULE_FILE if plan.is_dir() else plan
-    try:
-        with open(path, "rb") as f:
-            data = f.read(MAX_SCHEDULE_BYTES + 1)
-    except OSError as exc:
-        raise GvdnError(f"cannot read {path}: {exc.strerror or exc}") from None
-    if len(data) > MAX_SCHEDULE_BYTES:
-        raise GvdnError(f"{path} is larger than {MAX_SCHEDULE_BYTES} bytes: not a schedule")
-    try:
-        doc = json.loads(data)
-    except (ValueError, RecursionError) as exc:
-        raise GvdnError(f"{path} is not JSON: {exc}") from None
+    doc = parse_json(read_bytes_file(path, what="schedule", max_bytes=MAX_SCHEDULE_BYTES), what=f"schedule {path}")
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA or not isinstance(doc.get("robots"), dict):
         raise GvdnError(f"{path} is not a gvdn schedule (schema {SCHEMA})")
     schema_file = path.parent / SCHEMA_FILE
-    schema = schema_file.read_text(encoding="utf-8") if schema_file.is_file() else None
+    schema = read_text_file(schema_file, what="schedule schema", max_bytes=MAX_INPUT_BYTES) \
+        if os.path.lexists(schema_file) else None
     try:
         layout = layout_of(doc)
     except (KeyError, TypeError, AttributeError) as exc:
@@ -100,12 +96,21 @@ def read_schedule(plan: Path) -> dict:
 
 
 def default_out(plan: Path) -> Path:
-    """``PLAN/lab_runs/<UTC date-time>``: a folder of its own for every run, so no run's report replaces another's."""
+    """``PLAN/lab_runs/<UTC date-time>``, made here and now: a folder of its own for every run (two runs started in
+    the same second get two), inside the plan (a ``lab_runs`` that is a link elsewhere is refused)."""
+    runs = plan / LAB_RUNS
+    if runs.is_symlink():
+        raise GvdnError(f"{runs} is a symbolic link: a plan's lab runs stay in the plan (remove it, or pass --out)")
+    make_output_folder(runs, what="the plan's lab_runs folder")
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    out, k = plan / "lab_runs" / stamp, 1
-    while out.exists():
-        out, k = plan / "lab_runs" / f"{stamp}-{k}", k + 1
-    return out
+    for k in range(1000):
+        out = runs / (stamp if k == 0 else f"{stamp}-{k}")
+        try:
+            return make_output_folder(out, what="the run's folder", exclusive=True)
+        except GvdnError:
+            if not os.path.lexists(out):
+                raise
+    raise GvdnError(f"{runs} holds 1000 runs of {stamp}: pass --out")
 
 
 def _error(line: str) -> None:
@@ -114,7 +119,10 @@ def _error(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
 
-def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
+def main(argv: Sequence[str] | None = None, plan: Path | None = None,
+         modified: Sequence[str] = ()) -> int:
+    """``run_lab.py``'s command line; ``modified``: what its manifest check found (run only with
+    ``--allow-modified-plan``)."""
     stop = StopSignals().install()  # from the first moment: SIGINT, SIGTERM and SIGHUP alike
     args = parser(plan or Path.cwd()).parse_args(argv)
     fleet = None
@@ -128,7 +136,8 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
             raise GvdnError(f"--speed must be in (0, 5] m/s, got {args.speed}")
         if args.connect is not None and args.serve:
             raise GvdnError("--connect and --serve are two ways to show the run: choose one")
-        out = args.out or default_out(args.plan if args.plan.is_dir() else args.plan.parent)
+        out = make_output_folder(args.out) if args.out else default_out(
+            args.plan if args.plan.is_dir() else args.plan.parent)
         if args.dry_run:
             fleet = KinematicFleet(schedule, speed=args.speed, clock=time.monotonic, stop=stop)
         else:
@@ -141,7 +150,7 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
 
             view = LiveView(layout_of(schedule), list(schedule["robots"]), connect=args.connect, serve=args.serve)
         run = LabRun(schedule, fleet, out=out, config=config, argv=sys.argv if argv is None else list(argv),
-                     view=view, stop=stop)
+                     view=view, stop=stop, modified=modified)
     except GvdnError as exc:
         _error(f"error: {exc}")
         if fleet is not None:
@@ -153,6 +162,8 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
             fleet.shutdown()
         return 128 + stopped.number
     status, problem = 1, None  # problem: the one line that says why the run did not finish
+    if modified:
+        run.log("WARN", f"running a plan that differs from its manifest ({'; '.join(modified)}): research only")
     try:
         try:
             if not args.dry_run:
@@ -181,9 +192,9 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None) -> int:
         try:
             path = run.write_report()
             run.say(f"report: {path}   log: {path.parent / LOG_FILE}")
-        except OSError as exc:
-            problem = (f"{problem or run.outcome}; the report could not be written in {run.out} "
-                       f"({exc.strerror or exc})")
+        except (OSError, GvdnError) as exc:  # a full disk, a folder gone read-only
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else one_line(exc)
+            problem = f"{problem or run.outcome}; the report could not be written in {run.out} ({reason})"
             status = status or 1
         if problem:
             _error(f"error: {problem}")

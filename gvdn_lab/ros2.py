@@ -362,7 +362,7 @@ class Ros2Fleet:
                 namespace = str(doc["namespace"]).strip("/")
                 node = self.ros["Node"](f"gvdn_{name}", namespace=namespace)
                 self.executor.add_node(node)
-                frame = str(doc["start"].get("frame", "map"))
+                frame = str(doc["start"]["frame"])  # FRAME_ID: checked
                 self.robots[name] = Nav2Robot(self.ros, node, name, namespace, frame, config)
         except BaseException:
             self.shutdown()

@@ -23,7 +23,6 @@ import os
 import platform
 import re
 import sys
-import tempfile
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
@@ -40,6 +39,7 @@ from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, GOALS
+from gvdn_lab.safe_files import atomic_write_json, check_output_file, make_output_folder, open_append
 from gvdn_lab.stop import Stopped, StopSignals
 
 SCHEMA, REPORT_FILE, LOG_FILE = "gvdn.lab_run/1", "lab_run.json", "lab_run.log"
@@ -90,9 +90,9 @@ class RunnerConfig:
         for name, (low, high) in self.LIMITS.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-                raise GvdnError(f"{name.replace('_', '-')} must be a number in [{low:g}, {high:g}], got {value!r}")
+                raise GvdnError(f"--{name.replace('_', '-')} must be a number in [{low:g}, {high:g}], got {value!r}")
         if not isinstance(self.retries, int) or isinstance(self.retries, bool) or not 0 <= self.retries <= 100:
-            raise GvdnError(f"retries must be an integer 0-100, got {self.retries!r}")
+            raise GvdnError(f"--retries must be an integer 0-100, got {self.retries!r}")
 
 
 class Fleet(Protocol):
@@ -255,16 +255,19 @@ class LabRun:
 
     def __init__(self, schedule: Mapping[str, Any], fleet: Fleet, *, out: Path, config: RunnerConfig | None = None,
                  say: Callable[[str], None] | None = None, clock: Callable[[], float] = time.monotonic,
-                 argv: Sequence[str] | None = None, view: Any = None, stop: StopSignals | None = None) -> None:
+                 argv: Sequence[str] | None = None, view: Any = None, stop: StopSignals | None = None,
+                 modified: Sequence[str] = ()) -> None:
         self.schedule, self.fleet, self.robots, self.out = schedule, fleet, fleet.robots, Path(out)
         self.view = view  # a gvdn_lab.live.LiveView, or None
         self.config = config or RunnerConfig()
         self.say_line = say or (lambda line: print(line, flush=True))
         self.clock, self.argv, self.stop = clock, list(argv or sys.argv), stop or StopSignals()
-        if (self.out / REPORT_FILE).exists():
+        if os.path.lexists(self.out / REPORT_FILE):
             raise GvdnError(f"{self.out} holds another run's report: choose another --out")
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.log_file = open(self.out / LOG_FILE, "a", encoding="utf-8")  # noqa: SIM115 (closed in write_report)
+        make_output_folder(self.out)
+        check_output_file(self.out / REPORT_FILE)
+        self.log_file = open_append(self.out / LOG_FILE)  # never through a link, never a FIFO; closed in write_report
+        self.modified = list(modified)
         self.log_error: str | None = None
         self.t0: float | None = None
         self.checks: list[Check] = []
@@ -488,7 +491,7 @@ class LabRun:
         return {
             "schema": SCHEMA, "outcome": self.outcome, "finished": bool(ex is not None and ex.finished),
             "aborted": None if ex is None else ex.aborted, "signal": self.signal, "error": self.error,
-            "halted": self.halted,
+            "halted": self.halted, "modified_plan": self.modified,
             "schedule": {"graph": self.schedule.get("graph"), "sha256": schedule_digest(self.schedule),
                          "crossing_order": self.schedule["plan"]["crossing_order"]},
             "config": {k: v for k, v in asdict(self.config).items()},
@@ -501,18 +504,11 @@ class LabRun:
         }
 
     def write_report(self) -> Path:
-        """Write the report atomically (a temporary file moved into place) and close the log."""
+        """Write the report atomically (a temporary file moved into place, the umask's permissions, never through a
+        link) and close the log."""
         path = self.out / REPORT_FILE
         try:
-            fd, tmp = tempfile.mkstemp(dir=self.out, prefix=f".{REPORT_FILE}.", suffix=".tmp")
-            try:
-                with os.fdopen(fd, "w", encoding="utf-8") as f:
-                    json.dump(self.report(), f, indent=1)
-                    f.write("\n")
-                os.replace(tmp, path)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
+            atomic_write_json(path, self.report())
         finally:
             with contextlib.suppress(OSError):
                 self.log_file.close()

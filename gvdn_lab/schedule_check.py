@@ -13,7 +13,7 @@ A schedule file travels (to the lab, through editors); whatever reads it back ch
    (``gvdn_lab.adg.build_graph``, which refuses a cyclic plan): none missing, none extra, no unknown
    waypoint, no wait on oneself;
 4. the poses: every cell centre of the layout leaves a robot clear of the cell's walls; each robot's map
-   frame is the layout's; every waypoint (and start) within
+   frame is the layout's and every pose is in it (``FRAME_ID``); every waypoint (and start) within
    ``POSE_TOLERANCE`` of where the layout puts that cell in that robot's map, heading within
    ``YAW_TOLERANCE`` of the move's direction, in radians and in degrees alike.
 
@@ -22,7 +22,6 @@ Each failure is one ``GvdnError`` line naming the robot, the waypoint and the fi
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Mapping
@@ -36,6 +35,7 @@ from gvdn_lab.errors import GvdnError
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open, start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
+from gvdn_lab.safe_files import parse_json
 
 NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 """A robot's ROS 2 namespace: one ROS name token (it names ``/<namespace>/plan`` and ``<namespace>.csv``)."""
@@ -46,6 +46,8 @@ POSE_TOLERANCE = CALIBRATION_TOLERANCE
 """m: how far a waypoint may lie from its cell's centre in the layout."""
 YAW_TOLERANCE = 0.05
 """rad: how far a waypoint's heading may lie from its move's direction."""
+FRAME_ID = "map"
+"""The ROS frame of every pose in a schedule: each robot's own map (its ``map_frame`` says where it lies)."""
 
 
 def _where(robot: str, w: Mapping[str, Any] | None = None, key: str | None = None) -> str:
@@ -83,7 +85,7 @@ def check_form(doc: Any, *, source: str, schema: str | None) -> None:
         import jsonschema
     except ImportError:
         return
-    schema = json.loads(schema)
+    schema = parse_json(schema, what=f"{source}'s JSON Schema")
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
     if error is not None:
         raise GvdnError(f"{source}: {error.json_path}: {error.message:.200}")
@@ -148,7 +150,7 @@ def _plan_trace(doc: Mapping[str, Any]) -> tuple[np.ndarray, list[str]]:
 
 def _check_namespace(robot: str, r: Mapping[str, Any]) -> None:
     ns = r["namespace"]
-    if not isinstance(ns, str) or not NAMESPACE.match(ns):
+    if not isinstance(ns, str) or not NAMESPACE.fullmatch(ns):
         raise GvdnError(f"schedule: {robot}'s namespace {ns!r:.40} is not a single ROS name")
     if r["plan_topic"] != f"/{ns}/plan":
         raise GvdnError(f"schedule: {robot}'s plan_topic {r['plan_topic']!r:.40} is not /{ns}/plan")
@@ -216,6 +218,8 @@ def check_layout(layout: GridLayout, robots: Any) -> None:
 def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
     """Every waypoint and start pose at its cell's centre in the robot's map, facing along its move."""
     check_layout(layout, doc["robots"])
+    if doc["frame"] != FRAME_ID:
+        raise GvdnError(f"schedule: frame is {doc['frame']!r:.40}, not {FRAME_ID!r}")
     for robot, r in doc["robots"].items():
         frame = layout.frame(robot).to_dict()
         if r["map_frame"] != frame:
@@ -224,6 +228,8 @@ def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
         items += [(w, tuple(w["to"]), (tuple(w["from"]), tuple(w["to"]))) for w in r["waypoints"]]
         for w, cell, move in items:
             where = _where(robot, w if move else None, None if move else "start")
+            if w["frame"] != FRAME_ID:  # the frame the runner stamps each goal with
+                raise GvdnError(f"schedule: {where} frame is {w['frame']!r:.40}, not {FRAME_ID!r} (each robot's map)")
             x, y = _number(w["x"], f"{where} x"), _number(w["y"], f"{where} y")
             yaw = _number(w["yaw"], f"{where} yaw")
             yaw_deg = _number(w["yaw_deg"], f"{where} yaw_deg")

@@ -75,7 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_plan_flags(p)
     p.add_argument("--schedule", help="an export-schedule folder (or its schedule.json) to execute instead of a "
-                   "policy: its own plan and layout, with the adg executor")
+                   "policy: its own plan and layout, with the adg executor (a plan folder only as exported)")
+    p.add_argument("--allow-modified-plan", action="store_true",
+                   help="simulate a --schedule plan folder whose files differ from its manifest (research only)")
     p.add_argument("--out", help="recording path (default: the network's name and every non-default choice, "
                    "fig2i.rrd, fig2i-harsh-s36.rrd); the report goes to the same name .json")
     p.add_argument("--report", help="JSON report path (default: --out with .json)")
@@ -348,7 +350,7 @@ def run(argv: list[str] | None = None) -> int:
         if clash or options.get("execution") not in (None, "adg"):
             drop = ", ".join(clash) or "--execution"
             raise GvdnError(f"--schedule brings its own plan, layout and execution: drop {drop}")
-        schedule = load_schedule(args.schedule)
+        schedule = load_schedule(args.schedule, allow_modified=args.allow_modified_plan)
     cell_size = args.cell_size
     layout = layout_of(schedule) if schedule is not None else layout_from(args.layout, cell_size=cell_size)
     config = RolloutConfig(**options, disturbances=load_disturbances(args.disturb))

@@ -507,6 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
     source.add_argument("--bag", help="rosbag2 folder of the lab run")
     source.add_argument("--lab-run", help="the lab_run.json that run_lab.py wrote (the poses the robots reported)")
     p.add_argument("--schedule", required=True, help="export-schedule's folder (or its schedule.json)")
+    p.add_argument("--allow-modified-plan", action="store_true",
+                   help="compare with a plan folder whose files differ from its manifest (research only)")
     p.add_argument("--out", help="Rerun recording to write, the simulation and the real robots "
                    "(default compare-<bag folder>.rrd)")
     p.add_argument("--report", help="JSON report to write (default: --out with .json)")
@@ -546,7 +548,7 @@ def run(argv: list[str] | None = None) -> int:
                            {"--lab-run": args.lab_run, "--schedule": args.schedule})
     if not args.force:
         refuse_another_runs_outputs(out, report_path, command=prov["command"], inputs=inputs)
-    schedule = load_schedule(args.schedule)
+    schedule = load_schedule(args.schedule, allow_modified=args.allow_modified_plan)
     if args.bag is not None:
         real, topic = read_tracks(args.bag, schedule, topic=args.topic)
     else:

@@ -16,15 +16,20 @@ from gvdn.relational import RelationalNetwork
 from gvdn.switch import AGENT_NAMES, NOOP
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from gvdn_lab.schedule_check import verify_schedule
+from sim2real.lab_bundle import check_plan_folder
 from sim2real.plan import GridPlan
 from sim2real.schemas import schema_text
 
 
-def load_schedule(path: str | Path) -> dict[str, Any]:
+def load_schedule(path: str | Path, *, allow_modified: bool = False) -> dict[str, Any]:
     """``schedule.json`` in the folder ``path`` (or the file ``path`` itself), checked to be a whole
     ``gvdn.schedule/1`` exactly as export-schedule makes it of its own plan and layout
-    (``gvdn_lab.schedule_check``); anything else is one ``GvdnError`` line."""
+    (``gvdn_lab.schedule_check``); a lab's plan folder also as its manifest says, with this gvdn's
+    ``gvdn_lab`` (``sim2real.lab_bundle.check_plan_folder``; not with ``allow_modified``). Anything else is one
+    ``GvdnError`` line."""
     path = Path(path)
+    if path.is_dir() and not allow_modified:
+        check_plan_folder(path)
     file = path / SCHEDULE_FILE if path.is_dir() else path
     if not os.path.lexists(file):
         raise GvdnError(f"no schedule at {path}" + (f" (no {SCHEDULE_FILE} in it)" if path.is_dir() else ""))

@@ -4,30 +4,53 @@ standard library and numpy only, Python 3.10 or later: nothing to install)."""
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 import gvdn_lab
+from gvdn_lab.errors import GvdnError
+from gvdn_lab.plan_manifest import plan_problems
 
 LAB_PACKAGE = "gvdn_lab"
 RUN_LAB = "run_lab.py"
-RUN_LAB_TEXT = '''#!/usr/bin/env python3
+ALLOW_MODIFIED = "--allow-modified-plan"
+_RUN_LAB_HEAD = '''#!/usr/bin/env python3
 """Run the plan in this folder on the lab's robots: python3 run_lab.py --help.
 
 Needs the Python that has rclpy (ROS 2 Humble or later: source /opt/ros/<distro>/setup.bash first) and
 numpy, nothing else: the executor it runs is the gvdn_lab folder beside this file, the code that
 rollout-physics --schedule proved safe in simulation. --dry-run runs it on kinematic robots, without ROS.
+Before it imports anything from the plan, it checks every file against the plan's manifest.json.
 """
+from __future__ import annotations
+
 import sys
 from pathlib import Path
 
+
+'''
+_RUN_LAB_TAIL = '''
+
+if Path(__file__).is_symlink():
+    print(f"error: {__file__} is a link to {Path(__file__).resolve()}: run that plan folder's own run_lab.py",
+          file=sys.stderr)
+    sys.exit(2)
 HERE = Path(__file__).resolve().parent
+PROBLEMS = plan_problems(HERE)
+if PROBLEMS and "--allow-modified-plan" not in sys.argv[1:]:
+    more = f" (and {len(PROBLEMS) - 1} more)" if len(PROBLEMS) > 1 else ""
+    print(f"error: {HERE} is not the plan export-schedule wrote: {PROBLEMS[0]}{more}; export it again "
+          "(--allow-modified-plan runs it anyway, for research)", file=sys.stderr)
+    sys.exit(2)
 sys.dont_write_bytecode = True  # the plan folder stays as it was exported
 sys.path.insert(0, str(HERE))
 
 from gvdn_lab.cli import main  # noqa: E402
 
-sys.exit(main(plan=HERE))
+sys.exit(main(plan=HERE, modified=PROBLEMS))
 '''
+RUN_LAB_TEXT = _RUN_LAB_HEAD + inspect.getsource(plan_problems) + _RUN_LAB_TAIL
+"""``run_lab.py``: the manifest check (``gvdn_lab.plan_manifest.plan_problems``'s own source), then the runner."""
 
 
 def lab_files() -> dict[str, bytes]:
@@ -37,3 +60,20 @@ def lab_files() -> dict[str, bytes]:
     for path in sorted(package.glob("*.py")):
         files[f"{LAB_PACKAGE}/{path.name}"] = path.read_bytes()
     return files
+
+
+def check_plan_folder(folder: Path) -> None:
+    """A lab's plan folder (one with ``run_lab.py`` or ``gvdn_lab/``) is simulated only as exported: every file
+    as its manifest says, and its ``gvdn_lab`` the installed one, so the code the simulation proves is the code
+    the lab runs; else one ``GvdnError`` line naming the file. A folder holding only a schedule passes."""
+    folder = Path(folder)
+    if not ((folder / RUN_LAB).exists() or (folder / LAB_PACKAGE).exists()):
+        return
+    problems = plan_problems(folder)
+    if not problems:
+        problems = [f"{name} is not the installed gvdn_lab's" for name, data in lab_files().items()
+                    if (folder / name).read_bytes() != data]
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise GvdnError(f"{folder} is not the plan export-schedule wrote with this gvdn: {problems[0]}{more}; export "
+                        f"it again ({ALLOW_MODIFIED} simulates it anyway, for research)")

@@ -62,7 +62,8 @@ from gvdn_lab.crossing import crossing_order
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
-from gvdn_lab.schedule_check import NAMESPACE, verify_schedule
+from gvdn_lab.plan_manifest import MANIFEST_FILE, manifest_text, read_plan_files
+from gvdn_lab.schedule_check import FRAME_ID, NAMESPACE, verify_schedule
 from sim2real.lab_bundle import LAB_PACKAGE, RUN_LAB, lab_files
 from sim2real.plan import GridPlan
 from sim2real.schemas import SCHEMA_FILE, schema_text
@@ -71,7 +72,6 @@ BAG_DIR = "bag"
 BAG_FILES = ("metadata.yaml", "bag.db3")
 """What ``write_bag`` puts in ``bag/``: nothing else there was written by this project."""
 MAX_BAG_METADATA_BYTES = 16 * 2**20
-FRAME_ID = "map"
 SCHEDULE_TOPIC = "/schedule"
 PATH_TYPE = "nav_msgs/msg/Path"
 STRING_TYPE = "std_msgs/msg/String"
@@ -395,6 +395,8 @@ def foreign_entries(out: Path) -> list[str]:
             ours = _read_regular(path) == lab_files()[RUN_LAB]
         elif name == SCHEDULE_FILE:
             ours = old is not None
+        elif name == MANIFEST_FILE:
+            ours = True  # rewritten with the plan it describes
         elif name == SCHEMA_FILE:
             ours = _read_regular(path) == schema_text().encode()
         else:
@@ -517,7 +519,7 @@ def _is_stage_name(name: str, target: str) -> bool:
 def _stage_leftovers(stage: Path) -> list[Path]:
     """What a killed export leaves in its stage besides a plan: atomic writes' ``.<file>.*.tmp`` files and
     the bag's SQLite journal; empty when the stage holds anything else (then it is not removed)."""
-    names = {SCHEDULE_FILE, SCHEMA_FILE, RUN_LAB}
+    names = {SCHEDULE_FILE, SCHEMA_FILE, RUN_LAB, MANIFEST_FILE}
     lab = {name.split("/", 1)[1] for name in lab_files() if "/" in name}
     out = []
     for entry in stage.iterdir():
@@ -604,6 +606,8 @@ def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool 
             atomic_write_bytes(stage / name, data)
         os.chmod(stage / RUN_LAB, 0o777 & ~umask)
         names += [RUN_LAB, LAB_PACKAGE]
+        atomic_write_text(stage / MANIFEST_FILE, manifest_text(read_plan_files(stage)))  # last: it covers the rest
+        names.append(MANIFEST_FILE)
         if target.exists():
             check_out(target, force=force)  # again, just before the swap
             old = _swap_in(stage, target)

@@ -37,7 +37,7 @@ from sim2real.schedule_cli import main
 GOLDEN = Path(__file__).parent / "golden" / "fig2i_schedule.json"
 TOPICS = {"/red/plan", "/blue/plan", "/green/plan", "/yellow/plan", "/schedule"}
 FILES = {"schedule.json", "schedule.schema.json", "red.csv", "blue.csv", "green.csv", "yellow.csv", "bag", "run_lab.py",
-         "gvdn_lab"}
+         "gvdn_lab", "manifest.json"}
 
 
 def _main(argv: list[str]) -> int:

@@ -1,0 +1,250 @@
+"""The plan folder and the lab runner's files, attacked as a hostile or careless hand would: the lab runs only the
+plan export wrote (its manifest), reads only regular, bounded files, and writes only into its own run folder,
+never through a link; every refusal is one line and exit 2, before anything moves."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gvdn import load_policy
+from gvdn.policy import shipped_policy_path
+from gvdn_lab.cli import default_out
+from gvdn_lab.errors import GvdnError
+from gvdn_lab.layout import GridLayout
+from gvdn_lab.plan_manifest import manifest_text, read_plan_files
+from gvdn_lab.runner import RunnerConfig
+from sim2real.cli import main as rollout_main
+from sim2real.plan import play_grid
+from sim2real.schedule import build_schedule, write_schedule
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    policy = load_policy("fig2i")
+    schedule = build_schedule(play_grid(policy), GridLayout(), network=policy.network, graph_name="fig2i",
+                              policy_label="shipped policy fig2i", policy_file=shipped_policy_path("fig2i"))
+    out = tmp_path_factory.mktemp("export") / "plan"
+    write_schedule(schedule, out)
+    return out
+
+
+@pytest.fixture
+def plan(exported: Path, tmp_path: Path) -> Path:
+    """A fresh copy of the exported plan for one test to spoil."""
+    copy = tmp_path / "plan"
+    shutil.copytree(exported, copy, symlinks=True)
+    return copy
+
+
+def _run(plan: Path, *args: str, script: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(script or plan / "run_lab.py"), "--dry-run", "--speed", "5", *args],
+                          capture_output=True, text=True, timeout=60, cwd=plan.parent)
+
+
+def _refused(done: subprocess.CompletedProcess, *parts: str) -> None:
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: "), done.stderr
+    assert all(p in lines[0] for p in parts), lines[0]
+    assert "Traceback" not in done.stderr
+
+
+def _edit_schedule(plan: Path, change) -> None:
+    doc = json.loads((plan / "schedule.json").read_text())
+    change(doc)
+    (plan / "schedule.json").write_text(json.dumps(doc, indent=2) + "\n")
+
+
+def _reseal(plan: Path) -> None:
+    """What a careful hand would do after its edit: rewrite the manifest to match."""
+    (plan / "manifest.json").write_text(manifest_text(read_plan_files(plan)))
+
+
+# -- the plan's code and data are what export wrote ------------------------------------------------------------
+
+def test_a_copy_of_the_executor_edited_to_skip_every_wait_is_refused_before_anything_moves(plan: Path) -> None:
+    source = (plan / "gvdn_lab" / "executor.py").read_text()
+    (plan / "gvdn_lab" / "executor.py").write_text(source.replace('waits = self.waypoints[r][k]["wait_for"]',
+                                                                  "waits = []"))
+    _refused(_run(plan), "is not the plan export-schedule wrote: gvdn_lab/executor.py was changed")
+    assert not (plan / "lab_runs").exists()
+
+
+@pytest.mark.parametrize("spoil", ["added line", "added file", "bytecode", "manifest gone", "manifest garbage"])
+def test_any_change_to_the_plan_folder_is_named(plan: Path, spoil: str) -> None:
+    if spoil == "added line":
+        with open(plan / "gvdn_lab" / "facts.py", "a") as f:
+            f.write("CONFIDENCE = 0.0\n")
+        want = "gvdn_lab/facts.py was changed"
+    elif spoil == "added file":
+        (plan / "gvdn_lab" / "sitecustomize.py").write_text("")
+        want = "gvdn_lab/sitecustomize.py was added"
+    elif spoil == "bytecode":  # a .pyc beside its source would be loaded instead of it
+        (plan / "gvdn_lab" / "__pycache__").mkdir()
+        (plan / "gvdn_lab" / "__pycache__" / "adg.cpython-310.pyc").write_bytes(b"\0")
+        want = "gvdn_lab/__pycache__/adg.cpython-310.pyc was added"
+    elif spoil == "manifest gone":
+        (plan / "manifest.json").unlink()
+        want = "manifest.json: No such file or directory"
+    else:
+        (plan / "manifest.json").write_text('{"schema": "gvdn.plan_manifest/1", "files": []}')
+        want = "manifest.json is not a gvdn plan manifest"
+    _refused(_run(plan), want)
+
+
+def test_a_modified_plan_runs_only_when_told_and_the_report_says_so(plan: Path) -> None:
+    with open(plan / "red.csv", "a") as f:
+        f.write("# a note\n")
+    done = _run(plan, "--allow-modified-plan", "--preflight-only", "--out", str(plan.parent / "run"))
+    assert done.returncode == 0, done.stderr
+    report = json.loads((plan.parent / "run" / "lab_run.json").read_text())
+    assert report["modified_plan"] == ["red.csv was changed"] and "research only" in done.stdout
+
+
+def test_the_simulation_refuses_a_plan_whose_lab_code_is_not_the_installed_one(plan: Path, capsys) -> None:
+    """rollout-physics --schedule plan/ proves the installed executor; a plan carrying another (even with its
+    manifest rewritten to match) is refused, naming the file."""
+    with open(plan / "gvdn_lab" / "adg.py", "a") as f:
+        f.write("\n")
+    assert rollout_main(["--schedule", str(plan), "--out", str(plan.parent / "x.rrd")]) == 2
+    assert "gvdn_lab/adg.py was changed" in capsys.readouterr().err
+    _reseal(plan)
+    assert rollout_main(["--schedule", str(plan), "--out", str(plan.parent / "x.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert "gvdn_lab/adg.py is not the installed gvdn_lab's" in err and err.count("\n") == 1
+
+
+def test_a_consistent_hand_edit_turning_a_map_frame_is_caught_by_the_manifest(plan: Path) -> None:
+    def turn(doc: dict) -> None:
+        doc["robots"]["red"]["map_frame"]["rotation_deg"] = 15.0
+    _edit_schedule(plan, turn)
+    _refused(_run(plan), "schedule.json was changed")
+
+
+def test_a_runner_that_is_a_link_into_another_plan_is_refused(plan: Path, tmp_path: Path) -> None:
+    (tmp_path / "elsewhere").mkdir()
+    link = tmp_path / "elsewhere" / "run_lab.py"
+    link.symlink_to(plan / "run_lab.py")
+    _refused(_run(plan, script=link), "is a link to", "run that plan folder's own run_lab.py")
+
+
+# -- every field the runner reads is checked by the lab itself -------------------------------------------------
+
+@pytest.mark.parametrize("frame", ["odom", "", 7])
+def test_a_start_frame_other_than_map_is_refused_by_the_lab_side_check(plan: Path, frame: object) -> None:
+    """Without jsonschema (the lab's Python) and with the schema file gone, the lab's own check still reads it."""
+    def change(doc: dict) -> None:
+        doc["robots"]["red"]["start"]["frame"] = frame
+    _edit_schedule(plan, change)
+    (plan / "schedule.schema.json").unlink()
+    _refused(_run(plan, "--allow-modified-plan"), f"red start frame is {frame!r}, not 'map'")
+
+
+def test_a_namespace_with_a_trailing_newline_is_refused(plan: Path) -> None:
+    def change(doc: dict) -> None:
+        doc["robots"]["red"]["namespace"] = "red\n"
+        doc["robots"]["red"]["plan_topic"] = "/red\n/plan"
+    _edit_schedule(plan, change)
+    (plan / "schedule.schema.json").unlink()  # the lab's own check, as where jsonschema is not installed
+    _refused(_run(plan, "--allow-modified-plan"), "red's namespace 'red\\n' is not a single ROS name")
+
+
+def test_a_key_given_twice_in_the_schedule_is_refused(plan: Path) -> None:
+    text = (plan / "schedule.json").read_text()
+    (plan / "schedule.json").write_text(text.replace('"schema": "gvdn.schedule/1",',
+                                                     '"schema": "gvdn.schedule/1", "schema": "gvdn.schedule/1",', 1))
+    _refused(_run(plan, "--allow-modified-plan"), "the key 'schema' appears twice in one object")
+
+
+# -- the runner reads only regular, bounded files -------------------------------------------------------------
+
+def test_a_fifo_as_the_schedule_or_the_plan_never_blocks(plan: Path, tmp_path: Path) -> None:
+    (plan / "schedule.json").unlink()
+    os.mkfifo(plan / "schedule.json")
+    start = time.monotonic()
+    _refused(_run(plan), "schedule.json is not a regular file")
+    _refused(_run(plan, "--allow-modified-plan"), "it is a FIFO (named pipe), not a regular file")
+    os.mkfifo(tmp_path / "fifo")
+    _refused(_run(plan, "--allow-modified-plan", "--plan", str(tmp_path / "fifo")), "a FIFO (named pipe)")
+    _refused(_run(plan, "--allow-modified-plan", "--plan", "/dev/zero"), "a character device, not a regular file")
+    assert time.monotonic() - start < 30
+
+
+def test_a_huge_schema_file_is_refused_without_reading_it(plan: Path) -> None:
+    with open(plan / "schedule.schema.json", "wb") as f:
+        f.truncate(1536 * 2**20)  # 1.5 GB, sparse: its size says it all
+    _refused(_run(plan, "--allow-modified-plan"), "schedule schema", "is larger than 1024 KiB")
+
+
+FLAGS = ["--nav2-timeout", "--start-tolerance", "--goal-tolerance", "--pose-timeout", "--answer-timeout",
+         "--progress-timeout", "--goal-timeout", "--feedback-timeout"]
+VALUES = ["nan", "inf", "-1", "1e300"]
+
+
+@pytest.mark.parametrize("flag", FLAGS)
+def test_every_bound_of_the_runner_is_a_bounded_number(plan: Path, flag: str) -> None:
+    _refused(_run(plan, flag, VALUES[FLAGS.index(flag) % len(VALUES)]), flag, "must be a number in [")
+    for value in VALUES:  # every value for every bound, in the runner's own config
+        with pytest.raises(GvdnError, match=f"^{flag} must be a number in"):
+            RunnerConfig(**{flag[2:].replace("-", "_"): float(value)})
+
+
+# -- the runner writes only into its own run folder, never through a link -------------------------------------
+
+@pytest.mark.parametrize("planted", ["link", "dangling link", "fifo"])
+def test_the_run_log_is_never_written_through_a_link_nor_into_a_fifo(plan: Path, tmp_path: Path, planted: str) -> None:
+    out, outside = tmp_path / "run", tmp_path / "outside.log"
+    out.mkdir()
+    if planted == "fifo":
+        os.mkfifo(out / "lab_run.log")
+    else:
+        if planted == "link":
+            outside.write_text("keep\n")
+        (out / "lab_run.log").symlink_to(outside)
+    _refused(_run(plan, "--out", str(out)), "lab_run.log")
+    assert (outside.read_text() == "keep\n") if planted == "link" else not outside.exists()
+
+
+@pytest.mark.parametrize("kind", ["file", "fifo", "device", "dangling link"])
+def test_an_out_that_is_not_a_folder_is_one_line(plan: Path, tmp_path: Path, kind: str) -> None:
+    out = tmp_path / "out"
+    if kind == "file":
+        out.write_text("")
+    elif kind == "fifo":
+        os.mkfifo(out)
+    elif kind == "device":
+        out = Path("/dev/null")
+    else:
+        out.symlink_to(tmp_path / "nowhere")
+    _refused(_run(plan, "--out", str(out)), "--out")
+
+
+def test_a_lab_runs_link_cannot_send_the_report_outside_the_plan(plan: Path, tmp_path: Path) -> None:
+    (tmp_path / "outside").mkdir()
+    (plan / "lab_runs").symlink_to(tmp_path / "outside")
+    _refused(_run(plan), "lab_runs is a symbolic link: a plan's lab runs stay in the plan")
+    assert not any((tmp_path / "outside").iterdir())
+
+
+def test_the_report_follows_the_umask_as_every_output_does(plan: Path) -> None:
+    done = _run(plan, "--preflight-only", "--out", str(plan.parent / "run"))
+    assert done.returncode == 0, done.stderr
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(plan.parent / "run" / "lab_run.json").st_mode) == 0o666 & ~umask
+
+
+def test_two_runs_started_in_the_same_second_get_two_folders(plan: Path) -> None:
+    first, second = default_out(plan), default_out(plan)
+    assert first != second and first.is_dir() and second.is_dir() and first.parent == second.parent == plan / "lab_runs"
+    with pytest.raises(GvdnError, match="exists already"):
+        from gvdn_lab.safe_files import make_output_folder
+        make_output_folder(first, exclusive=True)
