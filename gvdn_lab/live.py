@@ -46,7 +46,9 @@ class LiveView:
         if serve:
             url = self.rec.serve_grpc()
             rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
-            print(f"live view: http://localhost:{web_port}", flush=True)
+            # Rerun's servers take no bind address: they listen on every interface of this machine
+            print(f"live view: http://localhost:{web_port}/?url={url} (served on every interface of this machine: on "
+                  "a shared network, use --connect to a viewer instead)", flush=True)
         else:
             self.rec.connect_grpc(connect or DEFAULT_URL)
         self.rec.send_recording_name("lab run")

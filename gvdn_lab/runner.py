@@ -90,9 +90,10 @@ class RunnerConfig:
         for name, (low, high) in self.LIMITS.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-                raise GvdnError(f"--{name.replace('_', '-')} must be a number in [{low:g}, {high:g}], got {value!r}")
+                raise GvdnError(f"--{name.replace('_', '-')} must be a number in [{low:g}, {high:g}], got "
+                                f"{value!r:.40}")
         if not isinstance(self.retries, int) or isinstance(self.retries, bool) or not 0 <= self.retries <= 100:
-            raise GvdnError(f"--retries must be an integer 0-100, got {self.retries!r}")
+            raise GvdnError(f"--retries must be an integer 0-100, got {self.retries!r:.40}")
 
 
 class Fleet(Protocol):

@@ -204,6 +204,10 @@ def read_tracks(bag: str | Path, schedule: Mapping[str, Any], *, topic: str = "a
     return tracks, topic
 
 
+MAX_LAB_RUN_SECONDS = 86400.0
+"""s: the longest lab run a report may hold (run_lab.py's own time limit is at most a day)."""
+
+
 def read_lab_run(path: str | Path, schedule: Mapping[str, Any]) -> dict[str, Track]:
     """Each robot's world-frame poses from the report ``run_lab.py`` wrote (``lab_run.json``: the poses the robots
     reported, in their map frames), for a lab run recorded without a bag.
@@ -221,10 +225,15 @@ def read_lab_run(path: str | Path, schedule: Mapping[str, Any]) -> dict[str, Tra
     lo, hi = layout.extent()
     for name in schedule["robots"]:
         rows = doc["track"].get(name)
+        if not isinstance(rows, dict) or not all(
+                isinstance(rows.get(k), list) and all(v is None or (isinstance(v, int | float) and not isinstance(
+                    v, bool)) for v in rows[k]) for k in ("t", "x", "y", "yaw")):
+            raise GvdnError(f"{path}: {name}'s track is not lists t, x, y, yaw of numbers")
         try:
-            a = np.array([rows[k] for k in ("t", "x", "y", "yaw")], dtype=float).T
-        except (TypeError, KeyError, ValueError):
-            raise GvdnError(f"{path}: {name}'s track is not lists t, x, y, yaw of numbers") from None
+            a = np.array([[math.nan if v is None else v for v in rows[k]] for k in ("t", "x", "y", "yaw")],
+                         dtype=float).T
+        except ValueError:  # lists of unequal lengths
+            raise GvdnError(f"{path}: {name}'s track is not lists t, x, y, yaw of one length") from None
         if a.ndim != 2 or len(a) < 2:
             raise GvdnError(f"{path}: {name}'s track has fewer than two poses")
         with np.errstate(all="ignore"):
@@ -235,6 +244,9 @@ def read_lab_run(path: str | Path, schedule: Mapping[str, Any]) -> dict[str, Tra
             raise GvdnError(f"{path}: {name}'s pose at {a[k, 0]:.2f} s is not finite or not in the lab")
         if (np.diff(a[:, 0]) <= 0).any():
             raise GvdnError(f"{path}: {name}'s track times do not increase")
+        if a[0, 0] < 0 or a[-1, 0] > MAX_LAB_RUN_SECONDS:
+            raise GvdnError(f"{path}: {name}'s track runs from {a[0, 0]:.4g} s to {a[-1, 0]:.4g} s, outside a lab run "
+                            f"(0 to {MAX_LAB_RUN_SECONDS:g} s)")
         tracks[name] = Track(t=a[:, 0], xy=xy, yaw=a[:, 3] - math.radians(layout.frame(name).rotation_deg))
     _refuse_overlaps(tracks, path)
     return tracks
@@ -553,6 +565,9 @@ def run(argv: list[str] | None = None) -> int:
         real, topic = read_tracks(args.bag, schedule, topic=args.topic)
     else:
         real, topic = read_lab_run(args.lab_run, schedule), "the lab run's report"
+        outcome = read_json_file(args.lab_run, what="lab run report").get("outcome")
+        if outcome != "finished":
+            print(f"note: the lab run did not finish ({outcome!s:.300}): compared up to where it stopped")
     layout = layout_of(schedule)
     recorder = CompareRecorder(out, layout=layout, n_agents=len(schedule["robots"]),
                                name=f"compare-run {schedule.get('graph', '')}".strip(), network=_network(schedule))

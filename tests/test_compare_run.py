@@ -17,6 +17,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from gvdn.policy import load_policy
+from gvdn_lab.errors import GvdnError
 from gvdn_lab.layout import GridLayout
 from sim2real.compare import main
 from sim2real.plan import play_grid
@@ -255,3 +256,30 @@ def test_a_bag_whose_metadata_is_a_fifo_is_one_error_line(lab: tuple[Path, dict[
                           capture_output=True, text=True, timeout=60)  # a reader that opened the FIFO would hang
     assert done.returncode == 2 and done.stderr.startswith("error: ") and done.stderr.count("\n") == 1, done.stderr
     assert "metadata.yaml" in done.stderr
+
+
+@pytest.mark.parametrize(("spoil", "what"), [
+    (lambda track: track["x"].__setitem__(1, "1.5"), "is not lists t, x, y, yaw of numbers"),
+    (lambda track: track["y"].__setitem__(0, True), "is not lists t, x, y, yaw of numbers"),
+    (lambda track: track["t"].__setitem__(1, 1e12), "outside a lab run"),
+    (lambda track: track["yaw"].pop(), "of one length")])
+def test_a_lab_run_report_is_read_with_strict_numbers(lab: tuple[Path, dict[str, Any]], tmp_path: Path, spoil,
+                                                       what: str) -> None:
+    """compare-run --lab-run takes numbers as numbers only (no strings, no booleans) and times of a lab run."""
+    from gvdn_lab.runner import SCHEMA as LAB_RUN_SCHEMA
+    from gvdn_lab.runner import schedule_digest
+    from sim2real.compare import read_lab_run
+
+    _, doc = lab
+    track = {}
+    for name, robot in doc["robots"].items():
+        track[name] = {"t": [0.0, 0.1], "x": [robot["start"]["x"]] * 2, "y": [robot["start"]["y"]] * 2,
+                       "yaw": [0.0, 0.0], "sigma": [0.01, 0.01]}
+    report = {"schema": LAB_RUN_SCHEMA, "schedule": {"sha256": schedule_digest(doc)}, "track": track}
+    path = tmp_path / "lab_run.json"
+    path.write_text(json.dumps(report))
+    assert set(read_lab_run(path, doc)) == set(doc["robots"])  # as written, it is read
+    spoil(track["red"])
+    path.write_text(json.dumps(report))
+    with pytest.raises(GvdnError, match=what):
+        read_lab_run(path, doc)
