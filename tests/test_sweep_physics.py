@@ -189,6 +189,7 @@ def test_resume_after_a_torn_write(reference: Path, tmp_path: Path, capsys: pyte
     lambda r: {**r, "summary": {**r["summary"], "collisions": "0"}},
     lambda r: {**r, "summary": {**r["summary"], "completed": 1}},
     lambda r: {**r, "extra": 1},
+    lambda r: {**r, "sweep": "0123456789abcdef"},  # a trial of another sweep (another graph, policy, level...)
     lambda r: [r],
 ])
 @pytest.mark.slow  # the sweep fixture takes 8 s: the fast tier stays under 2 minutes

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import re
 from dataclasses import asdict, dataclass, field
@@ -171,6 +173,11 @@ class SweepConfig:
                 "levels": [{"label": lv.label, "spec": lv.spec, "ranges": lv.disturbances.to_dict()}
                            for lv in self.levels],
                 "rollout": base}
+
+    @property
+    def digest(self) -> str:
+        """A short sha256 of ``identity``: every trial record carries it, so a resume takes no other sweep's."""
+        return hashlib.sha256(json.dumps(self.identity(), sort_keys=True).encode()).hexdigest()[:16]
 
     def to_dict(self) -> dict[str, Any]:
         """The identity plus the run options (config.json, sweep.json)."""

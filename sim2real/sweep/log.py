@@ -39,9 +39,12 @@ def check_record(rec: Any, config: SweepConfig) -> str | None:
     """Why ``rec`` is not a trial record of this sweep (None: it is one)."""
     if not isinstance(rec, dict):
         return "not an object"
-    want = {"mode", "level", "trial", "seed", "summary", "makespan", "min_clearance", "wall_s"}
+    want = {"sweep", "mode", "level", "trial", "seed", "summary", "makespan", "min_clearance", "wall_s"}
     if set(rec) != want:
         return f"its fields are {sorted(rec)}, not {sorted(want)}"
+    if rec["sweep"] != config.digest:
+        return (f"it is a trial of another sweep (its sweep digest {str(rec['sweep'])[:20]!r} is not this sweep's "
+                f"{config.digest!r}: another graph, policy, layout, controller or level)")
     if rec["mode"] not in [m.label for m in config.modes]:
         return f"mode {rec['mode']!r} is not one of this sweep's"
     if rec["level"] not in [lv.label for lv in config.levels]:

@@ -121,8 +121,9 @@ def _sweep(config: SweepConfig, out: Path, graph: str, argv: Sequence[str] | Non
             bar = progress_bar(total=total, initial=len(done), unit="trial", desc="sweep", dynamic_ncols=True,
                                file=sys.stderr)
             workers = runner.workers  # with Ray: the cluster's CPUs
+            digest = config.digest
             for rec in runner.map([(task, None) for task in todo]):
-                rec = log.append(rec)
+                rec = log.append({"sweep": digest, **rec})  # whose trial it is, checked on resume
                 done[(rec["mode"], rec["level"], rec["trial"])] = rec
                 bar.update()
             elapsed = time.perf_counter() - started
