@@ -202,6 +202,22 @@ def input_digests(files: dict[str, str | None]) -> dict[str, str | None]:
     return out
 
 
+def refuse_writing_inputs(outputs: dict[str, Path | None], inputs: dict[str, str | None]) -> None:
+    """Refuse an output that is one of the command's own inputs, or lies inside an input folder (a plan folder:
+    its manifest would no longer hold), whatever ``--force`` says: a run never overwrites what it reads."""
+    for flag, out in outputs.items():
+        if out is None:
+            continue
+        target = out.resolve()
+        for source, given in inputs.items():
+            if given is None:
+                continue
+            read = Path(given).resolve()
+            if target == read or (read.is_dir() and read in target.parents):
+                raise GvdnError(f"{flag} {out} would overwrite {'' if target == read else 'a file in '}{source} "
+                                f"{given}, an input of this command: choose another {flag}")
+
+
 def refuse_another_runs_outputs(out: Path | None, report_path: Path, *, command: str,
                                 inputs: dict[str, str | None] | None = None) -> None:
     """Refuse to replace a report (and its recording) that another run made: another command, or the same
@@ -374,6 +390,9 @@ def run(argv: list[str] | None = None) -> int:
     prov = provenance(argv)
     inputs = input_digests({"--policy": args.policy, "--layout": args.layout, "--schedule": args.schedule,
                             "--disturb": args.disturb if args.disturb not in LEVELS else None})
+    refuse_writing_inputs({"--out": out, "--report": report_path},
+                          {"--policy": args.policy, "--layout": args.layout, "--schedule": args.schedule,
+                           "--disturb": args.disturb if args.disturb not in LEVELS else None})
     if not args.force:
         refuse_another_runs_outputs(out, report_path, command=prov["command"], inputs=inputs)
 

@@ -55,7 +55,7 @@ from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout
 from gvdn_lab.runner import SCHEMA as LAB_RUN_SCHEMA
 from gvdn_lab.runner import schedule_digest
-from sim2real.cli import input_digests, refuse_another_runs_outputs
+from sim2real.cli import input_digests, refuse_another_runs_outputs, refuse_writing_inputs
 from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
 from sim2real.pose_bag import AMCL_TYPE, TF_TOPIC, TF_TYPE, TOPICS, amcl_topic, base_frame, pick_topic
@@ -558,6 +558,8 @@ def run(argv: list[str] | None = None) -> int:
     prov = provenance(argv)
     inputs = input_digests({"--bag": args.bag, "--schedule": args.schedule} if args.bag is not None else
                            {"--lab-run": args.lab_run, "--schedule": args.schedule})
+    refuse_writing_inputs({"--out": out, "--report": report_path},
+                          {"--bag": args.bag, "--lab-run": args.lab_run, "--schedule": args.schedule})
     if not args.force:
         refuse_another_runs_outputs(out, report_path, command=prov["command"], inputs=inputs)
     schedule = load_schedule(args.schedule, allow_modified=args.allow_modified_plan)

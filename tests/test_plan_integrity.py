@@ -248,3 +248,23 @@ def test_two_runs_started_in_the_same_second_get_two_folders(plan: Path) -> None
     with pytest.raises(GvdnError, match="exists already"):
         from gvdn_lab.safe_files import make_output_folder
         make_output_folder(first, exclusive=True)
+
+
+def test_a_report_never_overwrites_the_commands_own_input(plan: Path, capsys) -> None:
+    """Not even with --force: rollout-physics --report plan/schedule.json, or any output inside the plan."""
+    before = (plan / "schedule.json").read_bytes()
+    for flag, target in (("--report", plan / "schedule.json"), ("--out", plan / "x.rrd")):
+        assert rollout_main(["--schedule", str(plan), flag, str(target), "--force"]) == 2
+        err = capsys.readouterr().err
+        assert f"{flag} {target} would overwrite" in err and "an input of this command" in err and err.count("\n") == 1
+    assert (plan / "schedule.json").read_bytes() == before and not (plan / "x.rrd").exists()
+
+
+def test_compare_runs_report_never_overwrites_the_lab_run_it_reads(plan: Path, tmp_path: Path, capsys) -> None:
+    from sim2real.compare import main as compare_main
+
+    lab_run = tmp_path / "lab_run.json"
+    lab_run.write_text("{}")
+    assert compare_main(["--lab-run", str(lab_run), "--schedule", str(plan), "--report", str(lab_run), "--force",
+                         "--no-record"]) == 2
+    assert "would overwrite --lab-run" in capsys.readouterr().err and lab_run.read_text() == "{}"
