@@ -580,6 +580,10 @@ def write_schedule(schedule: Mapping[str, Any], out: str | Path, *, force: bool 
     out = Path(out)
     check_out(out, force=force)
     text = json.dumps(schedule, indent=2) + "\n"
+    try:  # export writes only what the lab's own check accepts (the check rollout-physics --schedule runs too)
+        verify_schedule(json.loads(text), layout_of(schedule), source="the schedule", schema=schema_text())
+    except GvdnError as exc:
+        raise GvdnError(f"export-schedule would write a plan its own check refuses: {exc}") from None
     target = Path(os.path.realpath(out)) if out.exists() else out  # a link to a folder: swap the folder
     _remove_stale_stages(target)
     created = _missing_parents(target)

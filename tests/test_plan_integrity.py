@@ -268,3 +268,17 @@ def test_compare_runs_report_never_overwrites_the_lab_run_it_reads(plan: Path, t
     assert compare_main(["--lab-run", str(lab_run), "--schedule", str(plan), "--report", str(lab_run), "--force",
                          "--no-record"]) == 2
     assert "would overwrite --lab-run" in capsys.readouterr().err and lab_run.read_text() == "{}"
+
+
+def test_export_writes_only_plans_its_own_check_accepts(tmp_path: Path, capsys) -> None:
+    """A layout the loader takes (a centre 0.3 m off, under half a cell) but the lab's check refuses (the wall
+    clearance: at most 0.179 m) is refused by export itself, with the check's line, and nothing is written."""
+    from sim2real.schedule_cli import main as export_main
+
+    layout = tmp_path / "lab.toml"
+    layout.write_text('[robots.red]\n"1,2" = [1.9, -0.8]\n')
+    assert export_main(["--graph", "fig2i", "--layout", str(layout), "--out", str(tmp_path / "plan")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: export-schedule would write a plan its own check refuses: schedule: the layout "
+                          "puts red's cell [1, 2] 0.300 m from its nominal centre") and err.count("\n") == 1
+    assert not (tmp_path / "plan").exists()
