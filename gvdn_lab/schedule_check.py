@@ -94,8 +94,11 @@ def check_form(doc: Any, *, source: str, schema: str | None) -> None:
 def _plan_trace(doc: Mapping[str, Any]) -> tuple[np.ndarray, list[str]]:
     """(T + 1, n, 2) the cells of each robot after each grid step, from the waypoints, checked as a plan."""
     robots = list(doc["robots"])
+    if sorted(robots) == sorted(AGENT_NAMES[: len(robots)]) and tuple(robots) != AGENT_NAMES[: len(robots)]:
+        raise GvdnError(f"schedule: robots are listed as {robots}, not in colour order "
+                        f"{list(AGENT_NAMES[: len(robots)])} (were its keys re-sorted by a tool? export it again)")
     if tuple(robots) != AGENT_NAMES[: len(robots)] or not 2 <= len(robots) <= len(AGENT_NAMES):
-        raise GvdnError(f"schedule: robots {robots} are not the first 2-4 of {list(AGENT_NAMES)}")
+        raise GvdnError(f"schedule: robots {robots!r:.80} are not the first 2-4 of {list(AGENT_NAMES)}")
     steps = _int(doc["plan"]["grid_steps"], "plan grid_steps")
     trace = np.zeros((steps + 1, len(robots), 2), dtype=np.int64)
     for i, robot in enumerate(robots):

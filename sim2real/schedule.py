@@ -374,6 +374,9 @@ def foreign_entries(out: Path) -> list[str]:
     for entry in sorted(os.scandir(out), key=lambda e: e.name):
         path, name = Path(entry.path), entry.name
         mode = os.lstat(path).st_mode
+        if old is None and (name.endswith(".csv") or name == BAG_DIR) and (stat.S_ISREG(mode) or stat.S_ISDIR(mode)) \
+                and os.path.lexists(out / SCHEDULE_FILE):
+            continue  # judged by the schedule they came from, which is itself named as not ours
         if name == BAG_DIR and stat.S_ISDIR(mode):
             inner_foreign = []
             for inner in sorted(os.scandir(path), key=lambda e: e.name):
@@ -402,7 +405,8 @@ def foreign_entries(out: Path) -> list[str]:
         else:
             ours = name in csvs and _read_regular(path) == csvs[name]
         if not ours:
-            found.append(name + (" (edited)" if name.endswith(".csv") and name in csvs else ""))
+            edited = name == SCHEDULE_FILE or (name.endswith(".csv") and name in csvs)
+            found.append(name + (" (edited)" if edited else ""))
     return found
 
 

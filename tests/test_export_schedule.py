@@ -465,3 +465,4 @@ def test_force_keeps_a_hand_edited_schedule(tmp_path: Path, capsys: pytest.Captu
     assert _main(["--graph", "fig2i", "--out", str(out), "--force"]) == 2
     err = capsys.readouterr().err
     assert "schedule.json" in err and "did not write" in err and _tree(out) == before
+    assert "(schedule.json (edited))" in err and ".csv" not in err and "bag/" not in err  # the edit is named, alone

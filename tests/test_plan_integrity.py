@@ -282,3 +282,10 @@ def test_export_writes_only_plans_its_own_check_accepts(tmp_path: Path, capsys) 
     assert err.startswith("error: export-schedule would write a plan its own check refuses: schedule: the layout "
                           "puts red's cell [1, 2] 0.300 m from its nominal centre") and err.count("\n") == 1
     assert not (tmp_path / "plan").exists()
+
+
+def test_a_schedule_whose_keys_a_tool_re_sorted_is_named_as_such(plan: Path) -> None:
+    doc = json.loads((plan / "schedule.json").read_text())
+    (plan / "schedule.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    (plan / "schedule.schema.json").unlink()  # the lab's own check, as where jsonschema is not installed
+    _refused(_run(plan, "--allow-modified-plan"), "not in colour order", "were its keys re-sorted by a tool?")
