@@ -14,14 +14,14 @@ signal's number after a signal (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import os
 import sys
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, SCHEMA_FILE, layout_of
@@ -32,12 +32,13 @@ from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig
 from gvdn_lab.safe_files import MAX_INPUT_BYTES, make_output_folder, parse_json, read_bytes_file, read_text_file
 from gvdn_lab.schedule_check import verify_schedule
 from gvdn_lab.stop import Stopped, StopSignals
+from gvdn_lab.terminal import Terminal
 
 MAX_SCHEDULE_BYTES = 16 * 2**20
 
 
 def parser(plan: Path) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="run_lab.py", description=__doc__.split("\n\n")[0],
+    p = OneLineParser(prog="run_lab.py", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--plan", type=Path, default=plan, help="the exported plan folder (its schedule.json)")
     p.add_argument("--out", type=Path, default=None,
@@ -61,6 +62,9 @@ def parser(plan: Path) -> argparse.ArgumentParser:
     p.add_argument("--progress-timeout", type=float, default=d.progress_timeout,
                    help="s a driving robot may go without getting 5 cm nearer its goal before the run aborts "
                         "(a warning at a third)")
+    p.add_argument("--idle-timeout", type=float, default=d.idle_timeout,
+                   help="s the whole fleet may go without a goal sent or done before the run aborts, naming who "
+                        "waits for whom")
     p.add_argument("--set-initial-pose", action="store_true",
                    help="give each robot's AMCL its start cell's pose as RViz does (0.5 m of sigma), let it "
                         "settle, then check where AMCL found it")
@@ -113,54 +117,71 @@ def default_out(plan: Path) -> Path:
     raise GvdnError(f"{runs} holds 1000 runs of {stamp}: pass --out")
 
 
-def _error(line: str) -> None:
-    """One line on stderr; a lost terminal (SIGHUP) loses only the line: the report has it."""
-    with contextlib.suppress(OSError):
-        print(line, file=sys.stderr, flush=True)
+class OneLineParser(argparse.ArgumentParser):
+    """A flag error is one ``error:`` line and exit status 2 (``--help`` still shows the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {self.prog}: {message}\n")
 
 
 def main(argv: Sequence[str] | None = None, plan: Path | None = None,
          modified: Sequence[str] = ()) -> int:
     """``run_lab.py``'s command line; ``modified``: what its manifest check found (run only with
     ``--allow-modified-plan``)."""
-    stop = StopSignals().install()  # from the first moment: SIGINT, SIGTERM and SIGHUP alike
-    args = parser(plan or Path.cwd()).parse_args(argv)
+    stop = StopSignals().install()  # from the first moment: SIGINT, SIGTERM, SIGHUP, SIGTSTP, SIGQUIT alike
+    out_term, err_term = Terminal(1), Terminal(2)  # lines never block the run (a full pipe, Ctrl-S)
+    try:
+        return _main(parser(plan or Path.cwd()).parse_args(argv), argv, stop, modified, out_term.say, err_term.say)
+    finally:
+        out_term.close()
+        err_term.close()
+
+
+def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignals, modified: Sequence[str],
+          say: Callable[[str], None], error: Callable[[str], None]) -> int:
     fleet = None
     try:
         schedule = read_schedule(args.plan)
         config = RunnerConfig(goal_timeout=args.goal_timeout, retries=args.retries, goal_tolerance=args.goal_tolerance,
                               start_tolerance=args.start_tolerance, nav2_timeout=args.nav2_timeout,
                               answer_timeout=args.answer_timeout, feedback_timeout=args.feedback_timeout,
-                              pose_timeout=args.pose_timeout, progress_timeout=args.progress_timeout)
+                              pose_timeout=args.pose_timeout, progress_timeout=args.progress_timeout,
+                              idle_timeout=args.idle_timeout)
         if not (math.isfinite(args.speed) and 0 < args.speed <= 5):
             raise GvdnError(f"--speed must be in (0, 5] m/s, got {args.speed}")
         if args.connect is not None and args.serve:
             raise GvdnError("--connect and --serve are two ways to show the run: choose one")
-        out = make_output_folder(args.out) if args.out else default_out(
-            args.plan if args.plan.is_dir() else args.plan.parent)
+        if args.out:
+            make_output_folder(args.out)  # checked before ROS is touched
         if args.dry_run:
             fleet = KinematicFleet(schedule, speed=args.speed, clock=time.monotonic, stop=stop)
         else:
             from gvdn_lab.ros2 import Ros2Fleet  # only here: rclpy exists on the lab's machine alone
 
             fleet = Ros2Fleet(schedule, config, stop)
+        out = Path(args.out) if args.out else default_out(args.plan if args.plan.is_dir() else args.plan.parent)
         view = None
         if args.connect is not None or args.serve:
             from gvdn_lab.live import LiveView  # rerun-sdk only where the operator wants the view
 
             view = LiveView(layout_of(schedule), list(schedule["robots"]), connect=args.connect, serve=args.serve)
         run = LabRun(schedule, fleet, out=out, config=config, argv=sys.argv if argv is None else list(argv),
-                     view=view, stop=stop, modified=modified)
+                     view=view, stop=stop, modified=modified, say=say)
     except GvdnError as exc:
-        _error(f"error: {exc}")
+        error(f"error: {exc}")
         if fleet is not None:
             fleet.shutdown()
         return 2
     except Stopped as stopped:
-        _error(f"interrupted ({stopped.name}) before the run was set up: nothing moved")
+        error(f"error: interrupted ({stopped.name}) before the run was set up: nothing moved")
         if fleet is not None:
             fleet.shutdown()
         return 128 + stopped.number
+    except Exception as exc:  # ROS 2 itself failed to start (rclpy.init, a node: a broken DDS set-up)
+        error(f"error: ROS 2 could not be set up ({type(exc).__name__}: {one_line(exc)}): nothing moved")
+        if fleet is not None:
+            fleet.shutdown()
+        return 1
     status, problem = 1, None  # problem: the one line that says why the run did not finish
     if modified:
         run.log("WARN", f"running a plan that differs from its manifest ({'; '.join(modified)}): research only")
@@ -180,6 +201,8 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None,
             if not ready:
                 run.outcome = problem = "refused by the preflight: " + "; ".join(
                     f"{c.robot}: {p}" for c in run.checks for p in c.problems)
+            elif run.log_error:  # a full disk before the first goal: nothing is sent unrecorded
+                run.outcome = problem = f"refused before the run: {run.log_error}: nothing moved"
             elif args.preflight_only:
                 run.outcome, status = "preflight only: every robot ready", 0
                 run.say(run.outcome)
@@ -197,7 +220,7 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None,
             problem = f"{problem or run.outcome}; the report could not be written in {run.out} ({reason})"
             status = status or 1
         if problem:
-            _error(f"error: {problem}")
+            error(f"error: {problem}")
         fleet.shutdown()
     return status
 

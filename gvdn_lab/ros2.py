@@ -41,13 +41,15 @@ from typing import Any
 from gvdn_lab.errors import GvdnError
 from gvdn_lab.executor import ACTIVE, FAILED, IDLE, SUCCEEDED
 from gvdn_lab.geometry import position_sigma
-from gvdn_lab.runner import RunnerConfig
+from gvdn_lab.runner import RVIZ_SIGMA_XY, RVIZ_SIGMA_YAW, RunnerConfig
 from gvdn_lab.stop import StopSignals
 
-RVIZ_SIGMA_XY, RVIZ_SIGMA_YAW = 0.5, math.pi / 12
-"""The standard deviations RViz's 2D Pose Estimate sends with an initial pose (m, rad)."""
 REFRESH = 1.0
 """s: a robot whose amcl_pose is older than this is asked for a no-motion update."""
+CANCEL_REFUSED = (1, 2)
+"""action_msgs/CancelGoal's ERROR_REJECTED and ERROR_UNKNOWN_GOAL_ID: the goal was not cancelled."""
+STALLED = 1.0
+"""s between two spins beyond which the runner itself was stalled: nav2's silence is counted from then."""
 SETTLED_SPREAD, SETTLED_UPDATES = 0.02, 3
 """AMCL counts as settled once its last ``SETTLED_UPDATES`` estimates lie within this many metres."""
 Pending = Generator[None, None, "str | None"]
@@ -125,6 +127,7 @@ class Nav2Robot:
         self.fault: str | None = None
         self.problem: str | None = None
         self.initial_pose_given = False
+        self.prior: tuple[float, float] | None = None  # AMCL's pose before the initial pose was sent
 
     # -- what arrives ----------------------------------------------------------------------------------------
     def _on_pose(self, msg: Any) -> None:
@@ -204,18 +207,20 @@ class Nav2Robot:
         return None
 
     # -- kept up between spins -------------------------------------------------------------------------------
-    def watch(self) -> None:
-        """After a spin: cancels owed, a fresh pose asked for, nav2's silence named (``fault``)."""
+    def watch(self, heard_since: float = -math.inf) -> None:
+        """After a spin: cancels owed, a fresh pose asked for, nav2's silence named (``fault``); silence counts
+        from ``heard_since`` at the earliest (when the runner itself was stalled, nothing could be heard)."""
         self._cancel_stopping()
         self.request_pose()
         g, now, cfg = self.goal, time.monotonic(), self.config
         if g is None or self.fault:
             return
+        sent, heard = max(g.sent, heard_since), max(g.feedback_at, heard_since)
         silent = None
-        if g.handle is None and now - g.sent > cfg.answer_timeout:
-            silent = f"no answer from /{self.namespace}/navigate_to_pose to a goal for {now - g.sent:.1f} s"
-        elif g.handle is not None and now - g.feedback_at > cfg.feedback_timeout:
-            silent = (f"no feedback from /{self.namespace}/navigate_to_pose for {now - g.feedback_at:.1f} s while it "
+        if g.handle is None and now - sent > cfg.answer_timeout:
+            silent = f"no answer from /{self.namespace}/navigate_to_pose to a goal for {now - sent:.1f} s"
+        elif g.handle is not None and now - heard > cfg.feedback_timeout:
+            silent = (f"no feedback from /{self.namespace}/navigate_to_pose for {now - heard:.1f} s while it "
                       "drives")
         if silent:
             gone = "" if self.action.server_is_ready() else ", its navigate_to_pose server is gone"
@@ -223,20 +228,35 @@ class Nav2Robot:
 
     def _cancel_stopping(self) -> None:
         for g in self.stopping:
-            if g.cancel is None and g.handle is None and g.send is not None and g.send.done():
-                g.handle = g.send.result()
+            if g.handle is None and g.send is not None and g.send.done():
+                g.handle = g.send.result()  # answered only now: cancel it, and hear how it ends
+                if g.handle is not None and g.handle.accepted:
+                    g.result = g.handle.get_result_async()
             if g.cancel is None and g.handle is not None and g.handle.accepted and not g.ended:
                 g.cancel, g.cancel_asked = g.handle.cancel_goal_async(), time.monotonic()
 
     def stop_state(self) -> str | None:
-        """None once every goal cancelled is confirmed stopped (or there was none), else what is not."""
+        """None once every goal cancelled has ended (its result is in: cancelled, aborted or succeeded) or was
+        never accepted, else what is not confirmed. An accepted cancel is not yet a stop: nav2 answers it while
+        the goal is still cancelling."""
         waiting = []
         for g in self.stopping:
-            if g.ended or (g.cancel is not None and g.cancel.done()) or (g.result is not None and g.result.done()):
+            refused = g.cancel is not None and g.cancel.done() and getattr(
+                g.cancel.result(), "return_code", 1) in CANCEL_REFUSED
+            if g.ended or (g.result is not None and g.result.done()):
+                if refused:  # it ended all the same: where nav2 took it, not where the runner stopped it
+                    waiting.append("stopped only at its goal: nav2 refused to cancel it")
                 continue
             if g.handle is not None and not g.handle.accepted:
-                continue
-            waiting.append("its goal was never answered" if g.handle is None else "its cancel was not answered")
+                continue  # rejected: it never drove
+            if g.handle is None:
+                waiting.append("its goal was never answered")
+            elif g.cancel is None or not g.cancel.done():
+                waiting.append("its cancel was not answered")
+            elif refused:
+                waiting.append(f"nav2 refused to cancel its goal (code {g.cancel.result().return_code})")
+            else:
+                waiting.append("its goal did not end after nav2 accepted the cancel")
         return "; ".join(sorted(set(waiting))) or None
 
     def request_pose(self, *, force: bool = False) -> None:
@@ -291,13 +311,25 @@ class Nav2Robot:
             while time.monotonic() < pause:
                 yield
 
-    def await_fresh_pose(self, deadline: float) -> Pending:
-        """A pose AMCL published after a no-motion update asked now (a latched pose may be hours old)."""
-        seen, end = self.received, min(deadline, time.monotonic() + self.config.answer_timeout)
-        self.request_pose(force=True)
-        while self.received == seen and time.monotonic() < end:
+    def await_fresh_pose(self) -> Pending:
+        """A pose AMCL published after answering a no-motion update asked now (a latched pose may be hours old, and
+        discovery may deliver it late); without one, what is wrong (no pose at all: ``ready`` names it)."""
+        start = time.monotonic()
+        end = start + self.config.answer_timeout  # its own bound: nav2 was found active within the preflight's
+        future, seen = None, None
+        while time.monotonic() < end:
+            if future is None:
+                self.request_pose(force=True)  # the one outstanding request, made now or already made
+                future = self.asked[0] if self.asked is not None else None  # None: the service is not up yet
+            elif seen is None and future.done():
+                seen = self.received  # answered: the next pose is the update's
+            if seen is not None and self.received > seen:
+                return None
             yield
-        return None  # without one, ``ready`` names the missing pose
+        if not math.isfinite(self.xy_yaw[0]):
+            return None
+        return (f"AMCL in /{self.namespace} published no pose after a no-motion update within {end - start:.1f} s: "
+                "its last pose may be old (is AMCL running there?)")
 
     def give_initial_pose(self, x: float, y: float, yaw: float, deadline: float) -> Pending:
         """Send the start pose as RViz does (again each second until AMCL has taken it: a publish before discovery
@@ -357,6 +389,7 @@ class Ros2Fleet:
         rclpy.init(signal_handler_options=self.ros["no_signal_handlers"])  # signals are gvdn_lab.stop's
         self.executor = self.ros["Executor"]()
         self.robots: dict[str, Nav2Robot] = {}
+        self.last_spin, self.heard_since = time.monotonic(), -math.inf
         try:
             for name, doc in schedule["robots"].items():
                 namespace = str(doc["namespace"]).strip("/")
@@ -380,9 +413,11 @@ class Ros2Fleet:
                 return problem
             start = schedule["robots"][name]["start"]
             if set_initial_pose:
+                yield from robot.await_fresh_pose()  # where AMCL has it now, if anywhere
+                robot.prior = (robot.xy_yaw[0], robot.xy_yaw[1]) if math.isfinite(robot.xy_yaw[0]) else None
                 return (yield from robot.give_initial_pose(float(start["x"]), float(start["y"]), float(start["yaw"]),
                                                            deadline))
-            return (yield from robot.await_fresh_pose(deadline))
+            return (yield from robot.await_fresh_pose())
 
         running = {name: steps(name, robot) for name, robot in self.robots.items()}
         while running:
@@ -397,15 +432,19 @@ class Ros2Fleet:
     def sleep(self, seconds: float) -> None:
         """Spin every robot's node for ``seconds`` (never longer than a stop signal's next check), then keep each
         robot up (``Nav2Robot.watch``)."""
-        end = time.monotonic() + seconds
+        start = time.monotonic()
+        if start - self.last_spin > STALLED:  # this process was stopped or starved: what nav2 said is still queued
+            self.heard_since = start
+        end = start + seconds
         while True:
             self.stop.check()
             left = end - time.monotonic()
             if left <= 0:
                 break
             self.executor.spin_once(timeout_sec=min(left, 0.05))
+        self.last_spin = time.monotonic()
         for robot in self.robots.values():
-            robot.watch()
+            robot.watch(self.heard_since)
 
     def faults(self) -> dict[str, str]:
         """The robots whose nav2 is dead or hung, and why."""
@@ -426,6 +465,7 @@ class Ros2Fleet:
             except Exception:
                 time.sleep(0.05)
         return {name: robot.stop_state() or "stopped" for name, robot in self.robots.items()}
+
 
     def shutdown(self) -> None:
         """Destroy the nodes and shut rclpy down (safe to call twice)."""

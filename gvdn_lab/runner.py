@@ -39,10 +39,18 @@ from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, GOALS
+from gvdn_lab.layout import wrap_angle
 from gvdn_lab.safe_files import atomic_write_json, check_output_file, make_output_folder, open_append
 from gvdn_lab.stop import Stopped, StopSignals
 
 SCHEMA, REPORT_FILE, LOG_FILE = "gvdn.lab_run/1", "lab_run.json", "lab_run.log"
+RVIZ_SIGMA_XY, RVIZ_SIGMA_YAW = 0.5, math.pi / 12
+"""The standard deviations RViz's 2D Pose Estimate sends with an initial pose (m, rad)."""
+FINDABLE = 2 * RVIZ_SIGMA_XY
+"""m: how far from the initial pose it is told AMCL finds a robot (the particles spread that wide). A robot that
+AMCL had farther off before ``--set-initial-pose`` is refused: misplaced, or AMCL wrong, a person must look."""
+START_YAW_TOLERANCE = 0.5
+"""rad: how far a robot's heading may be from its start pose's at the preflight."""
 _FIGURES = re.compile(r" \([^()]*needed\)$")
 TRACK_PERIOD = 0.1
 """s between two samples of the robots' reported poses in the report (compare-run --lab-run reads them)."""
@@ -77,14 +85,19 @@ class RunnerConfig:
     progress_timeout: float = 30.0
     """How long a driving robot may go without getting 5 cm nearer its goal before the run aborts (a warning at a
     third of it)."""
+    idle_timeout: float = 120.0
+    """How long the whole fleet may go without a goal sent or done before the run aborts (every robot waiting on
+    one that is never confirmed clear, say), naming who waits for whom."""
     halt_timeout: float = 3.0
     """How long the runner waits, when it stops, for nav2 to confirm every goal cancelled."""
 
     LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
         "goal_timeout": (0.1, 3600.0), "goal_tolerance": (0.0, 0.5), "tracking": (0.0, 0.5),
         "start_tolerance": (0.0, 1.0), "period": (0.01, 1.0), "timeout": (1.0, 86400.0), "nav2_timeout": (0.1, 600.0),
-        "answer_timeout": (0.1, 60.0), "feedback_timeout": (0.1, 60.0), "pose_timeout": (0.5, 600.0),
-        "progress_timeout": (1.0, 3600.0), "halt_timeout": (0.1, 30.0)}
+        "answer_timeout": (0.5, 60.0), "feedback_timeout": (0.5, 60.0), "pose_timeout": (2.0, 600.0),
+        "progress_timeout": (1.0, 3600.0), "idle_timeout": (5.0, 3600.0), "halt_timeout": (0.1, 30.0)}
+    """Each bound's range: below its low end a healthy fleet would trip it (a pose is refreshed each second,
+    nav2's feedback comes at its behaviour tree's rate), above its high end it would never fire."""
 
     def __post_init__(self) -> None:
         for name, (low, high) in self.LIMITS.items():
@@ -151,16 +164,28 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
         if reason:
             check.problems.append(reason)
         else:
-            x, y, _ = nav.pose()
+            x, y, yaw = nav.pose()
             sigma = nav.uncertainty()
             check.x, check.y, check.sigma = x, y, sigma
-            start = doc["start"]
+            start, cell = doc["start"], tuple(doc["start"]["cell"])
             check.off = math.hypot(x - float(start["x"]), y - float(start["y"]))
-            if not (math.isfinite(check.off) and check.off <= config.start_tolerance):
-                told = getattr(nav, "initial_pose_given", False)  # then AMCL settled where the robot truly is
-                check.problems.append(f"{check.off:.2f} m from its start cell {tuple(start['cell'])} (at most "
-                                      f"{config.start_tolerance:g} m): place it there"
-                                      + ("" if told else ", or set its initial pose"))
+            prior = getattr(nav, "prior", None)  # where AMCL had the robot before an initial pose was sent
+            prior_off = math.hypot(prior[0] - float(start["x"]), prior[1] - float(start["y"])) if prior else 0.0
+            told = getattr(nav, "initial_pose_given", False)  # then AMCL settled where the robot truly is
+            if prior_off > FINDABLE:
+                check.problems.append(
+                    f"its AMCL had it {prior_off:.2f} m from its start cell {cell} before the initial pose, farther "
+                    f"than AMCL finds a robot from the pose it is told (about {FINDABLE:g} m): check it stands on "
+                    f"{cell}, then set its pose in RViz")
+            elif not (math.isfinite(check.off) and check.off <= config.start_tolerance):
+                check.problems.append(f"{check.off:.2f} m from its start cell {cell} (at most "
+                                      f"{config.start_tolerance:g} m): place it there" + (
+                                          "" if told else " (if it stands there, its AMCL is wrong: set its pose in "
+                                          "RViz or pass --set-initial-pose)"))
+            elif math.isfinite(yaw) and abs(wrap_angle(yaw - float(start["yaw"]))) > START_YAW_TOLERANCE:
+                check.problems.append(f"facing {wrap_angle(yaw - float(start['yaw'])):+.2f} rad from its start "
+                                      f"heading (at most {START_YAW_TOLERANCE:g} rad): turn it (or is it another "
+                                      "robot's cell?)")
             if not math.isfinite(sigma):
                 check.problems.append("its localization reports no finite covariance yet")
             else:
@@ -280,6 +305,8 @@ class LabRun:
         self.progress: dict[str, _Progress] = {}
         self.warned: dict[tuple[str, str], float] = {}  # (robot, watchdog): next repeat
         self.loop = LoopStats()
+        self.last_progress = 0.0
+        self.started_unix = time.time()
         self.halted: dict[str, str] = {}
         self.signal: str | None = None
         self.ended = 0.0
@@ -317,7 +344,9 @@ class LabRun:
         for c in self.checks:
             for p in c.problems:
                 self.log("ERROR", f"preflight: {c.robot} ({c.namespace}): {p}")
-        return all(not c.problems for c in self.checks)
+        ready = all(not c.problems for c in self.checks)
+        self.log("INFO", f"preflight: {'every robot ready' if ready else 'refused'}; {self.budget}")  # a full disk
+        return ready  # shows here, before any goal is sent
 
     def stopped_before_the_run(self, stop: Stopped) -> None:
         """A signal before any goal was sent: the outcome says so."""
@@ -340,7 +369,8 @@ class LabRun:
             while not ex.finished and ex.aborted is None:
                 self.stop.check()
                 t = self.now()
-                ex.poll(t)
+                if ex.poll(t):
+                    self.last_progress = t
                 self.loop.tick(t)
                 self._watch(t)
                 if t >= next_sample:
@@ -359,15 +389,15 @@ class LabRun:
             self._abort(f"{type(exc).__name__}: {one_line(exc)}")
         self.ended = self.now()
         self.halted = self.fleet.halt(cfg.halt_timeout)
+        try:
+            self._sample(self.now())
+            self._status_lines(self.now())
+        except Exception:  # the robots' API broken: the outcome says what happened
+            pass
         self.outcome = self._outcome()
         self.log("INFO" if ex.finished else "ERROR", self.outcome)
         if ex.finished:
             self.say(self.outcome)
-        try:
-            self._sample(self.now())
-            self._status_lines(self.now())
-        except Exception:
-            pass
         return ex.finished
 
     def _abort(self, reason: str) -> None:
@@ -391,10 +421,12 @@ class LabRun:
                    if (k := next((j for j, w in enumerate(ex.logs[r]) if w.sent is not None and w.done is None),
                                  None)) is not None]
         head = (f"interrupted ({self.signal}) at {t:.1f} s" if self.signal else f"aborted at {t:.1f} s: {ex.aborted}")
-        during = f" (driving: {', '.join(driving)})" if driving else ""
-        loose = [f"{r} ({why})" for r, why in self.halted.items() if why != "stopped"]
+        during = f" (goals out: {', '.join(driving)})" if driving else ""
+        loose = [f"{r} ({why})" for r, why in self.halted.items() if not why.startswith("stopped")]
+        late = [f"{r} {why}" for r, why in self.halted.items() if why.startswith("stopped ")]
         tail = ("; NOT CONFIRMED STOPPED: " + ", ".join(loose) + ": see to them by hand") if loose else \
             "; every goal cancelled"
+        tail += "".join(f"; {note}" for note in late)
         return head + during + tail
 
     def _watch(self, t: float) -> None:
@@ -407,6 +439,10 @@ class LabRun:
             return
         for robot, why in self.fleet.faults().items():
             ex.abort(f"{robot}: {why}")
+            return
+        if t - self.last_progress > cfg.idle_timeout:
+            waits = "; ".join(b for r in ex.robots for b in ex.blocked(r)) or "nobody waits on anyone"
+            ex.abort(f"no goal was sent or done for {t - self.last_progress:.0f} s: {waits}")
             return
         for r, nav in self.robots.items():
             age = nav.pose_age() if hasattr(nav, "pose_age") else 0.0
@@ -501,7 +537,7 @@ class LabRun:
             "crossing_order": crossing_order(self.schedule, done) if ex is not None else [],
             "loop": self.loop.summary(), "track": self.track,
             "provenance": {"argv": self.argv, "python": platform.python_version(), "numpy": np.__version__,
-                           "platform": platform.platform(), "started_unix": time.time()},
+                           "platform": platform.platform(), "started_unix": self.started_unix},
         }
 
     def write_report(self) -> Path:

@@ -32,7 +32,8 @@ MAX_INPUT_BYTES = 2**20
 """Cap on a hand-written input file (a layout, a disturbance level, measured cells): far above any real one."""
 
 # What a path is, for the errors that refuse it (``stat.S_IFMT`` -> words).
-_KINDS = {stat.S_IFLNK: "a symbolic link", stat.S_IFDIR: "a folder", stat.S_IFIFO: "a FIFO (named pipe)",
+_KINDS = {stat.S_IFREG: "a regular file",
+          stat.S_IFLNK: "a symbolic link", stat.S_IFDIR: "a folder", stat.S_IFIFO: "a FIFO (named pipe)",
           stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFSOCK: "a socket"}
 
 

@@ -1,5 +1,6 @@
-"""One way to stop a lab run: SIGINT (Ctrl-C), SIGTERM (``kill``, a service manager) and SIGHUP (a closed terminal,
-a dropped ssh session) are handled alike.
+"""One way to stop a lab run: SIGINT (Ctrl-C), SIGTERM (``kill``, a service manager), SIGHUP (a closed terminal,
+a dropped ssh session), SIGTSTP (Ctrl-Z: a suspended runner would leave the robots driving unwatched) and
+SIGQUIT are handled alike: the run stops and every robot is halted.
 
 The handler only records the signal; the runner looks at it between two steps (``check``), where nothing is half
 sent, so a goal is never sent without the runner knowing it, and a signal that arrives while the runner
@@ -12,7 +13,7 @@ from __future__ import annotations
 import signal
 from types import FrameType
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGTSTP, signal.SIGQUIT)
 
 
 class Stopped(Exception):
@@ -24,7 +25,7 @@ class Stopped(Exception):
 
 
 class StopSignals:
-    """Records SIGINT, SIGTERM and SIGHUP once ``install``-ed; ``check()`` raises ``Stopped`` for the first."""
+    """Records ``SIGNALS`` once ``install``-ed; ``check()`` raises ``Stopped`` for the first."""
 
     def __init__(self) -> None:
         self.received: list[tuple[str, int]] = []

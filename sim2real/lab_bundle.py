@@ -31,23 +31,30 @@ from pathlib import Path
 '''
 _RUN_LAB_TAIL = '''
 
-if Path(__file__).is_symlink():
-    print(f"error: {__file__} is a link to {Path(__file__).resolve()}: run that plan folder's own run_lab.py",
-          file=sys.stderr)
-    sys.exit(2)
-HERE = Path(__file__).resolve().parent
-PROBLEMS = plan_problems(HERE)
-if PROBLEMS and "--allow-modified-plan" not in sys.argv[1:]:
-    more = f" (and {len(PROBLEMS) - 1} more)" if len(PROBLEMS) > 1 else ""
-    print(f"error: {HERE} is not the plan export-schedule wrote: {PROBLEMS[0]}{more}; export it again "
-          "(--allow-modified-plan runs it anyway, for research)", file=sys.stderr)
-    sys.exit(2)
-sys.dont_write_bytecode = True  # the plan folder stays as it was exported
-sys.path.insert(0, str(HERE))
+def run() -> int:
+    if Path(__file__).is_symlink():
+        print(f"error: {__file__} is a link to {Path(__file__).resolve()}: run that plan folder's own run_lab.py",
+              file=sys.stderr)
+        return 2
+    here = Path(__file__).resolve().parent
+    problems = plan_problems(here)
+    if problems and "--allow-modified-plan" not in sys.argv[1:]:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        print(f"error: {here} is not the plan export-schedule wrote: {problems[0]}{more}; export it again "
+              "(--allow-modified-plan runs it anyway, for research)", file=sys.stderr)
+        return 2
+    sys.dont_write_bytecode = True  # the plan folder stays as it was exported
+    sys.path.insert(0, str(here))
+    from gvdn_lab.cli import main
 
-from gvdn_lab.cli import main  # noqa: E402
+    return main(plan=here, modified=problems)
 
-sys.exit(main(plan=HERE, modified=PROBLEMS))
+
+try:
+    sys.exit(run())
+except KeyboardInterrupt:  # before the runner's own signal handling is in place: nothing has moved
+    print("error: interrupted before the run was set up: nothing moved", file=sys.stderr)
+    sys.exit(130)
 '''
 RUN_LAB_TEXT = _RUN_LAB_HEAD + inspect.getsource(plan_problems) + _RUN_LAB_TAIL
 """``run_lab.py``: the manifest check (``gvdn_lab.plan_manifest.plan_problems``'s own source), then the runner."""

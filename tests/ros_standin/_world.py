@@ -21,7 +21,9 @@ that a runner must survive is modelled, on the robot's time since its first acce
   none is new).
 
 Also ``"nav2": false`` (no nav2 at all), ``"active": false`` (lifecycle nodes inactive) and ``"reject": true``
-(every goal rejected). Every request the runner makes and every goal's end is appended to the JSON-lines
+(every goal rejected), ``"cancel_refused": true`` (every cancel rejected, the goal goes on) and
+``"faults_from_start": true`` (the fault times count from the world's start, not the first goal). Every
+request the runner makes and every goal's end is appended to the JSON-lines
 file ``GVDN_STANDIN_LOG``.
 """
 
@@ -30,7 +32,7 @@ import math
 import os
 import time
 
-LATENCY, FEEDBACK_PERIOD = 0.02, 0.1
+LATENCY, FEEDBACK_PERIOD, CANCEL_TIME = 0.02, 0.1, 0.1
 UPDATE_MIN_D, UPDATE_MIN_A = 0.25, 0.2  # AMCL's defaults (nav2_amcl)
 DISCOVERY = 0.3  # s: what a new publisher sends before its subscriber has matched is lost
 _ROBOTS = {}
@@ -39,8 +41,8 @@ _ROBOTS = {}
 class Goal:
     def __init__(self, robot, x, y, yaw):
         self.robot, self.x, self.y, self.yaw = robot, x, y, yaw
-        self.state = "sent"  # sent, executing, succeeded, canceled, aborted, rejected
-        self.index = None
+        self.state = "sent"  # sent, executing, canceling, succeeded, canceled, aborted, rejected
+        self.index, self.cancel_at = None, None
 
 
 class Robot:
@@ -50,6 +52,9 @@ class Robot:
         self.speed, self.base_sigma = float(doc.get("speed", 1.0)), float(doc.get("sigma", 0.02))
         self.nav2, self.active = bool(doc.get("nav2", True)), bool(doc.get("active", True))
         self.reject = bool(doc.get("reject", False))
+        self.cancel_refused = bool(doc.get("cancel_refused", False))
+        self.from_start = bool(doc.get("faults_from_start", False))
+        self.loaded = time.monotonic()
         self.faults = {k: float(doc[k]) for k in ("nav2_dies", "nav2_hangs", "amcl_dies", "raise_after",
                                                   "stamps_freeze") if k in doc}
         self.frozen = None
@@ -69,6 +74,10 @@ class Robot:
 
     # -- what is alive ---------------------------------------------------------------------------------------
     def since_first_goal(self):
+        """s on the faults' clock: since the first accepted goal (or, with ``"faults_from_start"``, since the world
+        was loaded, so that a fault can strike during the preflight)."""
+        if self.from_start:
+            return time.monotonic() - self.loaded
         return -math.inf if self.first_goal is None else time.monotonic() - self.first_goal
 
     def _past(self, fault):
@@ -144,14 +153,22 @@ class Robot:
         return True
 
     def cancel_goal(self, goal):
+        """The server's answer to a cancel: 0 (accepted: the goal ends CANCEL_TIME later, as a robot brakes) or
+        1 (``"cancel_refused"``: rejected, the goal goes on)."""
         self.advance()
+        if self.cancel_refused:
+            return 1
         if goal.state == "executing":
-            goal.state = "canceled"
-            log({"robot": "/" + self.ns, "call": "goal_end", "state": "canceled"})
+            goal.state, goal.cancel_at = "canceling", time.monotonic() + CANCEL_TIME
+        return 0
 
     def advance(self):
         now = time.monotonic()
         dt, self.last = now - self.last, now
+        for g in self.goals:
+            if g.state == "canceling" and now >= g.cancel_at and self.nav2_answers():
+                g.state = "canceled"
+                log({"robot": "/" + self.ns, "call": "goal_end", "state": "canceled"})
         goal = self.current
         if goal is not None and goal.state == "executing" and self.nav2_listed() and self.err is not None:
             ex, ey = self.estimate()  # nav2 drives where AMCL believes the robot is

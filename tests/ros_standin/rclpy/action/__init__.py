@@ -10,7 +10,8 @@ from action_msgs.msg import GoalStatus
 import rclpy
 from rclpy.task import Future
 
-_STATUS = {"executing": GoalStatus.STATUS_EXECUTING, "succeeded": GoalStatus.STATUS_SUCCEEDED,
+_STATUS = {"executing": GoalStatus.STATUS_EXECUTING, "canceling": GoalStatus.STATUS_CANCELING,
+           "succeeded": GoalStatus.STATUS_SUCCEEDED,
            "canceled": GoalStatus.STATUS_CANCELED, "aborted": GoalStatus.STATUS_ABORTED}
 
 
@@ -108,8 +109,8 @@ class ActionClient:
             if now - asked >= _world.LATENCY:
                 def cancel(item=item):
                     self._cancels.remove(item)
-                    robot.cancel_goal(item[0]._goal)
-                    item[1].set_result(_Response(return_code=0, goals_canceling=[item[0]]))
+                    code = robot.cancel_goal(item[0]._goal)
+                    item[1].set_result(_Response(return_code=code, goals_canceling=[item[0]] if code == 0 else []))
                 return cancel
         for item in self._results:
             handle, _future = item
