@@ -78,7 +78,8 @@ def test_a_copy_of_the_executor_edited_to_skip_every_wait_is_refused_before_anyt
     assert not (plan / "lab_runs").exists()
 
 
-@pytest.mark.parametrize("spoil", ["added line", "added file", "bytecode", "manifest gone", "manifest garbage"])
+@pytest.mark.parametrize("spoil", ["added line", *(pytest.param(spoil, marks=pytest.mark.slow) for spoil in (
+    "added file", "bytecode", "manifest gone", "manifest garbage"))])
 def test_any_change_to_the_plan_folder_is_named(plan: Path, spoil: str) -> None:
     if spoil == "added line":
         with open(plan / "gvdn_lab" / "facts.py", "a") as f:
@@ -138,7 +139,7 @@ def test_a_runner_that_is_a_link_into_another_plan_is_refused(plan: Path, tmp_pa
 
 # -- every field the runner reads is checked by the lab itself -------------------------------------------------
 
-@pytest.mark.parametrize("frame", ["odom", "", 7])
+@pytest.mark.parametrize("frame", ["odom", *(pytest.param(f, marks=pytest.mark.slow) for f in ("", 7))])
 def test_a_start_frame_other_than_map_is_refused_by_the_lab_side_check(plan: Path, frame: object) -> None:
     """Without jsonschema (the lab's Python) and with the schema file gone, the lab's own check still reads it."""
     def change(doc: dict) -> None:
@@ -189,7 +190,7 @@ FLAGS = ["--nav2-timeout", "--start-tolerance", "--goal-tolerance", "--pose-time
 VALUES = ["nan", "inf", "-1", "1e300"]
 
 
-@pytest.mark.parametrize("flag", FLAGS)
+@pytest.mark.parametrize("flag", [FLAGS[0], *(pytest.param(f, marks=pytest.mark.slow) for f in FLAGS[1:])])
 def test_every_bound_of_the_runner_is_a_bounded_number(plan: Path, flag: str) -> None:
     _refused(_run(plan, flag, VALUES[FLAGS.index(flag) % len(VALUES)]), flag, "must be a number in [")
     for value in VALUES:  # every value for every bound, in the runner's own config
@@ -199,7 +200,8 @@ def test_every_bound_of_the_runner_is_a_bounded_number(plan: Path, flag: str) ->
 
 # -- the runner writes only into its own run folder, never through a link -------------------------------------
 
-@pytest.mark.parametrize("planted", ["link", "dangling link", "fifo"])
+@pytest.mark.parametrize("planted", ["link", *(pytest.param(k, marks=pytest.mark.slow) for k in (
+    "dangling link", "fifo"))])
 def test_the_run_log_is_never_written_through_a_link_nor_into_a_fifo(plan: Path, tmp_path: Path, planted: str) -> None:
     out, outside = tmp_path / "run", tmp_path / "outside.log"
     out.mkdir()
@@ -213,7 +215,8 @@ def test_the_run_log_is_never_written_through_a_link_nor_into_a_fifo(plan: Path,
     assert (outside.read_text() == "keep\n") if planted == "link" else not outside.exists()
 
 
-@pytest.mark.parametrize("kind", ["file", "fifo", "device", "dangling link"])
+@pytest.mark.parametrize("kind", ["file", *(pytest.param(k, marks=pytest.mark.slow) for k in (
+    "fifo", "device", "dangling link"))])
 def test_an_out_that_is_not_a_folder_is_one_line(plan: Path, tmp_path: Path, kind: str) -> None:
     out = tmp_path / "out"
     if kind == "file":

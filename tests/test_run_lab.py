@@ -334,7 +334,8 @@ def test_a_hung_nav2_and_two_ctrl_c_end_the_run_within_seconds(plan_h: Path, tmp
     _every_goal_ended(tmp_path, but=("blue",))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGTSTP])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, pytest.param(signal.SIGHUP, marks=pytest.mark.slow),
+                                 pytest.param(signal.SIGTSTP, marks=pytest.mark.slow)])
 def test_sigterm_and_sighup_cancel_every_goal_and_write_the_report(plan_h: Path, tmp_path: Path,
                                                                  sig: signal.Signals) -> None:
     """A closed terminal, a kill or Ctrl-Z (a suspended runner would leave the robots driving unwatched) is handled
@@ -508,6 +509,7 @@ def test_robots_placed_on_each_others_cells_are_refused_even_with_set_initial_po
                                    f"stands on {cell}, then set its pose in RViz"], problems[robot]
 
 
+@pytest.mark.slow
 def test_a_terminal_nobody_reads_never_holds_the_robots_up(plan_h: Path, tmp_path: Path) -> None:
     """stdout a pipe with 4 KiB of room that nobody reads (run_lab.py | less, Ctrl-S): the run goes on, and a
     SIGTERM still halts every robot within seconds."""
@@ -578,6 +580,7 @@ def test_a_fleet_where_nothing_moves_any_more_is_named_then_aborted(plan_h: Path
     _every_goal_ended(tmp_path)
 
 
+@pytest.mark.slow
 def test_a_cancel_nav2_refuses_is_named_not_taken_for_a_stop(plan_h: Path, tmp_path: Path) -> None:
     proc = subprocess.Popen([_interpreter(), str(plan_h / "run_lab.py"), "--out", str(tmp_path / "run")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
