@@ -379,6 +379,7 @@ def run(argv: list[str] | None = None) -> int:
     live = live_from(args)
     if live.on and args.no_record:
         raise GvdnError("--no-record writes no recording to show: drop --connect, --spawn or --serve")
+    live.check()  # a bad URL, an absent viewer, a taken port: refused before the simulation
     out = None if args.no_record else Path(args.out or f"{name}.rrd")
     if out is not None:
         _check_writable(out)
@@ -403,7 +404,7 @@ def run(argv: list[str] | None = None) -> int:
           f"disturbances {args.disturb}, seed {config.seed}" + (f", layout {args.layout}" if args.layout else ""))
 
     recorder = (Recorder(out, layout=layout, n_agents=resolved.network.n_agents, name=stem, network=resolved.network,
-                         min_clearance=config.min_clearance, live=live) if out else None)
+                         min_clearance=config.min_clearance) if out else None)
     if schedule is not None:
         report = run_schedule(schedule=schedule, config=config, hooks=recorder,
                               progress=None if args.quiet else _progress)
@@ -429,10 +430,11 @@ def run(argv: list[str] | None = None) -> int:
     print(f"report: {report_path}")
     if out is not None:
         print(f"recording: {out}   {viewer_hint(out)}")
+        live.show(out, say=lambda line: print(line, file=sys.stderr if line.startswith("warning") else sys.stdout,
+                                              flush=True))
     if report.warnings:  # the simulation itself went wrong: nothing it says can be trusted
         print(f"FAILED: MuJoCo warnings {report.warnings}: the physics is not trustworthy", file=sys.stderr)
         return 1
-    live.after()
     failures = strict_failures(report)
     if args.strict and failures:
         print(f"strict: {', '.join(failures)}", file=sys.stderr)

@@ -31,7 +31,6 @@ from gvdn.switch import AGENT_NAMES
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from gvdn_lab.layout import GridLayout
 from sim2real.lab import forward_speed, quat_yaw, robot_outline
-from sim2real.live import LiveView
 from sim2real.rerun_layers import (
     SIM_TIME,
     log_network,
@@ -104,15 +103,14 @@ def default_blueprint() -> rrb.Blueprint:
 class Recorder:
     """Buffers one rollout and writes it as one ``.rrd`` in ``close``; implements the rollout's ``Hooks``.
 
-    ``radius`` (m): the robots' shell for the clearance plots (None: ``robot_outline``'s, the lab's hull);
-    ``live``: where the recording is shown as well as written (``sim2real.live``).
+    ``radius`` (m): the robots' shell for the clearance plots (None: ``robot_outline``'s, the lab's hull). The file
+    has a sink of its own: a live view is fed from it once written (``sim2real.live``).
     """
 
     def __init__(self, path: str | Path, *, layout: GridLayout, n_agents: int, name: str = "rollout",
                  network: RelationalNetwork | None = None, min_clearance: float = DEFAULT_MIN_CLEARANCE,
-                 radius: float | None = None, live: LiveView | None = None) -> None:
+                 radius: float | None = None) -> None:
         self.path = Path(path)
-        self.live = live or LiveView()
         self.network, self.min_clearance = network, min_clearance
         self.radius = robot_outline()[0] if radius is None else radius
         self.names = AGENT_NAMES[:n_agents]
@@ -191,7 +189,7 @@ class Recorder:
         os.close(fd)
         try:
             rec = rr.RecordingStream(APP_ID, send_properties=True)
-            rec.set_sinks(rr.FileSink(tmp), *self.live.sinks(), default_blueprint=default_blueprint())
+            rec.set_sinks(rr.FileSink(tmp), default_blueprint=default_blueprint())
             rec.send_recording_name(self.name)
             log_scene(rec, self.layout, self.names)
             if self.network is not None:

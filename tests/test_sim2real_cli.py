@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from importlib import resources
 from pathlib import Path
 
@@ -23,6 +25,8 @@ from sim2real.cli import build_parser, main
 from sim2real.lab import Lab
 from sim2real.plan import PlanPolicy
 from sim2real.recording import viewer_hint
+
+ROLLOUT = str(Path(sys.executable).parent / "rollout-physics")
 
 CLI = Path(sys.executable).with_name("rollout-physics")
 
@@ -405,9 +409,73 @@ def test_connect_sends_the_recording_to_a_running_viewer(tmp_path: Path) -> None
     (["--spawn", "--serve"], "choose one"),
     (["--connect", "localhost:9876"], "a Rerun gRPC URL"),
     (["--no-record", "--connect"], "--no-record writes no recording to show"),
+    (["--connect", "rerun+http://127.0.0.1:1/proxy"], "no Rerun viewer answers at rerun+http://127.0.0.1:1/proxy"),
+    (["--connect", "rerun+http://127.0.0.1:99999/proxy"], "a Rerun gRPC URL"),
+    (["--spawn"], "--spawn needs a display"),
 ])
 def test_live_view_flags_are_checked_before_anything_runs(tmp_path: Path, capsys, flags: list[str],
                                                           message: str) -> None:
     assert main(["--graph", "fig2i", "--quiet", "--out", str(tmp_path / "x.rrd"), *flags]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
+
+
+@pytest.mark.slow  # a rollout and a viewer that never answers
+def test_a_viewer_that_never_answers_costs_neither_the_recording_nor_the_verdict(tmp_path: Path) -> None:
+    """--connect to a port that takes the connection and never answers: the .rrd, the report and the verdict are
+    all written, the view's failure is one warning line, and the command ends by itself."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    port, accepted = server.getsockname()[1], []
+    threading.Thread(target=lambda: accepted.extend(server.accept() for _ in range(4)), daemon=True).start()
+    out = tmp_path / "fig2i.rrd"
+    started = time.monotonic()
+    done = subprocess.run([ROLLOUT, "--graph", "fig2i", "--quiet", "--out", str(out),
+                           "--connect", f"rerun+http://127.0.0.1:{port}/proxy"], capture_output=True, text=True,
+                          timeout=120)
+    server.close()
+    assert done.returncode == 0 and time.monotonic() - started < 60
+    assert "verdict: SAFE" in done.stdout and out.is_file() and out.with_suffix(".json").is_file()
+    warnings = [line for line in done.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "did not take the recording" in warnings[0] and str(out) in warnings[0]
+
+
+@pytest.mark.slow  # a rollout served until Ctrl-C
+def test_serve_keeps_serving_the_recording_until_ctrl_c(tmp_path: Path) -> None:
+    """--serve prints the URL that opens the recording, and serves exactly the .rrd until Ctrl-C: a receiver that
+    connects after the run gets what the file holds."""
+    from sim2real.live import GRPC_PORT, WEB_PORT, _port_free
+
+    if not (_port_free(GRPC_PORT) and _port_free(WEB_PORT)):
+        pytest.skip(f"ports {GRPC_PORT} and {WEB_PORT} are taken on this machine")
+    out = tmp_path / "fig2i.rrd"
+    proc = subprocess.Popen([ROLLOUT, "--graph", "fig2i", "--quiet", "--out", str(out),
+                             "--serve"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not line.startswith("serving the recording at "):
+            line = proc.stdout.readline()
+        assert f"http://localhost:{WEB_PORT}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{GRPC_PORT}%2Fproxy" in line
+        import urllib.request
+
+        with urllib.request.urlopen(f"http://localhost:{WEB_PORT}/", timeout=10) as page:
+            assert page.status == 200
+        got = tmp_path / "got.rrd"
+        receiver = subprocess.Popen([str(viewer.RERUN), "--port", str(viewer.free_port()),
+                                     f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy", "--save", str(got)],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(8)
+        receiver.send_signal(signal.SIGINT)
+        receiver.wait(timeout=30)
+        same = subprocess.run([str(viewer.RERUN), "rrd", "compare", "--unordered", str(got), str(out)],
+                              capture_output=True, text=True, timeout=120)
+        assert same.returncode == 0, same.stderr[-2000:]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)
+    assert proc.returncode == 0

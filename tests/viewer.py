@@ -15,6 +15,13 @@ from pathlib import Path
 RERUN = Path(sys.executable).parent / "rerun"
 
 
+def free_port() -> int:
+    """A TCP port nothing on this machine listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 @contextmanager
 def receiver(save: Path) -> Iterator[str]:
     """A receiver listening on a free port until the block ends (then given a second to save); yields its URL."""
