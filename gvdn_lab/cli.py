@@ -151,6 +151,10 @@ def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignal
             raise GvdnError(f"--speed must be in (0, 5] m/s, got {args.speed}")
         if args.connect is not None and args.serve:
             raise GvdnError("--connect and --serve are two ways to show the run: choose one")
+        if args.connect is not None or args.serve:
+            from gvdn_lab.live import check_live
+
+            check_live(args.connect, args.serve)  # a bad URL, an absent viewer, a taken port: before anything
         if args.out:
             make_output_folder(args.out)  # checked before ROS is touched
         if args.dry_run:
@@ -164,7 +168,8 @@ def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignal
         if args.connect is not None or args.serve:
             from gvdn_lab.live import LiveView  # rerun-sdk only where the operator wants the view
 
-            view = LiveView(layout_of(schedule), list(schedule["robots"]), connect=args.connect, serve=args.serve)
+            schedule_file = args.plan / SCHEDULE_FILE if args.plan.is_dir() else args.plan
+            view = LiveView(schedule_file, list(schedule["robots"]), connect=args.connect, serve=args.serve)
         run = LabRun(schedule, fleet, out=out, config=config, argv=sys.argv if argv is None else list(argv),
                      view=view, stop=stop, modified=modified, say=say)
     except GvdnError as exc:

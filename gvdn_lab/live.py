@@ -3,12 +3,20 @@ robots where they report themselves (the entity paths and views of a simulated r
 ``world/robots/<name>``, ``grid/agents``, ``events``, ``plots/clearance/robots/<pair>``), streamed to a viewer
 (``--connect``) or served to a browser from the runner (``--serve``). Without rerun-sdk the runner prints one
 status line per robot as it changes, and nothing else is needed.
+
+The view never holds the robots up: Rerun runs in a process of its own (``view_process``), fed through a pipe by
+a writer thread that drops what a slow or dead viewer cannot take (a viewer that accepts a connection and never
+answers would block Rerun's calls, and the process at exit). The runner only queues lines; on its way out it
+gives the view ``CLOSE_TIMEOUT`` s to send what it has, then stops it. A bad URL, an absent viewer or a taken
+port is refused before the run (``check_live``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,20 +43,122 @@ def import_rerun() -> Any:
     return rr
 
 
+CLOSE_TIMEOUT = 3.0
+"""s the view process has, when the run ends, to send what it holds before it is stopped."""
+WEB_PORT, GRPC_PORT = 9090, 9876
+
+
+def check_live(connect: str | None, serve: bool) -> None:
+    """Before the run: rerun-sdk importable, ``connect`` a Rerun URL where something listens, ``serve``'s ports free;
+    else one ``GvdnError`` line."""
+    import importlib.util
+    import socket
+    from urllib.parse import urlsplit
+
+    if importlib.util.find_spec("rerun") is None:
+        import_rerun()
+    if connect is not None:
+        parts = urlsplit(connect)
+        try:
+            port = parts.port
+        except ValueError:
+            port = None
+        if not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")) or not parts.hostname or not port:
+            raise GvdnError(f"--connect takes a Rerun gRPC URL such as {DEFAULT_URL}, got {connect!r:.80}")
+        try:
+            with socket.create_connection((parts.hostname, port), timeout=2.0):
+                pass
+        except OSError as exc:
+            raise GvdnError(f"no Rerun viewer answers at {connect} ({exc.strerror or exc}): start one (rerun) or "
+                            "drop --connect") from None
+    if serve:
+        for number in (GRPC_PORT, WEB_PORT):
+            with socket.socket() as s:
+                try:
+                    s.bind(("0.0.0.0", number))
+                except OSError:
+                    raise GvdnError(f"--serve needs port {number}, which another program holds") from None
+
+
 class LiveView:
+    """The runner's side of the live view: a process of its own (``view_process``) fed through a pipe."""
+
+    def __init__(self, schedule_file: Path, robots: Sequence[str], *, connect: str | None = None,
+                 serve: bool = False) -> None:
+        import json
+        import subprocess
+        import sys
+
+        from gvdn_lab.terminal import Terminal
+
+        self.json = json
+        here = str(Path(__file__).resolve().parent.parent)
+        code = f"import sys; sys.path.insert(0, {here!r}); from gvdn_lab.live import view_process; view_process()"
+        args = [sys.executable, "-B", "-c", code, str(schedule_file), connect or "", "serve" if serve else ""]
+        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=None, stderr=subprocess.DEVNULL)
+        self.pipe = Terminal(self.proc.stdin.fileno())
+        self.robots = list(robots)
+
+    def poses(self, t: float, poses: Mapping[str, tuple[float, float, float]]) -> None:
+        self.pipe.say(self.json.dumps({"t": t, "poses": {k: [float(v) for v in p] for k, p in poses.items()}}))
+
+    def event(self, t: float, level: str, text: str) -> None:
+        self.pipe.say(self.json.dumps({"t": t, "level": level, "text": text}))
+
+    def close(self) -> None:
+        import subprocess
+
+        self.pipe.close(timeout=CLOSE_TIMEOUT)
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=CLOSE_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def view_process() -> None:
+    """The view's own process: ``argv`` schedule file, URL (empty: none), ``serve`` (or empty); JSON lines on stdin."""
+    import json
+    import sys
+
+    from gvdn_lab.executor import layout_of
+
+    schedule_file, connect, serve = sys.argv[1], sys.argv[2] or None, sys.argv[3] == "serve"
+    with open(schedule_file, encoding="utf-8") as f:
+        schedule = json.load(f)
+    stream = _Stream(layout_of(schedule), list(schedule["robots"]), connect=connect, serve=serve)
+    for line in sys.stdin:
+        msg = json.loads(line)
+        if "poses" in msg:
+            stream.poses(msg["t"], {k: tuple(v) for k, v in msg["poses"].items()})
+        else:
+            stream.event(msg["t"], msg["level"], msg["text"])
+    stream.close()
+    if serve:  # keep serving what the run showed until Ctrl-C
+        import time
+        with contextlib.suppress(KeyboardInterrupt):
+            while True:
+                time.sleep(3600)
+
+
+class _Stream:
     """Streams one lab run to Rerun: ``connect`` a viewer's URL, or ``serve`` the web viewer on ``web_port``."""
 
     def __init__(self, layout: GridLayout, robots: Sequence[str], *, connect: str | None = None,
-                 serve: bool = False, web_port: int = 9090) -> None:
+                 serve: bool = False, web_port: int = WEB_PORT) -> None:
         rr = self.rr = import_rerun()
         self.layout, self.robots = layout, list(robots)
         self.rec = rr.RecordingStream("gvdn_sim2real", recording_id=None)
         if serve:
-            url = self.rec.serve_grpc()
+            from urllib.parse import quote
+
+            url = self.rec.serve_grpc(grpc_port=GRPC_PORT)
             rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
             # Rerun's servers take no bind address: they listen on every interface of this machine
-            print(f"live view: http://localhost:{web_port}/?url={url} (served on every interface of this machine: on "
-                  "a shared network, use --connect to a viewer instead)", flush=True)
+            print(f"live view: http://localhost:{web_port}/?url={quote(url, safe='')} (served on every interface of "
+                  "this machine: on a shared network, use --connect to a viewer instead)", flush=True)
         else:
             self.rec.connect_grpc(connect or DEFAULT_URL)
         self.rec.send_recording_name("lab run")
@@ -101,4 +211,4 @@ class LiveView:
         self.rec.log("events", self.rr.TextLog(text, level=level))
 
     def close(self) -> None:
-        self.rec.flush()
+        self.rec.flush(timeout_sec=CLOSE_TIMEOUT)

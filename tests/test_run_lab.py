@@ -613,3 +613,32 @@ def test_a_runner_stopped_for_seconds_does_not_blame_nav2_for_its_own_silence(pl
     report = json.loads((tmp_path / "run" / "lab_run.json").read_text())
     assert proc.returncode == 0, err
     assert report["finished"] and report["loop"]["max_gap_s"] > 3.5
+
+
+def test_the_live_view_to_nowhere_is_refused_before_the_run(plan: Path, tmp_path: Path) -> None:
+    done = subprocess.run([sys.executable, str(plan / "run_lab.py"), "--dry-run", "--out", str(tmp_path / "run"),
+                           "--connect", f"rerun+http://127.0.0.1:{viewer.free_port()}/proxy"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "no Rerun viewer answers at" in done.stderr
+    assert not (tmp_path / "run" / "lab_run.json").exists()
+
+
+@pytest.mark.slow  # a whole dry run
+def test_a_live_viewer_that_never_answers_never_holds_the_run_up(plan: Path, tmp_path: Path) -> None:
+    """The viewer takes the connection and never answers: the run finishes as without a view, and ends by itself."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    accepted: list = []
+    threading.Thread(target=lambda: accepted.extend(server.accept() for _ in range(4)), daemon=True).start()
+    started = time.monotonic()
+    done = subprocess.run([sys.executable, str(plan / "run_lab.py"), "--dry-run", "--speed", "3", "--out",
+                           str(tmp_path / "run"), "--connect", f"rerun+http://127.0.0.1:{server.getsockname()[1]}/proxy"],
+                          capture_output=True, text=True, timeout=120)
+    server.close()
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "run" / "lab_run.json").read_text())
+    assert report["finished"] and report["loop"]["rate_hz"] >= 10 and time.monotonic() - started < 60
