@@ -12,7 +12,7 @@ from gvdn.switch import AGENT_NAMES, COLS
 from gvdn_lab.crossing import crossing_order
 from gvdn_lab.facts import SETTLED_SPEED
 from sim2real.release import Rule
-from sim2real.report import MoveRecord, RolloutReport, Stall, send_intervals, send_steps, step_records
+from sim2real.report import MoveRecord, RolloutReport, Stall, send_intervals, send_moves, send_steps, step_records
 from sim2real.run import DRIVING, IDLE, PAUSED, Run
 from sim2real.safety import Interval
 
@@ -119,6 +119,7 @@ def build_report(run: Run, rule: Rule, *, graph: str, policy_label: str, wall_st
                          step_period=cfg.step_period)
     if run.hooks is not None:
         send_steps(run.hooks, run.plan, steps, target=run.cells.believed_xy)
+        send_moves(run.hooks, sorted(run.records.values(), key=lambda m: (m.step, AGENT_NAMES.index(m.robot))))
         send_intervals(run.hooks, run.safety)
     done = [m.done for m in run.records.values()]
     makespan = max(done) if done and all(d is not None for d in done) else None

@@ -69,7 +69,7 @@ def default_blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(origin="/grid", name="Grid (source of truth)"),
+                rrb.Spatial2DView(origin="/grid", name="Grid as executed (halos: the plan)"),
                 rrb.Tabs(
                     rrb.TextLogView(origin="/events", name="Events"),
                     rrb.TextLogView(origin="/safety", name="Safety events"),
@@ -122,6 +122,7 @@ class Recorder:
         self._rows: list[tuple[np.ndarray | None, ...]] = []
         # grid steps (logged at the step's start) and step ends
         self._grid: list[dict] = []
+        self._moves: list = []  # the executed moves (``sim2real.report.MoveRecord``)
         self._ends: list[dict] = []
         self._trail_upto: list[int] = []
         # events and contacts: (t, step, ...)
@@ -166,6 +167,10 @@ class Recorder:
         self._safety.append((start, step, f"{robot} waits ({reason})", "INFO"))
         self._safety.append((end, step, f"{robot} goes after {end - start:.2f} s", "INFO"))
 
+    def move(self, *, record) -> None:
+        """Keep one executed move (the grid layer draws agents where the run has them)."""
+        self._moves.append(record)
+
     def event(self, *, t: float, step: int, text: str, level: str) -> None:
         """Keep one line of the event log (``level``: INFO, WARN, ERROR)."""
         self._events.append((t, step, text, level))
@@ -194,7 +199,7 @@ class Recorder:
             log_scene(rec, self.layout, self.names)
             if self.network is not None:
                 log_network(rec, self.network, self.names)
-            send_grid(rec, self._grid, self.names)
+            send_grid(rec, self._grid, self.names, self._moves)
             st = self.samples()
             send_physics(rec, st, self.names, ends=self._ends, trail_upto=self._trail_upto)
             if st is not None:

@@ -267,6 +267,9 @@ class Hooks(Protocol):
     def wait(self, *, robot: str, start: float, end: float, step: int, reason: str) -> None:
         """A robot held from ``start`` to ``end`` (s) before its move of grid step ``step``."""
 
+    def move(self, *, record: MoveRecord) -> None:
+        """One robot's move as it was executed (released, done; None: never), once the run is over."""
+
 
 def step_records(plan: GridPlan, records: Mapping[tuple[int, int], MoveRecord], *, execution: str = "adg",
                  step_start: Mapping[int, float] | None = None, step_period: float | None = None) -> list[StepRecord]:
@@ -319,6 +322,12 @@ def send_steps(hooks: Hooks, plan: GridPlan, steps: Sequence[StepRecord], *,
                         after=[tuple(c) for c in plan.trace[k].tolist()], actions=plan.actions[k - 1],
                         blocked=plan.blocked[k - 1], targets=targets)
         hooks.step_done(t=s.end, record=s)
+
+
+def send_moves(hooks: Hooks, moves: Sequence[MoveRecord]) -> None:
+    """Every executed move to ``hooks`` (the grid layer shows agents where the executed run has them)."""
+    for m in moves:
+        hooks.move(record=m)
 
 
 def send_intervals(hooks: Hooks, safety: SafetyMonitor) -> None:

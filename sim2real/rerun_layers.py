@@ -151,36 +151,68 @@ def log_scene(rec: rr.RecordingStream, layout: GridLayout, names: Sequence[str])
                     static=True)
 
 
-def send_grid(rec: rr.RecordingStream, rows: Sequence[dict[str, Any]], names: Sequence[str]) -> None:
-    """Agents' cells, planned and blocked moves, and waypoint targets: one row per grid step."""
+def executed_cells(start: Sequence[tuple[int, int]], moves: Sequence[Any], names: Sequence[str]) -> tuple[
+        list[float], list[int], list[list[tuple[int, int]]]]:
+    """Where the executed run has each agent on the grid: at time 0 (step 0) its start cell, and from each move's
+    ``done`` on (that move's step) its destination; a move never done never moves it. Returns the event times,
+    their grid steps and the (n,) cells (row, col) at each."""
+    cells = [tuple(c) for c in start]
+    times, steps, states = [0.0], [0], [list(cells)]
+    for m in sorted((m for m in moves if m.done is not None), key=lambda m: (m.done, m.step)):
+        cells[names.index(m.robot)] = tuple(m.dst)
+        times.append(float(m.done))
+        steps.append(int(m.step))
+        states.append(list(cells))
+    return times, steps, states
+
+
+def send_grid(rec: rr.RecordingStream, rows: Sequence[dict[str, Any]], names: Sequence[str],
+              moves: Sequence[Any] = ()) -> None:
+    """The grid on the executed run's clock: ``grid/agents`` where the run has each agent (``executed_cells``),
+    ``grid/moves`` an arrow per move from its release to its end; the grid's own plan beside it, on the grid's
+    clock: ``grid/plan`` (translucent halos) the cells each step's plan leads to from that step's start, ``grid/blocked``
+    its blocked moves; ``world/targets`` each step's waypoints. ``rows``: one per grid step (``Recorder.grid_step``)."""
     if not rows:
         return
     n, colour = len(names), colours(names)
-    index = time_index([g["t"] for g in rows], [g["k"] for g in rows])
-    agents = np.array([[(c, r) for r, c in g["after"]] for g in rows], dtype=float).reshape(-1, 2)
-    rec.send_columns("grid/agents", indexes=index, columns=rr.Points2D.columns(
-        positions=agents, colors=np.tile(colour, (len(rows), 1)),
-        labels=[name[0].upper() for _ in rows for name in names]).partition([n] * len(rows)))
+    times, steps, states = executed_cells(rows[0]["before"], moves, names)
+    agents = np.array([[(c, r) for r, c in state] for state in states], dtype=float).reshape(-1, 2)
+    rec.send_columns("grid/agents", indexes=time_index(times, steps), columns=rr.Points2D.columns(
+        positions=agents, colors=np.tile(colour, (len(states), 1)), radii=np.full(len(agents), 0.3),
+        labels=[name[0].upper() for _ in states for name in names]).partition([n] * len(states)))
+    # an arrow for each move while it is under way (released, not yet done)
+    marks = sorted({float(t) for m in moves for t in (m.released, m.done) if t is not None})
     origins, vectors, move_colours, lengths = [], [], [], []
-    b_origins, b_vectors, b_labels, b_lengths = [], [], [], []
-    for g in rows:
-        moves = [i for i in range(n) if g["after"][i] != g["before"][i]]
-        for i in moves:
-            (r0, c0), (r1, c1) = g["before"][i], g["after"][i]
+    for t in marks:
+        going = [m for m in moves if m.released is not None and m.released <= t and (m.done is None or t < m.done)]
+        for m in going:
+            (r0, c0), (r1, c1) = m.src, m.dst
             origins.append((c0, r0))
             vectors.append((c1 - c0, r1 - r0))
-            move_colours.append(colour[i])
-        lengths.append(len(moves))
+            move_colours.append(colour[names.index(m.robot)])
+        lengths.append(len(going))
+    if marks:
+        step_at = [max([m.step for m in moves if m.released is not None and m.released <= t], default=0)
+                   for t in marks]
+        rec.send_columns("grid/moves", indexes=time_index(marks, step_at), columns=rr.Arrows2D.columns(
+            origins=np.array(origins, dtype=float).reshape(-1, 2),
+            vectors=np.array(vectors, dtype=float).reshape(-1, 2),
+            colors=np.array(move_colours, dtype=np.uint8).reshape(-1, 4)).partition(lengths))
+    index = time_index([g["t"] for g in rows], [g["k"] for g in rows])
+    plan = np.array([[(c, r) for r, c in g["after"]] for g in rows], dtype=float).reshape(-1, 2)
+    faint = colour.copy()
+    faint[:, 3] = 70  # translucent: the plan's halo around (or ahead of) the executed agent
+    rec.send_columns("grid/plan", indexes=index, columns=rr.Points2D.columns(
+        positions=plan, colors=np.tile(faint, (len(rows), 1)), radii=np.full(len(plan), 0.42),
+        labels=[f"{name[0]} plan" for _ in rows for name in names]).partition([n] * len(rows)))
+    b_origins, b_vectors, b_labels, b_lengths = [], [], [], []
+    for g in rows:
         for i in g["blocked"]:
             dr, dc = ACTION_DELTAS[int(g["actions"][i])]
             b_origins.append((g["before"][i][1], g["before"][i][0]))
             b_vectors.append((0.5 * dc, 0.5 * dr))
             b_labels.append(f"{names[i]} blocked")
         b_lengths.append(len(g["blocked"]))
-    rec.send_columns("grid/moves", indexes=index, columns=rr.Arrows2D.columns(
-        origins=np.array(origins, dtype=float).reshape(-1, 2),
-        vectors=np.array(vectors, dtype=float).reshape(-1, 2),
-        colors=np.array(move_colours, dtype=np.uint8).reshape(-1, 4)).partition(lengths))
     rec.send_columns("grid/blocked", indexes=index, columns=rr.Arrows2D.columns(
         origins=np.array(b_origins, dtype=float).reshape(-1, 2),
         vectors=np.array(b_vectors, dtype=float).reshape(-1, 2),

@@ -154,6 +154,39 @@ def test_recording_has_layers_timelines_safety_and_the_network(fig2i_run) -> Non
     assert verify.returncode == 0, verify.stderr
 
 
+def test_the_grid_shows_where_the_executed_run_has_each_agent_never_ahead(fig2i_run) -> None:
+    """``grid/agents`` starts at step 0 with the start cells and moves an agent only once the executed run has
+    finished its move: at every time the grid agrees with the moves done by then."""
+    _, report, path = fig2i_run
+    times, cells = [], []
+    for chunk in RrdReader(path).store().stream():
+        if chunk.entity_path == "/grid/agents":
+            batch = chunk.to_record_batch()
+            times += [t.total_seconds() for t in batch.column("sim_time").to_pylist()]
+            steps = batch.column("grid_step").to_pylist()
+            cells += [[(round(y), round(x)) for x, y in p] for p in batch.column("Points2D:positions").to_pylist()]
+    assert times[0] == 0.0 and steps[0] == 0 and len(times) == len(report.moves) + 1
+    first = {m.robot: tuple(m.src) for m in sorted(report.moves, key=lambda m: -m.step)}  # each one's first src
+    last = dict(zip(times, cells, strict=True))  # at one time, what a viewer shows is the last row logged there
+    for t, drawn in last.items():
+        for i, name in enumerate(AGENT_NAMES):
+            done = [m for m in report.moves if m.robot == name and m.done is not None and m.done <= t + 1e-9]
+            assert drawn[i] == (tuple(max(done, key=lambda m: m.done).dst) if done else first[name]), (t, name)
+
+
+def test_a_move_never_done_never_moves_its_agent_on_the_grid() -> None:
+    from types import SimpleNamespace
+
+    from sim2real.rerun_layers import executed_cells
+
+    moves = [SimpleNamespace(robot="red", step=1, dst=[1, 1], done=2.0),
+             SimpleNamespace(robot="blue", step=1, dst=[1, 5], done=None),  # a stalled move
+             SimpleNamespace(robot="red", step=2, dst=[1, 2], done=5.0)]
+    times, steps, states = executed_cells([(0, 1), (0, 5)], moves, ["red", "blue"])
+    assert times == [0.0, 2.0, 5.0] and steps == [0, 1, 2]
+    assert states == [[(0, 1), (0, 5)], [(1, 1), (0, 5)], [(1, 2), (0, 5)]]
+
+
 def test_recorder_takes_plain_arrays(tmp_path: Path) -> None:
     """No lab needed: robots heading north (+y) at 0.3 m/s have that forward speed, and clearances use ``radius``."""
     recorder = Recorder(tmp_path / "plain.rrd", layout=GridLayout(), n_agents=2, radius=0.1)
