@@ -16,16 +16,12 @@ side's ``gvdn_lab.safe_files``, re-exported here; this module adds TOML, npz che
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import io
 import json
 import os
-import stat
 import tomllib
 import zipfile
 import zlib
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +37,7 @@ from gvdn_lab.safe_files import (  # noqa: F401 (re-exported: the project's one 
     check_output_file,
     check_output_tree,
     file_kind,
+    folder_lock,
     make_output_folder,
     open_append,
     open_regular,
@@ -104,46 +101,3 @@ def load_npz(path: str | Path, *, kind: str, header_only: bool = False,
     if meta.get("kind") != kind:
         raise GvdnError(f"{path} is a gvdn {meta.get('kind')} file, expected a {kind} file")
     return arrays, meta
-
-
-@contextlib.contextmanager
-def folder_lock(folder: str | Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``folder`` (its ``.lock`` file, made with the folder if need be) while one
-    process writes into it: a second process on the same folder gets one error line instead of mixing
-    two runs. The lock goes with the process (the kernel releases it even after SIGKILL); the temporary
-    files such a process left behind (``atomic_write_*``) are removed when the lock is taken. A ``.lock``
-    that is a link or not a regular file, and a folder holding a link or a special file anywhere
-    (``check_output_tree``), are refused with one line."""
-    folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise GvdnError(f"--out {folder} is a file, not a folder") from None
-    except OSError as exc:
-        raise GvdnError(f"cannot write {folder}: {exc.strerror or exc}") from None
-    lock = folder / ".lock"
-    check_output_file(lock)  # a link or a FIFO planted as the lock is refused, never followed or opened
-    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
-    try:
-        fd = os.open(lock, flags, 0o644)
-    except OSError as exc:
-        raise GvdnError(f"cannot lock {folder}: {lock}: {exc.strerror or exc}") from None
-    try:
-        mode = os.fstat(fd).st_mode
-        if not stat.S_ISREG(mode):
-            raise GvdnError(f"cannot lock {folder}: {lock} is {file_kind(mode)}, not a regular file")
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            pid = os.read(fd, 32).decode("ascii", errors="replace").strip()
-            raise GvdnError(f"{folder} is in use by another process{f' (pid {pid})' if pid else ''}: wait for it "
-                            "to finish or choose another --out") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode("ascii"))
-        for stale in folder.glob(".*.tmp"):  # half-written files of a process killed mid-write (we hold the lock)
-            if stale.is_symlink() or stale.is_file():  # never a folder someone keeps under such a name
-                stale.unlink(missing_ok=True)
-        check_output_tree(folder)  # no output of this process goes through a link planted in the folder
-        yield
-    finally:
-        os.close(fd)

@@ -27,7 +27,7 @@ from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, SCHEMA_FILE, layout_of
 from gvdn_lab.kinematic import KinematicFleet
 from gvdn_lab.live import DEFAULT_URL
-from gvdn_lab.plan_manifest import LAB_RUNS
+from gvdn_lab.plan_manifest import LAB_RUNS, plan_problems
 from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig
 from gvdn_lab.safe_files import MAX_INPUT_BYTES, make_output_folder, parse_json, read_bytes_file, read_text_file
 from gvdn_lab.schedule_check import verify_schedule
@@ -41,7 +41,7 @@ def parser(plan: Path) -> argparse.ArgumentParser:
     p = OneLineParser(prog="run_lab.py", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--plan", type=Path, default=plan, help="the exported plan folder (its schedule.json)")
-    p.add_argument("--out", type=Path, default=None,
+    p.add_argument("--out", type=str, default=None,
                    help="folder of the report and log (default: PLAN/lab_runs/<UTC date-time>)")
     d = RunnerConfig()
     p.add_argument("--goal-timeout", type=float, default=d.goal_timeout,
@@ -117,6 +117,35 @@ def default_out(plan: Path) -> Path:
     raise GvdnError(f"{runs} holds 1000 runs of {stamp}: pass --out")
 
 
+class _RosFailed(Exception):
+    """ROS 2 could not be set up: one line, exit 1 (not the user's input)."""
+
+
+def check_other_plan(given: Path, own: Path | None, *, allow: bool) -> list[str]:
+    """A ``--plan`` other than the runner's own folder is checked against its own manifest too (the runner's code
+    was checked before it was imported); returns what differs (run only with ``allow``)."""
+    folder = given if given.is_dir() else given.parent
+    if own is not None and folder.resolve() == Path(own).resolve():
+        return []
+    problems = [f"--plan {folder}: {p}" for p in plan_problems(folder)]
+    if problems and not allow:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise GvdnError(f"--plan {folder} is not a plan export-schedule wrote: {problems[0]}{more} "
+                        "(--allow-modified-plan runs it anyway, for research)")
+    return problems
+
+
+def check_out(out: str, plan: Path) -> None:
+    """``--out`` names a folder (not ``""``) outside the plan, or inside its ``lab_runs``: the plan stays as
+    exported."""
+    if not out.strip():
+        raise GvdnError("--out is empty: name the run's folder")
+    target, folder = Path(out).resolve(), plan.resolve()
+    if (target == folder or folder in target.parents) and (folder / LAB_RUNS) not in (target, *target.parents):
+        raise GvdnError(f"--out {out} is inside the plan {plan}: a run writes only into the plan's {LAB_RUNS}/ "
+                        "(or outside it)")
+
+
 class OneLineParser(argparse.ArgumentParser):
     """A flag error is one ``error:`` line and exit status 2 (``--help`` still shows the usage)."""
 
@@ -131,16 +160,18 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None,
     stop = StopSignals().install()  # from the first moment: SIGINT, SIGTERM, SIGHUP, SIGTSTP, SIGQUIT alike
     out_term, err_term = Terminal(1), Terminal(2)  # lines never block the run (a full pipe, Ctrl-S)
     try:
-        return _main(parser(plan or Path.cwd()).parse_args(argv), argv, stop, modified, out_term.say, err_term.say)
+        return _main(parser(plan or Path.cwd()).parse_args(argv), argv, stop, plan, modified, out_term.say,
+                     err_term.say)
     finally:
         out_term.close()
         err_term.close()
 
 
-def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignals, modified: Sequence[str],
-          say: Callable[[str], None], error: Callable[[str], None]) -> int:
+def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignals, plan: Path | None,
+          modified: Sequence[str], say: Callable[[str], None], error: Callable[[str], None]) -> int:
     fleet = None
     try:
+        modified = list(modified) + check_other_plan(args.plan, plan, allow=args.allow_modified_plan)
         schedule = read_schedule(args.plan)
         config = RunnerConfig(goal_timeout=args.goal_timeout, retries=args.retries, goal_tolerance=args.goal_tolerance,
                               start_tolerance=args.start_tolerance, nav2_timeout=args.nav2_timeout,
@@ -155,15 +186,23 @@ def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignal
             from gvdn_lab.live import check_live
 
             check_live(args.connect, args.serve)  # a bad URL, an absent viewer, a taken port: before anything
-        if args.out:
-            make_output_folder(args.out)  # checked before ROS is touched
+        if args.out is not None:
+            check_out(args.out, args.plan if args.plan.is_dir() else args.plan.parent)
+            make_output_folder(Path(args.out))  # checked before ROS is touched
         if args.dry_run:
             fleet = KinematicFleet(schedule, speed=args.speed, clock=time.monotonic, stop=stop)
         else:
             from gvdn_lab.ros2 import Ros2Fleet  # only here: rclpy exists on the lab's machine alone
 
-            fleet = Ros2Fleet(schedule, config, stop)
-        out = Path(args.out) if args.out else default_out(args.plan if args.plan.is_dir() else args.plan.parent)
+            try:
+                fleet = Ros2Fleet(schedule, config, stop)
+            except (GvdnError, Stopped):
+                raise
+            except Exception as exc:  # ROS 2 itself failed to start (rclpy.init, a node: a broken DDS set-up)
+                raise _RosFailed(f"ROS 2 could not be set up ({type(exc).__name__}: {one_line(exc)}): nothing "
+                                 "moved") from None
+        folder = args.plan if args.plan.is_dir() else args.plan.parent
+        out = Path(args.out) if args.out is not None else default_out(folder)
         view = None
         if args.connect is not None or args.serve:
             from gvdn_lab.live import LiveView  # rerun-sdk only where the operator wants the view
@@ -182,10 +221,8 @@ def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignal
         if fleet is not None:
             fleet.shutdown()
         return 128 + stopped.number
-    except Exception as exc:  # ROS 2 itself failed to start (rclpy.init, a node: a broken DDS set-up)
-        error(f"error: ROS 2 could not be set up ({type(exc).__name__}: {one_line(exc)}): nothing moved")
-        if fleet is not None:
-            fleet.shutdown()
+    except _RosFailed as exc:
+        error(f"error: {exc}")
         return 1
     status, problem = 1, None  # problem: the one line that says why the run did not finish
     if modified:

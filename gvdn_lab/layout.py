@@ -241,8 +241,12 @@ def _toml_pair(xy: tuple[float, float]) -> str:
 
 
 def _number(value: object, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise GvdnError(f"{where}: expected a finite number, got {value!r}")
+    try:
+        ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    except OverflowError:  # an integer beyond any float
+        ok = False
+    if not ok:
+        raise GvdnError(f"{where}: expected a finite number, got {value!r:.40}")
     return float(value)
 
 

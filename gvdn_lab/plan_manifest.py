@@ -21,7 +21,7 @@ LAB_RUNS = "lab_runs"
 """The folder of the lab's reports inside a plan: written after export, never part of the manifest."""
 
 
-def plan_problems(folder: Any) -> list[str]:
+def plan_problems(folder: object) -> list[str]:
     """What in the plan folder differs from its manifest: a file changed, missing or added, a link or a special
     file, a missing or broken manifest (empty: the plan is as exported). Standard library only, self-contained:
     ``run_lab.py`` carries this function's source."""
@@ -46,8 +46,12 @@ def plan_problems(folder: Any) -> list[str]:
         assert all(isinstance(k, str) and isinstance(v, str) for k, v in files.items())
     except (ValueError, KeyError, TypeError, AssertionError, RecursionError):
         return ["manifest.json is not a gvdn plan manifest"]
-    found, problems = {}, []
-    for root, dirs, names in os.walk(folder):
+    found, problems, folders = {}, [], set()
+    try:
+        tree = list(os.walk(folder))
+    except RecursionError:
+        return ["the plan's folders nest too deeply to be a plan"]
+    for root, dirs, names in tree:
         rel_root = os.path.relpath(root, folder)
         if rel_root == ".":
             dirs[:] = [d for d in dirs if d != "lab_runs"]  # the lab's reports, written after export
@@ -57,33 +61,37 @@ def plan_problems(folder: Any) -> list[str]:
                 continue
             mode = os.lstat(os.path.join(root, name)).st_mode
             if stat.S_ISDIR(mode):
+                folders.add(rel)
                 continue
             if not stat.S_ISREG(mode):
-                problems.append(f"{rel} is not a regular file")
+                problems.append(f"{rel!r} is not a regular file")
             elif len(found) >= 1000:
                 return [*problems, "the plan holds more than 1000 files"]
             else:
                 found[rel] = os.path.join(root, name)
     for rel in sorted(set(files) - set(found)):
-        problems.append(f"{rel} is missing")
+        problems.append(f"{rel!r} is missing")
     for rel in sorted(set(found) - set(files)):
-        problems.append(f"{rel} was added")
+        problems.append(f"{rel!r} was added")
+    holding = {"/".join(f.split("/")[:k]) for f in files for k in range(1, f.count("/") + 1)}
+    for rel in sorted(folders - holding):
+        problems.append(f"the folder {rel!r} was added")
     for rel in sorted(set(found) & set(files)):
         digest = hashlib.sha256()
         try:
             fd = os.open(found[rel], os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
         except OSError as exc:
-            problems.append(f"{rel}: {exc.strerror or exc}")
+            problems.append(f"{rel!r}: {exc.strerror or exc}")
             continue
         with os.fdopen(fd, "rb") as f:
             st = os.fstat(fd)
             if not stat.S_ISREG(st.st_mode) or st.st_size > 64 * 2**20:
-                problems.append(f"{rel} is not a regular file of at most 64 MiB")
+                problems.append(f"{rel!r} is not a regular file of at most 64 MiB")
                 continue
             for block in iter(lambda f=f: f.read(2**20), b""):
                 digest.update(block)
         if digest.hexdigest() != files[rel]:
-            problems.append(f"{rel} was changed")
+            problems.append(f"{rel!r} was changed")
     return problems
 
 

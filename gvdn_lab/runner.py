@@ -40,7 +40,13 @@ from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layou
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, GOALS
 from gvdn_lab.layout import wrap_angle
-from gvdn_lab.safe_files import atomic_write_json, check_output_file, make_output_folder, open_append
+from gvdn_lab.safe_files import (
+    atomic_write_json,
+    check_output_file,
+    folder_lock,
+    make_output_folder,
+    open_append,
+)
 from gvdn_lab.stop import Stopped, StopSignals
 
 SCHEMA, REPORT_FILE, LOG_FILE = "gvdn.lab_run/1", "lab_run.json", "lab_run.log"
@@ -288,9 +294,12 @@ class LabRun:
         self.config = config or RunnerConfig()
         self.say_line = say or (lambda line: print(line, flush=True))
         self.clock, self.argv, self.stop = clock, list(argv or sys.argv), stop or StopSignals()
-        if os.path.lexists(self.out / REPORT_FILE):
-            raise GvdnError(f"{self.out} holds another run's report: choose another --out")
         make_output_folder(self.out)
+        self.held = contextlib.ExitStack()  # the run folder, for this process alone (released in write_report)
+        self.held.enter_context(folder_lock(self.out))
+        if os.path.lexists(self.out / REPORT_FILE):
+            self.held.close()
+            raise GvdnError(f"{self.out} holds another run's report: choose another --out")
         check_output_file(self.out / REPORT_FILE)
         self.log_file = open_append(self.out / LOG_FILE)  # never through a link, never a FIFO; closed in write_report
         self.modified = list(modified)
@@ -551,4 +560,5 @@ class LabRun:
                 self.log_file.close()
             if self.view is not None:
                 self.view.close()
+            self.held.close()
         return path

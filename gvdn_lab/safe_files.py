@@ -9,18 +9,22 @@
   umask's permissions), so an interrupted run never leaves a half-written file; a target that exists must be
   a regular file (``check_output_file``: a link, a device or a FIFO is refused, never replaced or written
   through). ``open_append`` appends the same way; ``check_output_tree`` refuses a folder holding links or
-  special files; ``make_output_folder`` makes (or takes) an output folder and refuses what is not one.
+  special files; ``make_output_folder`` makes (or takes) an output folder and refuses what is not one;
+  ``folder_lock`` holds an output folder for one process.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import fcntl
 import hashlib
 import io
 import json
 import os
 import stat
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -120,7 +124,7 @@ def parse_reason(exc: Exception) -> str:
     return "an integer with more digits than any quantity needs" if "int_max_str_digits" in text else text
 
 
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+def unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     """A JSON object whose keys are all different (``json`` would silently keep the last of a repeated key)."""
     out: dict[str, Any] = {}
     for key, value in pairs:
@@ -133,7 +137,7 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 def parse_json(text: str | bytes, *, what: str, **kwargs: Any) -> Any:
     """``json.loads``, with bad JSON (a repeated key, an integer of more digits than Python converts,
     absurd nesting) as one ``GvdnError`` line."""
-    kwargs.setdefault("object_pairs_hook", _unique_keys)
+    kwargs.setdefault("object_pairs_hook", unique_keys)
     try:
         return json.loads(text, **kwargs)
     except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError, a repeated key, int digits limit
@@ -187,7 +191,11 @@ def check_output_tree(folder: str | Path) -> None:
     folder = Path(folder)
     if not folder.is_dir():
         return
-    for root, dirs, files in os.walk(folder, followlinks=False):
+    try:
+        tree = list(os.walk(folder, followlinks=False))
+    except RecursionError:
+        raise GvdnError(f"{folder} holds folders nested too deeply to be an output folder") from None
+    for root, dirs, files in tree:
         for name in (*dirs, *files):
             path = Path(root) / name
             try:
@@ -290,3 +298,46 @@ def make_output_folder(folder: str | Path, *, what: str = "--out", exclusive: bo
     if not os.access(folder, os.W_OK | os.X_OK):
         raise GvdnError(f"cannot write {what} {folder}: permission denied (a read-only folder)")
     return folder
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (its ``.lock`` file, made with the folder if need be) while one
+    process writes into it: a second process on the same folder gets one error line instead of mixing
+    two runs. The lock goes with the process (the kernel releases it even after SIGKILL); the temporary
+    files such a process left behind (``atomic_write_*``) are removed when the lock is taken. A ``.lock``
+    that is a link or not a regular file, and a folder holding a link or a special file anywhere
+    (``check_output_tree``), are refused with one line."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise GvdnError(f"--out {folder} is a file, not a folder") from None
+    except OSError as exc:
+        raise GvdnError(f"cannot write {folder}: {exc.strerror or exc}") from None
+    lock = folder / ".lock"
+    check_output_file(lock)  # a link or a FIFO planted as the lock is refused, never followed or opened
+    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+    try:
+        fd = os.open(lock, flags, 0o644)
+    except OSError as exc:
+        raise GvdnError(f"cannot lock {folder}: {lock}: {exc.strerror or exc}") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise GvdnError(f"cannot lock {folder}: {lock} is {file_kind(mode)}, not a regular file")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = os.read(fd, 32).decode("ascii", errors="replace").strip()
+            raise GvdnError(f"{folder} is in use by another process{f' (pid {pid})' if pid else ''}: wait for it "
+                            "to finish or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode("ascii"))
+        for stale in folder.glob(".*.tmp"):  # half-written files of a process killed mid-write (we hold the lock)
+            if stale.is_symlink() or stale.is_file():  # never a folder someone keeps under such a name
+                stale.unlink(missing_ok=True)
+        check_output_tree(folder)  # no output of this process goes through a link planted in the folder
+        yield
+    finally:
+        os.close(fd)

@@ -62,7 +62,11 @@ def _int(value: Any, where: str, *, lo: int = 0, hi: int = MAX_GRID_STEPS) -> in
 
 
 def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    try:
+        ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    except OverflowError:  # an integer beyond any float
+        ok = False
+    if not ok:
         raise GvdnError(f"schedule: {where} must be a finite number, got {value!r:.40}")
     return float(value)
 
@@ -81,11 +85,13 @@ def check_form(doc: Any, *, source: str, schema: str | None) -> None:
     plain Python may lack it: the checks below read every field they use with its type)."""
     if schema is None:
         return
+    schema = parse_json(schema, what=f"{source}'s JSON Schema")  # garbage is refused even without jsonschema
+    if not isinstance(schema, dict):
+        raise GvdnError(f"{source}'s JSON Schema is not a JSON object")
     try:
         import jsonschema
     except ImportError:
         return
-    schema = parse_json(schema, what=f"{source}'s JSON Schema")
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
     if error is not None:
         raise GvdnError(f"{source}: {error.json_path}: {error.message:.200}")
@@ -236,6 +242,9 @@ def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
             x, y = _number(w["x"], f"{where} x"), _number(w["y"], f"{where} y")
             yaw = _number(w["yaw"], f"{where} yaw")
             yaw_deg = _number(w["yaw_deg"], f"{where} yaw_deg")
+            if not (abs(yaw) <= math.pi + 1e-9 and abs(yaw_deg) <= 180 + 1e-6):
+                raise GvdnError(f"schedule: {where} yaw {yaw:.4g} rad ({yaw_deg:.4g} deg) is not within pi (180 "
+                                "degrees), as export writes headings")
             if abs(wrap_angle(math.radians(yaw_deg) - yaw)) > 1e-4:
                 raise GvdnError(f"schedule: {where} yaw_deg {yaw_deg:.4g} is not its yaw {yaw:.4g} rad in degrees")
             want = layout.cell_to_map(*cell, robot=robot)

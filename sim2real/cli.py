@@ -34,6 +34,7 @@ from sim2real.controller import PROFILES
 from sim2real.disturbances import LEVELS, load_disturbances
 from sim2real.executor import load_schedule
 from sim2real.lab import robot_outline, warn_if_untested_mujoco
+from sim2real.lab_bundle import is_plan_folder
 from sim2real.layout import layout_from
 from sim2real.live import add_live_flags, live_from
 from sim2real.plan import PolicyLike
@@ -213,6 +214,8 @@ def refuse_writing_inputs(outputs: dict[str, Path | None], inputs: dict[str, str
             if given is None:
                 continue
             read = Path(given).resolve()
+            if read.is_file() and is_plan_folder(read.parent):
+                read = read.parent  # a plan's schedule.json: the whole plan is read (its manifest covers it)
             if target == read or (read.is_dir() and read in target.parents):
                 raise GvdnError(f"{flag} {out} would overwrite {'' if target == read else 'a file in '}{source} "
                                 f"{given}, an input of this command: choose another {flag}")

@@ -46,7 +46,7 @@ import rerun.blueprint as rrb
 
 from gvdn.checkpoint import atomic_write_json, read_json_file
 from gvdn.cli.common import ArgumentParser, run_cli
-from gvdn.errors import GvdnError
+from gvdn.errors import GvdnError, one_line
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
 from gvdn_lab.crossing import crossing_order
@@ -219,7 +219,7 @@ def read_lab_run(path: str | Path, schedule: Mapping[str, Any]) -> dict[str, Tra
     doc = read_json_file(path, what="lab run report")
     if not isinstance(doc, dict) or doc.get("schema") != LAB_RUN_SCHEMA or not isinstance(doc.get("track"), dict):
         raise GvdnError(f"{path} is not a report of run_lab.py (schema {LAB_RUN_SCHEMA})")
-    if (doc.get("schedule") or {}).get("sha256") != schedule_digest(schedule):
+    if not isinstance(doc.get("schedule"), dict) or doc["schedule"].get("sha256") != schedule_digest(schedule):
         raise GvdnError(f"{path} is the run of another schedule than this one (its sha256 differs)")
     layout, tracks = layout_of(schedule), {}
     lo, hi = layout.extent()
@@ -234,6 +234,11 @@ def read_lab_run(path: str | Path, schedule: Mapping[str, Any]) -> dict[str, Tra
                          dtype=float).T
         except ValueError:  # lists of unequal lengths
             raise GvdnError(f"{path}: {name}'s track is not lists t, x, y, yaw of one length") from None
+        except OverflowError:
+            raise GvdnError(f"{path}: {name}'s track holds an integer beyond any float") from None
+        with np.errstate(invalid="ignore"):
+            if (np.abs(a[:, 3]) > 100).any():
+                raise GvdnError(f"{path}: {name}'s track holds a heading beyond 100 rad: not a robot's")
         if a.ndim != 2 or len(a) < 2:
             raise GvdnError(f"{path}: {name}'s track has fewer than two poses")
         with np.errstate(all="ignore"):
@@ -569,7 +574,8 @@ def run(argv: list[str] | None = None) -> int:
         real, topic = read_lab_run(args.lab_run, schedule), "the lab run's report"
         outcome = read_json_file(args.lab_run, what="lab run report").get("outcome")
         if outcome != "finished":
-            print(f"note: the lab run did not finish ({outcome!s:.300}): compared up to where it stopped")
+            shown = one_line(outcome if isinstance(outcome, str) else repr(outcome)).encode("ascii", "replace")
+            print(f"note: the lab run did not finish ({shown.decode()[:300]}): compared up to where it stopped")
     layout = layout_of(schedule)
     recorder = CompareRecorder(out, layout=layout, n_agents=len(schedule["robots"]),
                                name=f"compare-run {schedule.get('graph', '')}".strip(), network=_network(schedule))

@@ -28,8 +28,8 @@ def load_schedule(path: str | Path, *, allow_modified: bool = False) -> dict[str
     ``gvdn_lab`` (``sim2real.lab_bundle.check_plan_folder``; not with ``allow_modified``). Anything else is one
     ``GvdnError`` line."""
     path = Path(path)
-    if path.is_dir() and not allow_modified:
-        check_plan_folder(path)
+    if not allow_modified:
+        check_plan_folder(path if path.is_dir() else path.parent)  # a plan's schedule.json is its plan's
     file = path / SCHEDULE_FILE if path.is_dir() else path
     if not os.path.lexists(file):
         raise GvdnError(f"no schedule at {path}" + (f" (no {SCHEDULE_FILE} in it)" if path.is_dir() else ""))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import gvdn_lab
 from gvdn_lab.errors import GvdnError
-from gvdn_lab.plan_manifest import plan_problems
+from gvdn_lab.plan_manifest import plan_problems, read_plan_files
 
 LAB_PACKAGE = "gvdn_lab"
 RUN_LAB = "run_lab.py"
@@ -22,10 +22,12 @@ numpy, nothing else: the executor it runs is the gvdn_lab folder beside this fil
 rollout-physics --schedule proved safe in simulation. --dry-run runs it on kinematic robots, without ROS.
 Before it imports anything from the plan, it checks every file against the plan's manifest.json.
 """
-from __future__ import annotations
-
 import sys
-from pathlib import Path
+
+if not (sys.flags.isolated or getattr(sys.flags, "safe_path", False)):
+    del sys.path[0]  # this folder: nothing in it is imported (a planted pathlib.py) before the manifest check passes
+
+from pathlib import Path  # noqa: E402
 
 
 '''
@@ -69,17 +71,25 @@ def lab_files() -> dict[str, bytes]:
     return files
 
 
+def is_plan_folder(folder: Path) -> bool:
+    """A lab's plan folder: one with ``run_lab.py`` or ``gvdn_lab/`` (a folder holding only a schedule is not)."""
+    return (Path(folder) / RUN_LAB).exists() or (Path(folder) / LAB_PACKAGE).exists()
+
+
 def check_plan_folder(folder: Path) -> None:
     """A lab's plan folder (one with ``run_lab.py`` or ``gvdn_lab/``) is simulated only as exported: every file
     as its manifest says, and its ``gvdn_lab`` the installed one, so the code the simulation proves is the code
     the lab runs; else one ``GvdnError`` line naming the file. A folder holding only a schedule passes."""
     folder = Path(folder)
-    if not ((folder / RUN_LAB).exists() or (folder / LAB_PACKAGE).exists()):
+    if not is_plan_folder(folder):
         return
     problems = plan_problems(folder)
     if not problems:
-        problems = [f"{name} is not the installed gvdn_lab's" for name, data in lab_files().items()
+        code = {name for name in read_plan_files(folder) if name.endswith((".py", ".pyc")) or ("/" in name and
+                name.split("/")[0] == LAB_PACKAGE)}
+        problems = [f"{name!r} is not the installed gvdn_lab's" for name, data in lab_files().items()
                     if (folder / name).read_bytes() != data]
+        problems += [f"{name!r} is code export does not write" for name in sorted(code - set(lab_files()))]
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise GvdnError(f"{folder} is not the plan export-schedule wrote with this gvdn: {problems[0]}{more}; export "

@@ -170,8 +170,9 @@ def send_grid(rec: rr.RecordingStream, rows: Sequence[dict[str, Any]], names: Se
               moves: Sequence[Any] = ()) -> None:
     """The grid on the executed run's clock: ``grid/agents`` where the run has each agent (``executed_cells``),
     ``grid/moves`` an arrow per move from its release to its end; the grid's own plan beside it, on the grid's
-    clock: ``grid/plan`` (translucent halos) the cells each step's plan leads to from that step's start, ``grid/blocked``
-    its blocked moves; ``world/targets`` each step's waypoints. ``rows``: one per grid step (``Recorder.grid_step``)."""
+    clock: ``grid/plan`` (translucent halos) the cells each step's plan leads to from that step's start,
+    ``grid/blocked`` its blocked moves; ``world/targets`` each step's waypoints. ``rows``: one per grid step
+    (``Recorder.grid_step``)."""
     if not rows:
         return
     n, colour = len(names), colours(names)

@@ -262,7 +262,9 @@ def test_a_bag_whose_metadata_is_a_fifo_is_one_error_line(lab: tuple[Path, dict[
     (lambda track: track["x"].__setitem__(1, "1.5"), "is not lists t, x, y, yaw of numbers"),
     (lambda track: track["y"].__setitem__(0, True), "is not lists t, x, y, yaw of numbers"),
     (lambda track: track["t"].__setitem__(1, 1e12), "outside a lab run"),
-    (lambda track: track["yaw"].pop(), "of one length")])
+    (lambda track: track["yaw"].pop(), "of one length"),
+    (lambda track: track["x"].__setitem__(1, 10 ** 400), "an integer beyond any float"),
+    (lambda track: track["yaw"].__setitem__(1, 1e300), "a heading beyond 100 rad")])
 def test_a_lab_run_report_is_read_with_strict_numbers(lab: tuple[Path, dict[str, Any]], tmp_path: Path, spoil,
                                                        what: str) -> None:
     """compare-run --lab-run takes numbers as numbers only (no strings, no booleans) and times of a lab run."""
@@ -283,3 +285,7 @@ def test_a_lab_run_report_is_read_with_strict_numbers(lab: tuple[Path, dict[str,
     path.write_text(json.dumps(report))
     with pytest.raises(GvdnError, match=what):
         read_lab_run(path, doc)
+    for schedule in ([1], "x"):  # not even an object where the schedule's digest goes
+        path.write_text(json.dumps({**report, "schedule": schedule}))
+        with pytest.raises(GvdnError, match="the run of another schedule"):
+            read_lab_run(path, doc)

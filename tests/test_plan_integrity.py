@@ -74,7 +74,7 @@ def test_a_copy_of_the_executor_edited_to_skip_every_wait_is_refused_before_anyt
     source = (plan / "gvdn_lab" / "executor.py").read_text()
     (plan / "gvdn_lab" / "executor.py").write_text(source.replace('waits = self.waypoints[r][k]["wait_for"]',
                                                                   "waits = []"))
-    _refused(_run(plan), "is not the plan export-schedule wrote: gvdn_lab/executor.py was changed")
+    _refused(_run(plan), "is not the plan export-schedule wrote: 'gvdn_lab/executor.py' was changed")
     assert not (plan / "lab_runs").exists()
 
 
@@ -84,14 +84,14 @@ def test_any_change_to_the_plan_folder_is_named(plan: Path, spoil: str) -> None:
     if spoil == "added line":
         with open(plan / "gvdn_lab" / "facts.py", "a") as f:
             f.write("CONFIDENCE = 0.0\n")
-        want = "gvdn_lab/facts.py was changed"
+        want = "'gvdn_lab/facts.py' was changed"
     elif spoil == "added file":
         (plan / "gvdn_lab" / "sitecustomize.py").write_text("")
-        want = "gvdn_lab/sitecustomize.py was added"
+        want = "'gvdn_lab/sitecustomize.py' was added"
     elif spoil == "bytecode":  # a .pyc beside its source would be loaded instead of it
         (plan / "gvdn_lab" / "__pycache__").mkdir()
         (plan / "gvdn_lab" / "__pycache__" / "adg.cpython-310.pyc").write_bytes(b"\0")
-        want = "gvdn_lab/__pycache__/adg.cpython-310.pyc was added"
+        want = "'gvdn_lab/__pycache__/adg.cpython-310.pyc' was added"
     elif spoil == "manifest gone":
         (plan / "manifest.json").unlink()
         want = "manifest.json: No such file or directory"
@@ -107,7 +107,7 @@ def test_a_modified_plan_runs_only_when_told_and_the_report_says_so(plan: Path) 
     done = _run(plan, "--allow-modified-plan", "--preflight-only", "--out", str(plan.parent / "run"))
     assert done.returncode == 0, done.stderr
     report = json.loads((plan.parent / "run" / "lab_run.json").read_text())
-    assert report["modified_plan"] == ["red.csv was changed"] and "research only" in done.stdout
+    assert report["modified_plan"] == ["'red.csv' was changed"] and "research only" in done.stdout
 
 
 def test_the_simulation_refuses_a_plan_whose_lab_code_is_not_the_installed_one(plan: Path, capsys) -> None:
@@ -116,18 +116,18 @@ def test_the_simulation_refuses_a_plan_whose_lab_code_is_not_the_installed_one(p
     with open(plan / "gvdn_lab" / "adg.py", "a") as f:
         f.write("\n")
     assert rollout_main(["--schedule", str(plan), "--out", str(plan.parent / "x.rrd")]) == 2
-    assert "gvdn_lab/adg.py was changed" in capsys.readouterr().err
+    assert "'gvdn_lab/adg.py' was changed" in capsys.readouterr().err
     _reseal(plan)
     assert rollout_main(["--schedule", str(plan), "--out", str(plan.parent / "x.rrd")]) == 2
     err = capsys.readouterr().err
-    assert "gvdn_lab/adg.py is not the installed gvdn_lab's" in err and err.count("\n") == 1
+    assert "'gvdn_lab/adg.py' is not the installed gvdn_lab's" in err and err.count("\n") == 1
 
 
 def test_a_consistent_hand_edit_turning_a_map_frame_is_caught_by_the_manifest(plan: Path) -> None:
     def turn(doc: dict) -> None:
         doc["robots"]["red"]["map_frame"]["rotation_deg"] = 15.0
     _edit_schedule(plan, turn)
-    _refused(_run(plan), "schedule.json was changed")
+    _refused(_run(plan), "'schedule.json' was changed")
 
 
 def test_a_runner_that_is_a_link_into_another_plan_is_refused(plan: Path, tmp_path: Path) -> None:
@@ -171,7 +171,7 @@ def test_a_fifo_as_the_schedule_or_the_plan_never_blocks(plan: Path, tmp_path: P
     (plan / "schedule.json").unlink()
     os.mkfifo(plan / "schedule.json")
     start = time.monotonic()
-    _refused(_run(plan), "schedule.json is not a regular file")
+    _refused(_run(plan), "'schedule.json' is not a regular file")
     _refused(_run(plan, "--allow-modified-plan"), "it is a FIFO (named pipe), not a regular file")
     os.mkfifo(tmp_path / "fifo")
     _refused(_run(plan, "--allow-modified-plan", "--plan", str(tmp_path / "fifo")), "a FIFO (named pipe)")
@@ -292,3 +292,126 @@ def test_a_schedule_whose_keys_a_tool_re_sorted_is_named_as_such(plan: Path) -> 
     (plan / "schedule.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
     (plan / "schedule.schema.json").unlink()  # the lab's own check, as where jsonschema is not installed
     _refused(_run(plan, "--allow-modified-plan"), "not in colour order", "were its keys re-sorted by a tool?")
+
+
+# -- the hostile pass's finds ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("planted", ["pathlib.py", "hashlib.pyc"])
+def test_nothing_planted_beside_the_runner_runs_before_the_manifest_check(plan: Path, tmp_path: Path,
+                                                                         planted: str) -> None:
+    """Python puts a script's folder first on its path: a plan's own pathlib.py (or a bare .pyc) would be imported
+    by run_lab.py's first line. The runner drops its folder from the path first, so the file is only refused."""
+    marker = tmp_path / "ran"
+    code = f"open({str(marker)!r}, 'w').close()\n"
+    if planted.endswith(".py"):
+        (plan / planted).write_text(code)
+    else:
+        import py_compile
+
+        (tmp_path / "hashlib.py").write_text(code)
+        py_compile.compile(str(tmp_path / "hashlib.py"), cfile=str(plan / planted), doraise=True)
+    _refused(_run(plan, "--preflight-only"), f"'{planted}' was added")
+    assert not marker.exists()
+
+
+def test_another_plans_schedule_given_with_plan_is_checked_against_its_own_manifest(plan: Path, exported: Path,
+                                                                                   tmp_path: Path) -> None:
+    other = tmp_path / "other"
+    shutil.copytree(exported, other)
+
+    def nudge(doc: dict) -> None:
+        doc["robots"]["red"]["waypoints"][0]["x"] += 0.04
+    _edit_schedule(other, nudge)
+    _refused(_run(plan, "--preflight-only", "--plan", str(other)), f"--plan {other} is not a plan export-schedule "
+             "wrote", "'schedule.json' was changed")
+    done = _run(plan, "--preflight-only", "--plan", str(exported), "--out", str(tmp_path / "run"))
+    assert done.returncode == 0, done.stderr  # an intact plan runs with another plan's (intact) runner
+
+
+def test_a_plans_schedule_given_as_a_file_is_checked_as_its_plan(plan: Path, capsys) -> None:
+    with open(plan / "red.csv", "a") as f:
+        f.write("\n")
+    assert rollout_main(["--schedule", str(plan / "schedule.json"), "--out", str(plan.parent / "x.rrd")]) == 2
+    assert "'red.csv' was changed" in capsys.readouterr().err
+
+
+def test_outputs_never_land_inside_a_plan_named_by_its_schedule_file(exported: Path, tmp_path: Path, capsys) -> None:
+    plan = tmp_path / "plan"
+    shutil.copytree(exported, plan)
+    assert rollout_main(["--schedule", str(plan / "schedule.json"), "--report",
+                         str(plan / "gvdn_lab" / "rp.json")]) == 2
+    assert "would overwrite a file in --schedule" in capsys.readouterr().err
+    assert not (plan / "gvdn_lab" / "rp.json").exists()
+
+
+def test_extra_code_listed_in_a_rewritten_manifest_is_refused_by_the_simulation(plan: Path, capsys) -> None:
+    (plan / "gvdn_lab" / "extra.py").write_text("")
+    _reseal(plan)
+    assert rollout_main(["--schedule", str(plan), "--out", str(plan.parent / "x.rrd")]) == 2
+    assert "'gvdn_lab/extra.py' is code export does not write" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["x", "cell_size"])
+def test_an_integer_beyond_any_float_is_one_line(plan: Path, where: str) -> None:
+    def change(doc: dict) -> None:
+        if where == "x":
+            doc["robots"]["red"]["start"]["x"] = 10 ** 400
+        else:
+            doc["layout"]["cell_size"] = 10 ** 400
+    _edit_schedule(plan, change)
+    _refused(_run(plan, "--allow-modified-plan", "--preflight-only"), "got 1000000000")
+
+
+def test_folders_nested_too_deeply_in_a_plan_are_one_line(plan: Path) -> None:
+    depth, fds = 1100, [os.open(plan, os.O_RDONLY)]
+    try:
+        for _ in range(depth):  # made (and removed) one level at a time: pathlib and shutil would recurse
+            os.mkdir("a", dir_fd=fds[-1])
+            fds.append(os.open("a", os.O_RDONLY, dir_fd=fds[-1]))
+        _refused(_run(plan, "--preflight-only"), "nest too deeply")
+    finally:
+        while len(fds) > 1:
+            os.close(fds.pop())
+            os.rmdir("a", dir_fd=fds[-1])
+        os.close(fds.pop())
+
+
+def test_a_run_folder_in_use_by_another_run_is_refused(plan: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    first = subprocess.Popen([sys.executable, str(plan / "run_lab.py"), "--dry-run", "--speed", "0.2", "--out",
+                              str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (out / "lab_run.log").exists():
+            time.sleep(0.05)
+        time.sleep(0.3)
+        _refused(_run(plan, "--preflight-only", "--out", str(out)), "is in use by another process")
+    finally:
+        first.send_signal(2)
+        first.communicate(timeout=30)
+
+
+@pytest.mark.parametrize("out", ["", "plan/gvdn_lab", "plan"])
+def test_a_run_writes_only_into_the_plans_lab_runs_or_outside_it(plan: Path, out: str) -> None:
+    _refused(_run(plan, "--preflight-only", "--out", str(plan.parent / out) if out else ""), "--out")
+    assert not (plan / "gvdn_lab" / "lab_run.json").exists()
+
+
+def test_a_heading_beyond_pi_is_refused_by_the_lab_side_check(plan: Path) -> None:
+    import math
+
+    def turn(doc: dict) -> None:
+        doc["robots"]["red"]["waypoints"][0]["yaw"] += 2 * math.pi
+    _edit_schedule(plan, turn)
+    (plan / "schedule.schema.json").unlink()
+    _refused(_run(plan, "--allow-modified-plan", "--preflight-only"), "is not within pi")
+
+
+def test_a_trial_log_with_a_key_given_twice_is_refused(tmp_path: Path) -> None:
+    from sim2real import sweep
+
+    config = sweep.SweepConfig(out=str(tmp_path), graph="fig2b", trials=2, levels=(sweep.parse_level("nominal"),),
+                               modes=(sweep.parse_mode("adg"),))
+    (tmp_path / "trials.jsonl").write_text('{"sweep": "x", "sweep": "y"}\n')
+    with pytest.raises(GvdnError, match="appears twice"):
+        sweep.read_trials(tmp_path / "trials.jsonl", config)

@@ -212,7 +212,7 @@ def test_run_lab_refuses_a_tampered_schedule_in_one_line(plan: Path, tmp_path: P
     done = subprocess.run([sys.executable, str(copy / "run_lab.py"), "--dry-run"], capture_output=True, text=True,
                           timeout=60)
     assert done.returncode == 2 and done.stderr.count("\n") == 1  # the manifest first
-    assert done.stderr.startswith(f"error: {copy} is not the plan export-schedule wrote: schedule.json was changed")
+    assert done.stderr.startswith(f"error: {copy} is not the plan export-schedule wrote: 'schedule.json' was changed")
     done = subprocess.run([sys.executable, str(copy / "run_lab.py"), "--dry-run", "--allow-modified-plan"],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and done.stderr.count("\n") == 1  # then the schedule's own check, all the same

@@ -167,7 +167,9 @@ class SweepConfig:
         base = asdict(self.rollout(self.modes[0], self.levels[0], 0))
         for k in ("execution", "step_period", "disturbances", "seed"):
             base.pop(k)
-        return {"graph": self.graph, "policy": self.policy, "policy_sha256": self.policy_sha256,
+        graph_file = Path(self.graph) if self.graph and Path(self.graph).is_file() else None
+        return {"graph": self.graph, "graph_sha256": sha256_file(graph_file) if graph_file else None,
+                "policy": self.policy, "policy_sha256": self.policy_sha256,
                 "layout": self.layout, "layout_sha256": self.layout_sha256, "cell_size": self.cell_size,
                 "trials": self.trials, "seed": self.seed, "modes": [m.label for m in self.modes],
                 "levels": [{"label": lv.label, "spec": lv.spec, "ranges": lv.disturbances.to_dict()}

@@ -15,6 +15,7 @@ from gvdn.checkpoint import (
     read_bytes_file,
 )
 from gvdn.errors import GvdnError
+from gvdn_lab.safe_files import unique_keys
 from sim2real.sweep.config import SweepConfig
 
 RECORD_BYTES = 4096
@@ -23,6 +24,7 @@ RECORD_BYTES = 4096
 # The trial summary's fields and their JSON types, checked on every record read back.
 _BOOL_KEYS = ("completed", "stalled", "unsafe", "near_miss", "order_agrees", "agrees_with_grid")
 _INT_KEYS = ("grid_steps", "collisions", "robot_robot_collisions", "clearance_violations", "divergences",
+             "overlapping_releases",
              "late_moves", "retries")
 _NUM_KEYS = ("makespan", "min_robot_clearance", "min_wall_clearance", "real_time_factor")  # number or null (inf)
 
@@ -71,8 +73,8 @@ def check_record(rec: Any, config: SweepConfig) -> str | None:
             return f"{k} is {rec[k]!r}, not a number or null"
     if rec["makespan"] != s["makespan"]:
         return "makespan differs from the summary's"
-    if not _is_num(rec["wall_s"]):
-        return "wall_s is not a number"
+    if not (_is_num(rec["wall_s"]) and 0 <= rec["wall_s"] <= 86400):
+        return "wall_s is not a number of seconds a trial takes (0 to a day)"
     return None
 
 
@@ -91,7 +93,7 @@ def read_trials(path: Path, config: SweepConfig) -> dict[tuple[str, str, int], d
             continue
         torn = no == len(lines) and not data.endswith(b"\n")
         try:
-            rec = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
+            rec = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant, object_pairs_hook=unique_keys)
         except (UnicodeDecodeError, ValueError, RecursionError) as exc:
             if torn:
                 break
