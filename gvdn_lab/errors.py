@@ -10,6 +10,8 @@ class GvdnError(ValueError):
 
 
 def one_line(text: object) -> str:
-    """A (library's) multi-line message as one line: lines stripped and joined, caret markers dropped."""
+    """A (library's, or a file's) multi-line message as one line: lines stripped and joined, caret markers dropped,
+    control characters (a terminal's escape codes) shown as ``?``."""
     lines = [line.strip() for line in str(text).splitlines()]
-    return " ".join(line for line in lines if line and not line.startswith("^"))
+    joined = " ".join(line for line in lines if line and not line.startswith("^"))
+    return "".join("?" if ord(c) < 32 or ord(c) == 127 else c for c in joined)

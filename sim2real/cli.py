@@ -24,7 +24,7 @@ from pathlib import Path
 from gvdn import load_policy
 from gvdn.checkpoint import atomic_write_json, check_output_file, read_json_file, sha256_file
 from gvdn.cli.common import ArgumentParser, add_dataclass_flags, dataclass_overrides, run_cli
-from gvdn.errors import GvdnError
+from gvdn.errors import GvdnError, one_line
 from gvdn.policy import shipped_policy_path
 from gvdn.provenance import provenance
 from gvdn.relational import RelationalNetwork
@@ -130,7 +130,7 @@ def _schedule_source(schedule: dict, path: str) -> ResolvedPolicy:
     net = schedule["network"]
     network = RelationalNetwork(net["weights"], net["names"], label=net.get("label"), warn=False)
     return ResolvedPolicy(policy=None, network=network,  # type: ignore[arg-type]
-                          label=f"schedule {path} ({schedule['policy']['label']})")
+                          label=f"schedule {path} ({one_line(schedule['policy']['label'])[:200]})")
 
 
 def output_stem(label: str | None) -> str:
