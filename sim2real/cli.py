@@ -318,6 +318,28 @@ def summary_table(report: RolloutReport) -> str:
     return "\n".join(lines)
 
 
+def verdict_document(report: RolloutReport, *, disturb: str) -> str:
+    """The recording's verdict view (markdown): the verdict and every finding with its time, the run's options,
+    makespan and minimum clearances (what a person needs to judge the run without the terminal)."""
+    makespan = "never (stalled)" if report.makespan is None else f"{report.makespan:.1f} s"
+    period = f" (period {report.step_period:g} s)" if report.step_period else ""
+    lines = ["# " + verdict_lines(report)[-1], ""]
+    lines += [f"- {line}" for line in verdict_lines(report)[:-1]]
+    lines += ["", "| run | |", "|---|---|", f"| graph | {report.graph} |", f"| policy | {one_line(report.policy)} |",
+              f"| execution | {report.mode}{period} |", f"| controller | {report.controller} |",
+              f"| disturbances | {one_line(disturb)} |", f"| seed | {report.seed} |",
+              f"| cell | {report.cell_size:g} m |", f"| makespan | {makespan} |",
+              f"| contacts | {report.collisions} (robot-robot {report.robot_collisions}) |",
+              f"| clearance violations (< {report.min_clearance:g} m) | {len(report.violations)} |",
+              f"| min robot clearance | {report.min_robot_clearance:.3f} m |",
+              f"| min wall clearance | {report.min_wall:.3f} m |",
+              f"| crossing order | grid {', '.join(report.grid_crossing_order) or '-'}; physics "
+              f"{', '.join(report.physics_crossing_order) or '-'} |"]
+    if report.error_budget:
+        lines += ["", report.error_budget["line"]]
+    return "\n".join(lines) + "\n"
+
+
 def verdict_lines(report: RolloutReport) -> list[str]:
     """UNSAFE / STALLED / DIVERGED / LATE lines naming who, where and when; one AGREES line for a clean run."""
     out = [f"UNSAFE {iv.describe('contact')}" for iv in report.contacts]
@@ -416,6 +438,7 @@ def run(argv: list[str] | None = None) -> int:
                              policy_label=resolved.label, progress=None if args.quiet else _progress)
     failed_recording = None
     if recorder is not None:
+        recorder.verdict_text = verdict_document(report, disturb=args.disturb)
         try:
             recorder.close()  # written only after a complete rollout, atomically
         except (OSError, RuntimeError, GvdnError) as exc:  # a full disk: Rerun's writer thread dies

@@ -18,7 +18,9 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -37,6 +39,7 @@ from sim2real.rerun_layers import (
     log_scene,
     send_clearances,
     send_contacts,
+    send_findings,
     send_grid,
     send_log,
     send_physics,
@@ -64,40 +67,70 @@ def viewer_hint(path: str | os.PathLike[str]) -> str:
     return f"open it with: rerun {path}"
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """Grid view, network and event log on the left; 3D lab view and the tabs of plots (Safety first) on the right."""
+def default_blueprint(layout: GridLayout | None = None, *, end: float | None = None) -> rrb.Blueprint:
+    """Opens on the answer: the verdict beside the grid (as executed) and the 3D lab seen whole from above at an
+    angle; under them the event logs, the network, and the Safety tab first (clearances zoomed on the threshold,
+    the findings as signals, the whole run's time range)."""
+    lo, hi = (np.array([0.0, -2.4]), np.array([5.6, 0.0])) if layout is None else layout.extent()
+    mid, size = (lo + hi) / 2, float(np.max(hi - lo))
+    eye = rrb.EyeControls3D(position=[mid[0], mid[1] - 0.9 * size, 0.8 * size], look_target=[mid[0], mid[1], 0.0],
+                            eye_up=[0.0, 0.0, 1.0])
+    whole = rrb.VisibleTimeRange(SIM_TIME, start=rrb.TimeRangeBoundary.infinite(),
+                                 end=rrb.TimeRangeBoundary.infinite())
+
+    def plot(origin: str, name: str, y: tuple[float, float] | None = None) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=[whole],
+                                  axis_y=rrb.ScalarAxis(range=y) if y else None,
+                                  plot_legend=rrb.PlotLegend(visible=True))
+
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.TextDocumentView(origin="/verdict", name="Verdict"),
                 rrb.Spatial2DView(origin="/grid", name="Grid as executed (halos: the plan)"),
-                rrb.Tabs(
-                    rrb.TextLogView(origin="/events", name="Events"),
-                    rrb.TextLogView(origin="/safety", name="Safety events"),
-                    rrb.GraphView(origin="/network", name="Relational network"),
-                ),
-                row_shares=[3, 2],
+                rrb.Spatial3DView(origin="/world", name="Lab (physics)", eye_controls=eye),
+                column_shares=[2, 3, 4],
             ),
-            rrb.Vertical(
-                rrb.Spatial3DView(origin="/world", name="Lab (physics)"),
+            rrb.Horizontal(
+                rrb.Tabs(
+                    rrb.TextLogView(origin="/safety", name="Safety events"),
+                    rrb.TextLogView(origin="/events", name="Events"),
+                    rrb.TextDocumentView(origin="/network_table", name="Network (weights)"),
+                    rrb.GraphView(origin="/network", name="Network (graph)"),
+                ),
                 rrb.Tabs(
                     rrb.Vertical(
-                        rrb.TimeSeriesView(origin="/plots/clearance/robots", name="Robot-robot clearance (m)"),
-                        rrb.TimeSeriesView(origin="/plots/clearance/walls", name="Robot-wall clearance (m)"),
+                        plot("/plots/clearance/robots", "Robot-robot clearance (m)", (0.0, 0.6)),
+                        plot("/plots/clearance/walls", "Robot-wall clearance (m)", (0.0, 0.4)),
+                        plot("/plots/findings", "Findings (1: contact or clearance below the threshold)",
+                             (-0.1, 1.1)),
                         name="Safety",
                     ),
-                    rrb.TimeSeriesView(origin="/plots/linear_velocity", name="Linear velocity (m/s)"),
-                    rrb.TimeSeriesView(origin="/plots/angular_velocity", name="Angular velocity (rad/s)"),
-                    rrb.TimeSeriesView(origin="/plots/wheel_speed", name="Wheel speeds (rad/s)"),
-                    rrb.TimeSeriesView(origin="/plots/min_distance", name="Min robot distance (m)"),
-                    rrb.TimeSeriesView(origin="/plots/step_duration", name="Grid step duration (s)"),
+                    plot("/plots/linear_velocity", "Linear velocity (m/s)"),
+                    plot("/plots/angular_velocity", "Angular velocity (rad/s)"),
+                    plot("/plots/wheel_speed", "Wheel speeds (rad/s)"),
+                    plot("/plots/min_distance", "Min robot distance (m)"),
+                    plot("/plots/step_duration", "Grid step duration (s)"),
                 ),
-                row_shares=[3, 2],
+                column_shares=[2, 3],
             ),
-            column_shares=[2, 3],
+            row_shares=[3, 2],
         ),
         rrb.TimePanel(timeline=SIM_TIME),
         collapse_panels=True,
     )
+
+
+def move_events(moves: Sequence[Any]) -> list[tuple[float, int, str, str]]:
+    """The event log's lines for the executed moves: each release and each arrival (t, step, text, level)."""
+    rows = []
+    for m in moves:
+        if m.released is not None:
+            rows.append((m.released, m.step, f"{m.released:7.2f} s: {m.robot} released {tuple(m.src)} -> "
+                         f"{tuple(m.dst)} (step {m.step})", "INFO"))
+        if m.done is not None:
+            rows.append((m.done, m.step, f"{m.done:7.2f} s: {m.robot} in {tuple(m.dst)} (step {m.step})", "INFO"))
+    return rows
 
 
 class Recorder:
@@ -123,6 +156,8 @@ class Recorder:
         # grid steps (logged at the step's start) and step ends
         self._grid: list[dict] = []
         self._moves: list = []  # the executed moves (``sim2real.report.MoveRecord``)
+        self._findings: list[tuple[str, str, float, float]] = []  # (contact or clearance, who, start, end)
+        self.verdict_text: str | None = None  # the verdict document (markdown), set before ``close``
         self._ends: list[dict] = []
         self._trail_upto: list[int] = []
         # events and contacts: (t, step, ...)
@@ -154,8 +189,9 @@ class Recorder:
         self._trail_upto.append(int(np.searchsorted(np.asarray(self._t), t, side="right")))
 
     def interval(self, *, what: str, interval: Interval) -> None:
-        """Keep a contact or clearance interval: a labelled line at its start and one at its end."""
+        """Keep a contact or clearance interval: a labelled line at its start and one at its end, and a signal."""
         iv = interval
+        self._findings.append((what, "-".join(iv.who), iv.start, iv.end))
         step = iv.steps[0] if iv.steps else 0
         text = iv.describe(what)
         self._safety.append((iv.start, step, f"{what.upper()} BEGINS: {text}", "ERROR"))
@@ -194,7 +230,9 @@ class Recorder:
         os.close(fd)
         try:
             rec = rr.RecordingStream(APP_ID, send_properties=True)
-            rec.set_sinks(rr.FileSink(tmp), default_blueprint=default_blueprint())
+            rec.set_sinks(rr.FileSink(tmp), default_blueprint=default_blueprint(self.layout))
+            if self.verdict_text is not None:
+                rec.log("verdict", rr.TextDocument(self.verdict_text, media_type=rr.MediaType.MARKDOWN), static=True)
             rec.send_recording_name(self.name)
             log_scene(rec, self.layout, self.names)
             if self.network is not None:
@@ -206,7 +244,8 @@ class Recorder:
                 send_clearances(rec, st, self.names, layout=self.layout, radius=self.radius,
                                 min_clearance=self.min_clearance)
             send_log(rec, "safety", sorted(self._safety, key=lambda r: r[0]))
-            send_log(rec, "events", self._events)
+            send_log(rec, "events", sorted([*self._events, *move_events(self._moves)], key=lambda r: r[0]))
+            send_findings(rec, self._findings)
             send_contacts(rec, self._contacts)
             self.extra_layers(rec)
             rec.flush()

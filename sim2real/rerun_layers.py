@@ -18,6 +18,12 @@ from sim2real.lab import COLOURS, LabConfig, robot_outline, scenery
 from sim2real.safety import SafetyMonitor, lab_wall_rects
 
 SIM_TIME, GRID_STEP = "sim_time", "grid_step"
+PAIR_COLOURS = [[128, 0, 160], [255, 140, 0], [0, 150, 150], [140, 90, 40], [230, 90, 170], [110, 130, 0]]
+"""One colour per robot pair (6 for 4 robots), none of them a robot's."""
+THRESHOLD_COLOUR = [20, 20, 20]
+"""The minimum clearance line: black, which no robot and no pair is."""
+FINDING_COLOUR = [255, 0, 255, 255]
+"""Contacts and findings: magenta, which no robot and no pair is."""
 TRAIL_EVERY = 3
 """Every third sample of a robot's path is drawn in its trail."""
 
@@ -72,7 +78,8 @@ def send_clearances(rec: rr.RecordingStream, st: dict[str, np.ndarray], names: S
     wall = np.array([c[1] for c in clear])
     for p, (a, b) in enumerate(pairs):
         label = f"{names[a]}-{names[b]}"
-        rec.log(f"plots/clearance/robots/{label}", rr.SeriesLines(names=[label], colors=[rgb(names[a])]),
+        rec.log(f"plots/clearance/robots/{label}", rr.SeriesLines(names=[label],
+                                                                  colors=[PAIR_COLOURS[p % len(PAIR_COLOURS)]]),
                 static=True)
         rec.send_columns(f"plots/clearance/robots/{label}", indexes=index,
                          columns=rr.Scalars.columns(scalars=pair[:, p]))
@@ -83,8 +90,8 @@ def send_clearances(rec: rr.RecordingStream, st: dict[str, np.ndarray], names: S
     ends = time_index(st["t"][[0, -1]], st["step"][[0, -1]])
     for group in ("robots", "walls"):
         path = f"plots/clearance/{group}/threshold"
-        rec.log(path, rr.SeriesLines(names=[f"min clearance {min_clearance:g} m"], colors=[[255, 0, 0]],
-                                     widths=[2.0]), static=True)
+        rec.log(path, rr.SeriesLines(names=[f"min clearance {min_clearance:g} m"], colors=[THRESHOLD_COLOUR],
+                                     widths=[2.5]), static=True)
         rec.send_columns(path, indexes=ends, columns=rr.Scalars.columns(scalars=[min_clearance] * 2))
 
 
@@ -97,13 +104,30 @@ def send_log(rec: rr.RecordingStream, entity: str, rows: Sequence[tuple[float, i
 
 
 def send_contacts(rec: rr.RecordingStream, contacts: Sequence[tuple[float, int, np.ndarray]]) -> None:
-    """Each contact point (sim time, grid step, world position (3,)) in the 3D view."""
+    """Each contact point (sim time, grid step, world position (3,)) in the 3D view: large, labelled, in a colour
+    no robot has."""
     if contacts:
         t, k, where = zip(*contacts, strict=True)
         rec.send_columns("world/contacts", indexes=time_index(t, k),
-                         columns=rr.Points3D.columns(positions=np.stack(where),
-                                                     colors=np.tile([[255, 0, 0, 255]], (len(where), 1))
-                                                     .astype(np.uint8)))
+                         columns=rr.Points3D.columns(positions=np.stack(where), radii=np.full(len(where), 0.06),
+                                                     colors=np.tile([FINDING_COLOUR], (len(where), 1)).astype(np.uint8),
+                                                     labels=[f"contact {x:.1f} s" for x in t]))
+
+
+def send_findings(rec: rr.RecordingStream, findings: Sequence[tuple[str, str, float, float]]) -> None:
+    """Each finding as a plottable signal: ``plots/findings/<kind>/<who>`` is 1 from its start to its end and 0
+    around it (``findings``: kind (contact, clearance), who (``red-blue``, ``red-wall``), start, end in s)."""
+    by_entity: dict[str, list[tuple[float, float]]] = {}
+    for kind, who, start, end in findings:
+        by_entity.setdefault(f"plots/findings/{kind}/{who}", []).append((start, end))
+    for entity, spans in sorted(by_entity.items()):
+        times, values = [0.0], [0.0]
+        for start, end in sorted(spans):
+            times += [start, start, end, end]
+            values += [0.0, 1.0, 1.0, 0.0]
+        rec.log(entity, rr.SeriesLines(names=[entity.split("/", 2)[2]], colors=[FINDING_COLOUR]), static=True)
+        rec.send_columns(entity, indexes=[rr.TimeColumn(SIM_TIME, duration=times)],
+                         columns=rr.Scalars.columns(scalars=values))
 
 
 def log_scene(rec: rr.RecordingStream, layout: GridLayout, names: Sequence[str]) -> None:

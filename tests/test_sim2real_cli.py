@@ -479,3 +479,47 @@ def test_serve_keeps_serving_the_recording_until_ctrl_c(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)
     assert proc.returncode == 0
+
+
+def test_the_recording_opens_on_the_verdict_with_colours_that_tell_apart(tmp_path: Path) -> None:
+    """What a person needs to judge the run is in the recording: the verdict document (verdict, options,
+    makespan, clearances); each robot pair has a colour of its own, and the threshold and findings one no robot
+    or pair has."""
+    from sim2real.rerun_layers import COLOURS, FINDING_COLOUR, PAIR_COLOURS, THRESHOLD_COLOUR
+
+    out = tmp_path / "fig2i.rrd"
+    assert main(["--graph", "fig2i", "--quiet", "--out", str(out)]) == 0
+    text, pair_colours = None, {}
+    reader = RrdReader(out)
+    assert reader.blueprints()
+    for chunk in reader.store().stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/verdict":
+            text = batch.column("TextDocument:text").to_pylist()[0][0]
+        if chunk.entity_path.startswith("/plots/clearance/robots/") and "SeriesLines:colors" in batch.schema.names:
+            pair_colours[chunk.entity_path] = batch.column("SeriesLines:colors").to_pylist()[0][0]
+    assert text.startswith("# verdict: SAFE and AGREES") and "| makespan | 63.3 s |" in text
+    assert "| min robot clearance | 0.437 m |" in text and "| execution | adg |" in text
+    pairs = {k: v for k, v in pair_colours.items() if not k.endswith("threshold")}
+    assert len(pairs) == 6 and len(set(pairs.values())) == 6
+    robots = {tuple(round(255 * c) for c in rgb[:3]) for rgb in COLOURS.values()}
+    assert not robots & {tuple(c) for c in (*PAIR_COLOURS, THRESHOLD_COLOUR, FINDING_COLOUR[:3])}
+
+
+def test_findings_are_plottable_signals(tmp_path: Path) -> None:
+    import rerun as rr
+
+    from sim2real.rerun_layers import send_findings
+
+    rec = rr.RecordingStream("test")
+    rec.set_sinks(rr.FileSink(str(tmp_path / "f.rrd")))
+    send_findings(rec, [("contact", "red-blue", 2.0, 2.5), ("clearance", "red-wall", 1.0, 3.0)])
+    rec.flush()
+    rec.disconnect()
+    series = {}
+    for chunk in RrdReader(tmp_path / "f.rrd").store().stream():
+        batch = chunk.to_record_batch()
+        if "Scalars:scalars" in batch.schema.names:
+            series[chunk.entity_path] = [v[0] for v in batch.column("Scalars:scalars").to_pylist()]
+    assert series == {"/plots/findings/contact/red-blue": [0.0, 0.0, 1.0, 1.0, 0.0],
+                      "/plots/findings/clearance/red-wall": [0.0, 0.0, 1.0, 1.0, 0.0]}
