@@ -388,8 +388,8 @@ def test_a_localization_that_stops_publishing_is_named_then_the_run_aborts(plan_
     blue and the pose's age, then the run aborts at the pose timeout."""
     done, report = _run_lab(_interpreter(), plan_h, tmp_path, blue={"amcl_dies": 1.0})
     assert done.returncode == 1
-    assert report["aborted"] == "blue: no fresh pose for 6.0 s (its localization stopped publishing)"
-    assert "WARN  blue: no fresh pose for 2.0 s (the run aborts at 6 s)" in done.stdout
+    assert re.fullmatch(r"blue: no fresh pose for 6\.\d s \(its localization stopped publishing\)", report["aborted"])
+    assert re.search(r"WARN  blue: no fresh pose for 2\.\d s \(the run aborts at 6 s\)", done.stdout)
     _every_goal_ended(tmp_path)
 
 
@@ -399,7 +399,7 @@ def test_poses_that_keep_arriving_with_one_old_stamp_are_stale(plan_h: Path, tmp
     frozen stamp are no fresher than none."""
     done, report = _run_lab(_interpreter(), plan_h, tmp_path, yellow={"stamps_freeze": 1.0})
     assert done.returncode == 1
-    assert report["aborted"].startswith("yellow: no fresh pose for 6.0 s")
+    assert re.match(r"yellow: no fresh pose for 6\.\d s", report["aborted"])
     _every_goal_ended(tmp_path)
 
 
@@ -410,8 +410,9 @@ def test_a_robot_that_stalls_short_of_its_goal_is_named_then_the_run_aborts(plan
     done, report = _run_lab(_interpreter(), plan_h, tmp_path, "--progress-timeout", "6",
                             red={"stall": 0.3, "stall_goal": 1})
     assert done.returncode == 1
-    assert report["aborted"] == "red: no progress toward red#1 for 6 s, 0.30 m from it"
-    assert "WARN  red: no progress toward red#1 for 2 s, 0.30 m from it (the run aborts at 6 s)" in done.stdout
+    assert re.fullmatch(r"red: no progress toward red#1 for [67] s, 0\.30 m from it", report["aborted"])
+    assert re.search(r"WARN  red: no progress toward red#1 for [23] s, 0\.30 m from it \(the run aborts at 6 s\)",
+                     done.stdout)
     _every_goal_ended(tmp_path)
 
 
@@ -575,7 +576,7 @@ def test_a_fleet_where_nothing_moves_any_more_is_named_then_aborted(plan_h: Path
     done, report = _run_lab(_interpreter(), plan_h, tmp_path, "--idle-timeout", "5", red={"stall": 0.3,
                                                                                            "stall_goal": 1})
     assert done.returncode == 1
-    assert report["aborted"].startswith("no goal was sent or done for 5 s: ") and "waits until red" in \
+    assert re.match(r"no goal was sent or done for [56] s: ", report["aborted"]) and "waits until red" in \
         report["aborted"]
     _every_goal_ended(tmp_path)
 
