@@ -116,7 +116,7 @@ def default_blueprint(layout: GridLayout | None = None, *, end: float | None = N
             ),
             row_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline=SIM_TIME),
+        rrb.TimePanel(timeline=SIM_TIME, state="collapsed"),
         collapse_panels=True,
     )
 

@@ -122,8 +122,8 @@ def send_findings(rec: rr.RecordingStream, findings: Sequence[tuple[str, str, fl
         by_entity.setdefault(f"plots/findings/{kind}/{who}", []).append((start, end))
     for entity, spans in sorted(by_entity.items()):
         times, values = [0.0], [0.0]
-        for start, end in sorted(spans):
-            times += [start, start, end, end]
+        for start, end in sorted(spans):  # a step up and down (a series keeps one value per time: 1 ms apart)
+            times += [max(start - 1e-3, times[-1] + 1e-6), start, end, end + 1e-3]
             values += [0.0, 1.0, 1.0, 0.0]
         rec.log(entity, rr.SeriesLines(names=[entity.split("/", 2)[2]], colors=[FINDING_COLOUR]), static=True)
         rec.send_columns(entity, indexes=[rr.TimeColumn(SIM_TIME, duration=times)],

@@ -523,3 +523,41 @@ def test_findings_are_plottable_signals(tmp_path: Path) -> None:
             series[chunk.entity_path] = [v[0] for v in batch.column("Scalars:scalars").to_pylist()]
     assert series == {"/plots/findings/contact/red-blue": [0.0, 0.0, 1.0, 1.0, 0.0],
                       "/plots/findings/clearance/red-wall": [0.0, 0.0, 1.0, 1.0, 0.0]}
+    times = {}
+    for chunk in RrdReader(tmp_path / "f.rrd").store().stream():
+        batch = chunk.to_record_batch()
+        if "Scalars:scalars" in batch.schema.names:
+            times[chunk.entity_path] = [t.total_seconds() for t in batch.column("sim_time").to_pylist()]
+    assert times["/plots/findings/contact/red-blue"] == pytest.approx([0.0, 1.999, 2.0, 2.5, 2.501])
+
+
+@pytest.mark.slow  # a rollout served to a headless Chromium
+def test_a_browser_opens_the_served_recording_on_its_views(tmp_path: Path) -> None:
+    """What a user sees: headless Chromium opens the URL --serve prints, and the screenshot shows the recording's
+    views (the four robots' colours in the grid and the lab), not Rerun's welcome screen."""
+    import browser
+    from matplotlib.image import imread
+
+    from sim2real.lab import COLOURS
+    from sim2real.live import GRPC_PORT, WEB_PORT, _port_free
+
+    if not browser.available():
+        pytest.skip("no chromium and chromedriver here (apt-get install chromium chromium-driver)")
+    if not (_port_free(GRPC_PORT) and _port_free(WEB_PORT)):
+        pytest.skip(f"ports {GRPC_PORT} and {WEB_PORT} are taken on this machine")
+    proc = subprocess.Popen([ROLLOUT, "--graph", "fig2i", "--quiet", "--out", str(tmp_path / "fig2i.rrd"), "--serve"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = ""
+        while not line.startswith("serving the recording at "):
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()
+        url = line.split()[4]
+        with browser.browser() as screenshot:
+            shot = imread(screenshot(url, tmp_path / "shot.png"))[..., :3]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)
+    for name, colour in COLOURS.items():
+        near = (np.abs(shot - np.array(colour[:3])) < 0.08).all(axis=-1).sum()
+        assert near > 200, (name, near)  # each robot's colour covers its grid disc and its body in the lab
