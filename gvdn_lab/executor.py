@@ -98,7 +98,8 @@ def layout_of(schedule: Mapping[str, Any]) -> GridLayout:
                   "frames": {k: v for k, v in frames.items() if k != "*"}}
     if "*" in frames:
         layout_doc["frame"] = frames["*"]
-    return parse_layout(layout_doc, source="schedule layout")
+    # the centres' bound is the schedule check's (check_layout): a simulation may drive a layout no lab passes
+    return parse_layout(layout_doc, source="schedule layout", strict=False)
 
 
 class ScheduleExecutor:

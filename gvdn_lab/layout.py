@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from gvdn_lab.errors import GvdnError
-from gvdn_lab.facts import DEFAULT_CELL_SIZE, ROBOT_RADIUS
+from gvdn_lab.facts import DEFAULT_CELL_SIZE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, COLS, ROWS, is_open
 
 MAX_CELL_SIZE = 5.0  # m: a lab, not a stadium
@@ -276,8 +276,16 @@ def _parse_frame(doc: object, where: str) -> MapFrame:
         raise GvdnError(f"{where}: {exc}") from None
 
 
-def parse_layout(doc: Mapping[str, object], *, source: str = "layout") -> GridLayout:
-    """Validate a parsed layout document (the TOML's tables) into a ``GridLayout``."""
+def centre_room(cell_size: float) -> float:
+    """m: how far a cell's centre may lie from its nominal one with a robot standing there still the minimum
+    clearance from the cell's walls (``cell / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE``): the one bound a layout,
+    an export and the lab's check all hold a measured centre to."""
+    return cell_size / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE
+
+
+def parse_layout(doc: Mapping[str, object], *, source: str = "layout", strict: bool = True) -> GridLayout:
+    """Validate a parsed layout document (the TOML's tables) into a ``GridLayout``. A measured centre beyond
+    ``centre_room`` is refused unless not ``strict`` (a simulation of a bad calibration)."""
     unknown = set(doc) - _TOP_KEYS
     if unknown:
         raise GvdnError(f"{source}: unknown key(s) {sorted(unknown)}; expected {sorted(_TOP_KEYS)}")
@@ -304,12 +312,17 @@ def parse_layout(doc: Mapping[str, object], *, source: str = "layout") -> GridLa
             xy = _pair(value, f"{source}: robots.{robot}.\"{key}\"")
             world, centre = nominal.from_map(xy, robot), nominal.nominal(*cell)
             off = float(np.hypot(*(world - centre)))
+            in_world = "" if nominal.frame(robot) == IDENTITY else f" (world {world.round(3).tolist()})"
             if off > cell_size / 2:
-                in_world = "" if nominal.frame(robot) == IDENTITY else f" (world {world.round(3).tolist()})"
                 raise GvdnError(
                     f"{source}: robots.{robot}: cell {cell} at {list(xy)}{in_world} is {off:.2f} m from its nominal "
                     f"centre {centre.round(3).tolist()}, more than half a cell (swapped x/y, wrong origin or frame?)"
                 )
+            if strict and off > centre_room(cell_size) + 1e-9:
+                raise GvdnError(
+                    f"{source}: robots.{robot}: cell {cell} at {list(xy)}{in_world} is {off:.3f} m from its nominal "
+                    f"centre, where a {2 * ROBOT_RADIUS:.3f} m robot is closer than {DEFAULT_MIN_CLEARANCE:g} m to the "
+                    f"cell's walls (at most {centre_room(cell_size):.3f} m): re-measure it")
             for other, other_xy in cells.items():
                 gap = float(np.hypot(*(np.subtract(xy, other_xy))))
                 if gap < cell_size / 2:

@@ -34,7 +34,7 @@ from gvdn_lab.crossing import crossing_order
 from gvdn_lab.errors import GvdnError
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open, start_yaw
-from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
+from gvdn_lab.layout import GridLayout, centre_room, move_yaw, wrap_angle
 from gvdn_lab.safe_files import parse_json
 
 NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -212,7 +212,7 @@ def check_layout(layout: GridLayout, robots: Any) -> None:
     clearance: within ``cell / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE`` of the nominal centre, in the world.
     A layout inside a schedule travels with it; a centre moved towards a wall (and the waypoints moved to
     match) must not reach a lab."""
-    room = layout.cell_size / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE
+    room = centre_room(layout.cell_size)
     for robot in robots:
         cells, centres = layout.cell_centres(robot)
         for cell, xy in zip(cells, centres, strict=True):
@@ -250,7 +250,7 @@ def check_poses(doc: Mapping[str, Any], layout: GridLayout) -> None:
             want = layout.cell_to_map(*cell, robot=robot)
             off = math.hypot(x - want[0], y - want[1])
             world = layout.from_map(np.array([x, y]), robot)
-            room = layout.cell_size / 2 - ROBOT_RADIUS - DEFAULT_MIN_CLEARANCE
+            room = centre_room(layout.cell_size)
             astray = float(np.hypot(*(np.asarray(world) - layout.nominal(*cell))))
             if off <= POSE_TOLERANCE and astray > room + 1e-9:  # the tolerance must not add to a moved centre
                 raise GvdnError(f"schedule: {where} puts {robot} {astray:.3f} m from cell {list(cell)}'s nominal "

@@ -274,16 +274,17 @@ def test_compare_runs_report_never_overwrites_the_lab_run_it_reads(plan: Path, t
 
 
 def test_export_writes_only_plans_its_own_check_accepts(tmp_path: Path, capsys) -> None:
-    """A layout the loader takes (a centre 0.3 m off, under half a cell) but the lab's check refuses (the wall
-    clearance: at most 0.179 m) is refused by export itself, with the check's line, and nothing is written."""
+    """A layout with a centre 0.3 m off (under half a cell, beyond the wall clearance's 0.179 m) is refused before
+    anything is written, by the one bound the loader, export and the lab's check share; a schedule whose layout
+    the lab's check would refuse is refused by export itself."""
     from sim2real.schedule_cli import main as export_main
 
     layout = tmp_path / "lab.toml"
     layout.write_text('[robots.red]\n"1,2" = [1.9, -0.8]\n')
     assert export_main(["--graph", "fig2i", "--layout", str(layout), "--out", str(tmp_path / "plan")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: export-schedule would write a plan its own check refuses: schedule: the layout "
-                          "puts red's cell [1, 2] 0.300 m from its nominal centre") and err.count("\n") == 1
+    assert "robots.red: cell (1, 2) at [1.9, -0.8] is 0.300 m from its nominal centre, where a 0.342 m robot is " \
+        "closer than 0.05 m to the cell's walls (at most 0.179 m)" in err and err.count("\n") == 1
     assert not (tmp_path / "plan").exists()
 
 

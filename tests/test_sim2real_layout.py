@@ -44,7 +44,7 @@ def test_calibration_table_overrides_listed_cells_only(tmp_path: Path) -> None:
     assert layout.cell_to_world(1, 1, robot="green") == pytest.approx([0.1 + 0.85, -0.85])
     assert layout.cell_to_world(1, 2, robot="red") == pytest.approx(layout.nominal(1, 2))
     assert layout.cell_to_world(0, 5, robot="blue") == pytest.approx([4.31, 0.02])
-    assert load_layout(path, cell_size=0.9).cell_size == 0.9  # the command line wins
+    assert load_layout(path, cell_size=0.86).cell_size == 0.86  # the command line wins
 
 
 @pytest.mark.parametrize(
@@ -87,7 +87,7 @@ def test_every_open_cell_maps_inside_its_square() -> None:
 
 def test_locate_uses_each_robots_calibrated_targets() -> None:
     # red's (1, 5) was measured half a cell east of nominal: on the border with (1, 6)
-    layout = parse_layout({"cell_size": 1.2, "robots": {"red": {"1,5": [6.6, -1.2]}}})
+    layout = parse_layout({"cell_size": 1.2, "robots": {"red": {"1,5": [6.6, -1.2]}}}, strict=False)
     just_past = (6.61, -1.2)  # a robot that stopped 1 cm past its calibrated (1, 5) target
     assert layout.world_to_cell(*just_past) == (1, 6)  # the nominal squares say (1, 6) ...
     assert layout.locate(*just_past, robot="red") == (1, 5)  # ... red's own targets say (1, 5)
@@ -215,7 +215,8 @@ def test_bad_frames_are_refused_naming_file_and_key(tmp_path: Path, text: str, m
     ({"cell_size": 1e300}, "larger than a lab"),
     ({"origin": [1e308, 1e308]}, "within 1000 m"),
     ({"robots": {"red": {"1,2": [1.6, -0.2]}}}, "more than half a cell"),  # inside the wall north of it
-    ({"robots": {"red": {"1,2": [1.99, -0.8], "1,3": [2.01, -0.8]}}}, "measured 0.02 m apart"),
+    ({"cell_size": 1.2, "robots": {"red": {"1,2": [2.75, -1.2], "1,3": [3.25, -1.2]}}}, "measured 0.50 m apart"),
+    ({"robots": {"red": {"1,2": [1.9, -0.8]}}}, "closer than 0.05 m to the cell's walls (at most 0.179 m)"),
 ])
 def test_layouts_no_lab_could_have_are_refused(doc: dict, message: str) -> None:
     with pytest.raises(GvdnError, match=re.escape(message)):

@@ -254,7 +254,7 @@ def test_time_triggered_dispatch_too_fast_collides_head_on_and_stalls() -> None:
 
 def _blue_corridor_north(shift: float) -> GridLayout:
     """Blue's calibrated corridor cells (1, 2)-(1, 4) moved ``shift`` m north, towards the wall."""
-    return parse_layout({"robots": {"blue": {f"1,{c}": [0.8 * c, -0.8 + shift] for c in (2, 3, 4)}}})
+    return parse_layout({"robots": {"blue": {f"1,{c}": [0.8 * c, -0.8 + shift] for c in (2, 3, 4)}}}, strict=False)
 
 
 def test_a_near_miss_with_a_wall_is_unsafe_and_names_the_robot() -> None:
@@ -296,7 +296,7 @@ def test_contacts_are_classified_by_geom_pair() -> None:
 
 def test_a_robot_that_cannot_reach_its_cell_is_a_stall_naming_who_waits_for_whom() -> None:
     # red's calibrated bridge cell is inside the wall north of it
-    layout = parse_layout({"robots": {"red": {"1,2": [1.6, -0.45]}}})
+    layout = parse_layout({"robots": {"red": {"1,2": [1.6, -0.45]}}}, strict=False)  # a calibration no lab passes
     report = run_rollout(policy=_plan("fig2a"), layout=layout, config=RolloutConfig(step_timeout=10.0))
     assert report.stall is not None and report.stall.time - report.stall.since == pytest.approx(10.0, abs=0.06)
     states = {r["robot"]: r["state"] for r in report.stall.robots}
@@ -314,7 +314,7 @@ def test_cells_too_small_to_pass_are_refused_and_half_metre_cells_run() -> None:
 
 def test_divergence_is_judged_against_the_calibrated_targets() -> None:
     # red's (1, 5) measured half a cell east of nominal: red stops on the nominal border with (1, 6)
-    layout = parse_layout({"cell_size": 1.2, "robots": {"red": {"1,5": [6.6, -1.2]}}})
+    layout = parse_layout({"cell_size": 1.2, "robots": {"red": {"1,5": [6.6, -1.2]}}}, strict=False)
     report = run_rollout(policy=_plan("fig2a"), layout=layout)
     assert report.divergences == 0 and report.collisions == 0 and report.agrees
     assert report.config["layout"]["calibration"] == {"red": {"1,5": [6.6, -1.2]}}
