@@ -22,6 +22,7 @@ Each failure is one ``GvdnError`` line naming the robot, the waypoint and the fi
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Mapping
@@ -90,11 +91,93 @@ def check_form(doc: Any, *, source: str, schema: str | None) -> None:
         raise GvdnError(f"{source}'s JSON Schema is not a JSON object")
     try:
         import jsonschema
-    except ImportError:
+    except ImportError:  # the lab's plain Python: the subset of JSON Schema the schedule's schema uses
+        problem = schema_problem(doc, schema, schema, "$")
+        if problem:
+            raise GvdnError(f"{source}: {problem}") from None
         return
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(doc))
     if error is not None:
         raise GvdnError(f"{source}: {error.json_path}: {error.message:.200}")
+
+
+_TYPES = {"object": dict, "array": list, "string": str, "boolean": bool, "null": type(None)}
+
+
+def _is_type(value: Any, name: str) -> bool:
+    if name == "integer":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if name == "number":
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    return isinstance(value, _TYPES[name])
+
+
+def schema_problem(value: Any, node: Any, root: Mapping[str, Any], where: str) -> str | None:
+    """Where ``value`` breaks the JSON Schema ``node`` (None: it does not), for the keywords the schedule's schema
+    uses (draft 2020-12: type, const, enum, $ref to $defs, properties, required, additionalProperties,
+    propertyNames, min/maxProperties, items, prefixItems, min/maxItems, uniqueItems, oneOf, pattern and the
+    numeric bounds): the lab's Python has no jsonschema, and its check must be as strict as the simulation's."""
+    if not isinstance(node, Mapping):
+        return None
+    if "$ref" in node:
+        ref = str(node["$ref"])
+        if not ref.startswith("#/$defs/") or ref[8:] not in root.get("$defs", {}):
+            return f"{where}: the schema's $ref {ref!r:.40} is not one of its $defs"
+        problem = schema_problem(value, root["$defs"][ref[8:]], root, where)
+        if problem:
+            return problem
+    types = node.get("type")
+    if types is not None:
+        names = types if isinstance(types, list) else [types]
+        if not any(_is_type(value, t) for t in names):
+            return f"{where}: {value!r:.40} is not of type {' or '.join(names)}"
+    if "const" in node and value != node["const"]:
+        return f"{where}: {value!r:.40} is not {node['const']!r:.40}"
+    if "enum" in node and value not in node["enum"]:
+        return f"{where}: {value!r:.40} is not one of {node['enum']!r:.80}"
+    if "oneOf" in node and sum(schema_problem(value, n, root, where) is None for n in node["oneOf"]) != 1:
+        return f"{where}: {value!r:.40} is not exactly one of the schema's choices"
+    if isinstance(value, str) and "pattern" in node and re.search(node["pattern"], value) is None:
+        return f"{where}: {value!r:.40} does not match {node['pattern']!r:.60}"
+    if _is_type(value, "number"):
+        for key, ok in (("minimum", lambda b: value >= b), ("maximum", lambda b: value <= b),
+                        ("exclusiveMinimum", lambda b: value > b), ("exclusiveMaximum", lambda b: value < b)):
+            if key in node and not ok(node[key]):
+                return f"{where}: {value!r:.40} breaks {key} {node[key]}"
+    if isinstance(value, dict):
+        props, extra = node.get("properties", {}), node.get("additionalProperties", True)
+        for key in node.get("required", ()):
+            if key not in value:
+                return f"{where}: {key!r} is missing"
+        if not node.get("minProperties", 0) <= len(value) <= node.get("maxProperties", len(value)):
+            return f"{where}: {len(value)} keys, outside the schema's bounds"
+        for key, item in value.items():
+            name = schema_problem(key, node.get("propertyNames"), root, f"{where} key") if "propertyNames" in node \
+                else None
+            if name:
+                return name
+            if key in props:
+                problem = schema_problem(item, props[key], root, f"{where}.{key}")
+            elif extra is False:
+                problem = f"{where}: {key!r:.40} is not a key the schema allows"
+            else:
+                problem = schema_problem(item, extra, root, f"{where}.{key}")
+            if problem:
+                return problem
+    if isinstance(value, list):
+        if not node.get("minItems", 0) <= len(value) <= node.get("maxItems", len(value)):
+            return f"{where}: {len(value)} items, outside the schema's bounds"
+        if node.get("uniqueItems") and len({json.dumps(v, sort_keys=True) for v in value}) != len(value):
+            return f"{where}: an item appears twice"
+        prefix = node.get("prefixItems", [])
+        for k, item in enumerate(value):
+            rule = prefix[k] if k < len(prefix) else node.get("items")
+            if rule is False:
+                return f"{where}: more items than the schema allows"
+            problem = schema_problem(item, rule, root, f"{where}[{k}]")
+            if problem:
+                return problem
+    return None
 
 
 def _plan_trace(doc: Mapping[str, Any]) -> tuple[np.ndarray, list[str]]:

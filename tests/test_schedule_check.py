@@ -220,3 +220,27 @@ def test_the_lab_side_reads_and_checks_a_schedule_without_mujoco(fig2i: dict[str
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "refused: schedule: red's waypoint red#0" in done.stdout and "4 robots" in done.stdout
+
+
+@pytest.mark.parametrize("spoil", [
+    lambda d: d.update(extra=1), lambda d: d.update(graph=7), lambda d: d.update(policy="x"),
+    lambda d: d["robots"]["red"].update(extra=1), lambda d: d["robots"]["red"]["start"].update(frame="odom"),
+    lambda d: d["layout"].update(frames=[]), lambda d: d["robots"]["red"]["waypoints"][0].update(zzz=1),
+    lambda d: d["plan"]["arrival_step"].update(purple=3), lambda d: d["network"].update(weights="w")])
+def test_the_lab_sides_schema_check_refuses_what_jsonschema_refuses(fig2i: dict[str, Any], spoil) -> None:
+    """The lab's Python has no jsonschema: its own subset of JSON Schema (``schema_problem``) is as strict on the
+    schedule's schema, and passes what jsonschema passes."""
+    import copy
+
+    import jsonschema
+
+    from gvdn_lab.schedule_check import schema_problem
+    from sim2real.schedule import schema_text
+
+    schema = json.loads(schema_text())
+    doc = json.loads(json.dumps(fig2i))
+    assert schema_problem(doc, schema, schema, "$") is None and jsonschema.Draft202012Validator(schema).is_valid(doc)
+    bad = copy.deepcopy(doc)
+    spoil(bad)
+    assert not jsonschema.Draft202012Validator(schema).is_valid(bad)
+    assert schema_problem(bad, schema, schema, "$") is not None
