@@ -169,7 +169,7 @@ def main(argv: Sequence[str] | None = None, plan: Path | None = None,
 
 def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignals, plan: Path | None,
           modified: Sequence[str], say: Callable[[str], None], error: Callable[[str], None]) -> int:
-    fleet = None
+    fleet = view = None
     try:
         modified = list(modified) + check_other_plan(args.plan, plan, allow=args.allow_modified_plan)
         schedule = read_schedule(args.plan)
@@ -203,7 +203,6 @@ def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignal
                                  "moved") from None
         folder = args.plan if args.plan.is_dir() else args.plan.parent
         out = Path(args.out) if args.out is not None else default_out(folder)
-        view = None
         if args.connect is not None or args.serve:
             from gvdn_lab.live import LiveView  # rerun-sdk only where the operator wants the view
 
@@ -211,16 +210,16 @@ def _main(args: argparse.Namespace, argv: Sequence[str] | None, stop: StopSignal
             view = LiveView(schedule_file, list(schedule["robots"]), connect=args.connect, serve=args.serve)
         run = LabRun(schedule, fleet, out=out, config=config, argv=sys.argv if argv is None else list(argv),
                      view=view, stop=stop, modified=modified, say=say)
-    except GvdnError as exc:
+    except (GvdnError, Stopped) as exc:
+        if view is not None:
+            view.close()
+        if fleet is not None:
+            fleet.shutdown()
+        if isinstance(exc, Stopped):
+            error(f"error: interrupted ({exc.name}) before the run was set up: nothing moved")
+            return 128 + exc.number
         error(f"error: {exc}")
-        if fleet is not None:
-            fleet.shutdown()
         return 2
-    except Stopped as stopped:
-        error(f"error: interrupted ({stopped.name}) before the run was set up: nothing moved")
-        if fleet is not None:
-            fleet.shutdown()
-        return 128 + stopped.number
     except _RosFailed as exc:
         error(f"error: {exc}")
         return 1

@@ -191,8 +191,8 @@ class ScheduleExecutor:
             timed_out = state == ACTIVE and rec.sent is not None and t - rec.sent > self.config.goal_timeout
             if state == FAILED or timed_out:
                 why = "failed" if state == FAILED else f"did not finish within {self.config.goal_timeout:g} s"
-                if timed_out:
-                    self.nav[r].cancel()
+                # a timed-out goal is not cancelled first: the goal sent again preempts it (nav2 would abort a new
+                # goal that arrives while the old one is being cancelled)
                 if rec.attempts > self.config.retries:
                     self.abort(f"{r}'s goal {w['id']} {why} {rec.attempts} times")
                     return progressed

@@ -95,7 +95,9 @@ class LiveView:
         here = str(Path(__file__).resolve().parent.parent)
         code = f"import sys; sys.path.insert(0, {here!r}); from gvdn_lab.live import view_process; view_process()"
         args = [sys.executable, "-B", "-c", code, str(schedule_file), connect or "", "serve" if serve else ""]
-        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=None, stderr=subprocess.DEVNULL)
+        # a session of its own: the operator's Ctrl-C and Ctrl-Z are the runner's, which then closes the view
+        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=None, stderr=subprocess.DEVNULL,
+                                     start_new_session=True)
         self.pipe = Terminal(self.proc.stdin.fileno())
         self.robots = list(robots)
 
@@ -135,12 +137,7 @@ def view_process() -> None:
             stream.poses(msg["t"], {k: tuple(v) for k, v in msg["poses"].items()})
         else:
             stream.event(msg["t"], msg["level"], msg["text"])
-    stream.close()
-    if serve:  # keep serving what the run showed until Ctrl-C
-        import time
-        with contextlib.suppress(KeyboardInterrupt):
-            while True:
-                time.sleep(3600)
+    stream.close()  # the view lives as long as the run: the report and the log keep it
 
 
 class _Stream:

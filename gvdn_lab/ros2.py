@@ -12,9 +12,10 @@ believes that pose for good. Here nothing waits longer than a spin (``RunnerConf
   while it executes (nav2 sends feedback at its behaviour tree's rate), names the robot's nav2 as dead or
   hung (``faults``), and the run aborts;
 - each robot's ``amcl_pose`` (latched: transient local, depth 1) is kept fresh: AMCL publishes only on a
-  filter update (0.25 m or 0.2 rad of motion), so a robot whose pose is older than a second is asked for a
-  no-motion update (``request_nomotion_update``, which updates the filter with the odometry since the last
-  one). A pose's age, by its arrival and by its header stamp, is what the runner's watchdog reads;
+  filter update (0.25 m or 0.2 rad of motion), so a driving robot whose pose is older than a second (a standing
+  one: ten seconds) is asked for a no-motion update (``request_nomotion_update``, which updates the filter with
+  the odometry since the last one). A pose's age, by its arrival and by its header stamp, is what the runner's
+  watchdog reads;
 - the initial pose is what a person clicking RViz's 2D Pose Estimate sends (0.5 m and pi/12 rad of
   standard deviation), then AMCL is asked for no-motion updates until its estimate settles, so the
   preflight checks where AMCL found the robot, not the pose it was told;
@@ -44,8 +45,10 @@ from gvdn_lab.geometry import position_sigma
 from gvdn_lab.runner import RVIZ_SIGMA_XY, RVIZ_SIGMA_YAW, RunnerConfig
 from gvdn_lab.stop import StopSignals
 
-REFRESH = 1.0
-"""s: a robot whose amcl_pose is older than this is asked for a no-motion update."""
+REFRESH, IDLE_REFRESH = 1.0, 10.0
+"""s: a driving robot whose amcl_pose is older than ``REFRESH`` (a standing one: ``IDLE_REFRESH``) is asked for a
+no-motion update. Each forced update resamples AMCL's particles without motion noise: asked every second for a
+robot that stands for minutes, they would collapse the cloud into false confidence."""
 CANCEL_REFUSED = (1, 2)
 """action_msgs/CancelGoal's ERROR_REJECTED and ERROR_UNKNOWN_GOAL_ID: the goal was not cancelled."""
 STALLED = 1.0
@@ -227,7 +230,11 @@ class Nav2Robot:
             self.fault = f"{silent}{gone} (its nav2 is dead or hung)"
 
     def _cancel_stopping(self) -> None:
+        self.stopping = [g for g in self.stopping if not (g.handle is not None and not g.handle.accepted) and not (
+            g.result is not None and g.result.done() and not (g.cancel is not None and g.cancel.done()))]
         for g in self.stopping:
+            if g.result is not None and g.result.done():
+                g.ended = True  # its result is in: nothing to cancel
             if g.handle is None and g.send is not None and g.send.done():
                 g.handle = g.send.result()  # answered only now: cancel it, and hear how it ends
                 if g.handle is not None and g.handle.accepted:
@@ -268,7 +275,8 @@ class Nav2Robot:
             if not future.done() and now - at < self.config.answer_timeout:
                 return
             self.asked = None
-        if (force or now - self.arrived > REFRESH) and self.nomotion.service_is_ready():
+        every = REFRESH if self.goal is not None else IDLE_REFRESH
+        if (force or now - self.arrived > every) and self.nomotion.service_is_ready():
             self.asked = (self.nomotion.call_async(self.ros["Empty"].Request()), now)
 
     def pose_stamped(self, x: float, y: float, yaw: float) -> Any:
@@ -316,15 +324,14 @@ class Nav2Robot:
         discovery may deliver it late); without one, what is wrong (no pose at all: ``ready`` names it)."""
         start = time.monotonic()
         end = start + self.config.answer_timeout  # its own bound: nav2 was found active within the preflight's
-        future, seen = None, None
+        future, before = None, self.received
         while time.monotonic() < end:
             if future is None:
+                before = self.received
                 self.request_pose(force=True)  # the one outstanding request, made now or already made
                 future = self.asked[0] if self.asked is not None else None  # None: the service is not up yet
-            elif seen is None and future.done():
-                seen = self.received  # answered: the next pose is the update's
-            if seen is not None and self.received > seen:
-                return None
+            elif future.done() and self.received > before:
+                return None  # answered, and a pose published since it was asked
             yield
         if not math.isfinite(self.xy_yaw[0]):
             return None
@@ -470,8 +477,12 @@ class Ros2Fleet:
     def shutdown(self) -> None:
         """Destroy the nodes and shut rclpy down (safe to call twice)."""
         for robot in self.robots.values():
-            with contextlib.suppress(Exception):
+            with contextlib.suppress(Exception):  # shutting down: nothing more to do for it
+                robot.action.destroy()
+                self.executor.remove_node(robot.node)
                 robot.node.destroy_node()
+        with contextlib.suppress(Exception):
+            self.executor.shutdown(timeout_sec=1.0)
         self.robots = {}
         rclpy = self.ros["rclpy"]
         if rclpy.ok():

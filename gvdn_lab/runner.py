@@ -87,7 +87,8 @@ class RunnerConfig:
     feedback_timeout: float = 3.0
     """How long a goal may go without nav2's feedback while it executes before its nav2 counts as dead or hung."""
     pose_timeout: float = 6.0
-    """How old a robot's pose may get before the run aborts (a warning at a third of it)."""
+    """How old a driving robot's pose may get before the run aborts (a warning at a third of it); a standing
+    robot's, ``IDLE_POSE_FACTOR`` times as old (its pose is refreshed less often)."""
     progress_timeout: float = 30.0
     """How long a driving robot may go without getting 5 cm nearer its goal before the run aborts (a warning at a
     third of it)."""
@@ -172,7 +173,7 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
         else:
             x, y, yaw = nav.pose()
             sigma = nav.uncertainty()
-            check.x, check.y, check.sigma = x, y, sigma
+            check.x, check.y, check.sigma = x, y, (sigma if math.isfinite(sigma) else None)
             start, cell = doc["start"], tuple(doc["start"]["cell"])
             check.off = math.hypot(x - float(start["x"]), y - float(start["y"]))
             prior = getattr(nav, "prior", None)  # where AMCL had the robot before an initial pose was sent
@@ -273,6 +274,8 @@ class _Progress:
     since: float
 
 
+IDLE_POSE_FACTOR = 3
+"""How many times ``pose_timeout`` a standing robot's pose may age (it is refreshed every 10 s, not every second)."""
 PROGRESS_STEP = 0.05
 """m nearer its goal that counts as progress for the watchdog."""
 REPEAT = 10.0
@@ -297,11 +300,14 @@ class LabRun:
         make_output_folder(self.out)
         self.held = contextlib.ExitStack()  # the run folder, for this process alone (released in write_report)
         self.held.enter_context(folder_lock(self.out))
-        if os.path.lexists(self.out / REPORT_FILE):
+        try:
+            if os.path.lexists(self.out / REPORT_FILE):
+                raise GvdnError(f"{self.out} holds another run's report: choose another --out")
+            check_output_file(self.out / REPORT_FILE)
+            self.log_file = open_append(self.out / LOG_FILE)  # never through a link, nor a FIFO; closed in write_report
+        except BaseException:
             self.held.close()
-            raise GvdnError(f"{self.out} holds another run's report: choose another --out")
-        check_output_file(self.out / REPORT_FILE)
-        self.log_file = open_append(self.out / LOG_FILE)  # never through a link, never a FIFO; closed in write_report
+            raise
         self.modified = list(modified)
         self.log_error: str | None = None
         self.t0: float | None = None
@@ -455,12 +461,15 @@ class LabRun:
             return
         for r, nav in self.robots.items():
             age = nav.pose_age() if hasattr(nav, "pose_age") else 0.0
-            if age > cfg.pose_timeout:
+            k = ex.active[r]
+            if k is not None and ex.logs[r][k].sent is not None:  # a robot that just set off: from its goal on
+                age = min(age, t - ex.logs[r][k].sent)
+            bound = cfg.pose_timeout * (1 if k is not None else IDLE_POSE_FACTOR)
+            if age > bound:
                 ex.abort(f"{r}: no fresh pose for {age:.1f} s (its localization stopped publishing)")
                 return
-            self._warn(t, r, "pose", age > cfg.pose_timeout / 3,
-                       f"{r}: no fresh pose for {age:.1f} s (the run aborts at {cfg.pose_timeout:g} s)")
-            k = ex.active[r]
+            self._warn(t, r, "pose", age > bound / 3,
+                       f"{r}: no fresh pose for {age:.1f} s (the run aborts at {bound:g} s)")
             if k is None:
                 self.progress.pop(r, None)
                 self._warn(t, r, "progress", False, "")
@@ -540,7 +549,7 @@ class LabRun:
             "halted": self.halted, "modified_plan": self.modified,
             "schedule": {"graph": self.schedule.get("graph"), "sha256": schedule_digest(self.schedule),
                          "crossing_order": self.schedule["plan"]["crossing_order"]},
-            "config": {k: v for k, v in asdict(self.config).items()},
+            "config": asdict(self.config),
             "preflight": [asdict(c) for c in self.checks], "error_budget": self.budget,
             "waypoints": waypoints, "arrivals": arrivals,
             "crossing_order": crossing_order(self.schedule, done) if ex is not None else [],

@@ -10,10 +10,13 @@ shuts down (a second Ctrl-C) is recorded without breaking the shutdown. Every wa
 
 from __future__ import annotations
 
+import os
 import signal
 from types import FrameType
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGTSTP, signal.SIGQUIT)
+FORCE_AFTER = 3
+"""The signal that ends the runner at once, without its halt (the first two wait for it: it is bounded)."""
 
 
 class Stopped(Exception):
@@ -33,10 +36,15 @@ class StopSignals:
     def install(self) -> StopSignals:
         for number in SIGNALS:
             signal.signal(number, self._handler)
+        # a runner in the background on a terminal set to stop writers (stty tostop) would be stopped by its own
+        # status lines, the robots unwatched: its lines are written regardless
+        signal.signal(signal.SIGTTOU, signal.SIG_IGN)
         return self
 
     def _handler(self, number: int, frame: FrameType | None) -> None:
         self.received.append((signal.Signals(number).name, number))
+        if len(self.received) >= FORCE_AFTER:  # the halt itself hangs: the operator's third signal ends it now
+            os._exit(128 + number)
 
     @property
     def first(self) -> tuple[str, int] | None:

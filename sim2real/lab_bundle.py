@@ -87,8 +87,9 @@ def check_plan_folder(folder: Path) -> None:
     if not problems:
         code = {name for name in read_plan_files(folder) if name.endswith((".py", ".pyc")) or ("/" in name and
                 name.split("/")[0] == LAB_PACKAGE)}
-        problems = [f"{name!r} is not the installed gvdn_lab's" for name, data in lab_files().items()
-                    if (folder / name).read_bytes() != data]
+        problems = [f"{name!r} is missing (a plan exported with another gvdn)" if not (folder / name).is_file()
+                    else f"{name!r} is not the installed gvdn_lab's" for name, data in lab_files().items()
+                    if not (folder / name).is_file() or (folder / name).read_bytes() != data]
         problems += [f"{name!r} is code export does not write" for name in sorted(code - set(lab_files()))]
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""

@@ -388,8 +388,11 @@ def test_a_localization_that_stops_publishing_is_named_then_the_run_aborts(plan_
     blue and the pose's age, then the run aborts at the pose timeout."""
     done, report = _run_lab(_interpreter(), plan_h, tmp_path, blue={"amcl_dies": 1.0})
     assert done.returncode == 1
-    assert re.fullmatch(r"blue: no fresh pose for 6\.\d s \(its localization stopped publishing\)", report["aborted"])
-    assert re.search(r"WARN  blue: no fresh pose for 2\.\d s \(the run aborts at 6 s\)", done.stdout)
+    # 6 s while it drives (18 s if it was standing when its pose went stale)
+    # 6 s from its goal while it drives, 18 s while it stands
+    assert re.fullmatch(r"blue: no fresh pose for \d+\.\d s \(its localization stopped publishing\)",
+                        report["aborted"]), report["aborted"]
+    assert re.search(r"WARN  blue: no fresh pose for \d+\.\d s \(the run aborts at (6|18) s\)", done.stdout)
     _every_goal_ended(tmp_path)
 
 
@@ -397,9 +400,11 @@ def test_a_localization_that_stops_publishing_is_named_then_the_run_aborts(plan_
 def test_poses_that_keep_arriving_with_one_old_stamp_are_stale(plan_h: Path, tmp_path: Path) -> None:
     """A pose's age is read by its header stamp as well as by its arrival: poses that keep arriving with one
     frozen stamp are no fresher than none."""
-    done, report = _run_lab(_interpreter(), plan_h, tmp_path, yellow={"stamps_freeze": 1.0})
+    done, report = _run_lab(_interpreter(), plan_h, tmp_path, yellow={"stamps_freeze": 1.0, "speed": 0.5},
+                            **{ns: {"speed": 0.5} for ns in ("red", "blue", "green")})  # a run longer than 18 s
     assert done.returncode == 1
-    assert re.match(r"yellow: no fresh pose for 6\.\d s", report["aborted"])
+    assert re.match(r"yellow: no fresh pose for \d+\.\d s \(its localization stopped publishing\)$",
+                    report["aborted"]), report["aborted"]
     _every_goal_ended(tmp_path)
 
 
