@@ -393,7 +393,9 @@ def run(argv: list[str] | None = None) -> int:
             raise GvdnError(f"--schedule brings its own plan, layout and execution: drop {drop}")
         schedule = load_schedule(args.schedule, allow_modified=args.allow_modified_plan)
     cell_size = args.cell_size
-    layout = layout_of(schedule) if schedule is not None else layout_from(args.layout, cell_size=cell_size)
+    # a simulation may drive a calibration no lab passes (the verdict then shows why); export holds the bound
+    layout = layout_of(schedule) if schedule is not None else layout_from(args.layout, cell_size=cell_size,
+                                                                          strict=False)
     config = RolloutConfig(**options, disturbances=load_disturbances(args.disturb))
     check_passable(layout, radius=robot_outline()[0], min_clearance=config.min_clearance)
     resolved = (resolve_policy(args.graph, args.policy) if schedule is None

@@ -188,7 +188,7 @@ class SweepConfig:
 
     def make_layout(self) -> GridLayout:
         """The lab layout: the ``--layout`` file (with ``--cell-size`` overriding), else the nominal grid."""
-        return layout_from(self.layout, cell_size=self.cell_size)
+        return layout_from(self.layout, cell_size=self.cell_size, strict=False)  # research layouts too
 
     def tasks(self) -> list[tuple[int, int, int]]:
         """(trial, mode index, level index) in trial-major order, so an interrupted sweep is even across cells."""
