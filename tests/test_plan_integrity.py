@@ -297,7 +297,7 @@ def test_a_schedule_whose_keys_a_tool_re_sorted_is_named_as_such(plan: Path) -> 
 
 # -- the hostile pass's finds ------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("planted", ["pathlib.py", "hashlib.pyc"])
+@pytest.mark.parametrize("planted", ["pathlib.py", pytest.param("hashlib.pyc", marks=pytest.mark.slow)])
 def test_nothing_planted_beside_the_runner_runs_before_the_manifest_check(plan: Path, tmp_path: Path,
                                                                          planted: str) -> None:
     """Python puts a script's folder first on its path: a plan's own pathlib.py (or a bare .pyc) would be imported
@@ -352,7 +352,7 @@ def test_extra_code_listed_in_a_rewritten_manifest_is_refused_by_the_simulation(
     assert "'gvdn_lab/extra.py' is code export does not write" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("where", ["x", "cell_size"])
+@pytest.mark.parametrize("where", ["x", pytest.param("cell_size", marks=pytest.mark.slow)])
 def test_an_integer_beyond_any_float_is_one_line(plan: Path, where: str) -> None:
     def change(doc: dict) -> None:
         if where == "x":
@@ -377,6 +377,7 @@ def test_folders_nested_too_deeply_in_a_plan_are_one_line(plan: Path) -> None:
         os.close(fds.pop())
 
 
+@pytest.mark.slow
 def test_a_run_folder_in_use_by_another_run_is_refused(plan: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     first = subprocess.Popen([sys.executable, str(plan / "run_lab.py"), "--dry-run", "--speed", "0.2", "--out",
@@ -392,7 +393,7 @@ def test_a_run_folder_in_use_by_another_run_is_refused(plan: Path, tmp_path: Pat
         first.communicate(timeout=30)
 
 
-@pytest.mark.parametrize("out", ["", "plan/gvdn_lab", "plan"])
+@pytest.mark.parametrize("out", ["", *(pytest.param(o, marks=pytest.mark.slow) for o in ("plan/gvdn_lab", "plan"))])
 def test_a_run_writes_only_into_the_plans_lab_runs_or_outside_it(plan: Path, out: str) -> None:
     _refused(_run(plan, "--preflight-only", "--out", str(plan.parent / out) if out else ""), "--out")
     assert not (plan / "gvdn_lab" / "lab_run.json").exists()

@@ -487,6 +487,7 @@ class _SimulatedTimeFleet(KinematicFleet):
         self.now += seconds
 
 
+@pytest.mark.slow
 def test_a_waiting_robots_line_says_for_how_long_every_ten_seconds(plan: Path, tmp_path: Path) -> None:
     """Slow robots (5 cm/s, 16 s a cell) keep others waiting: each waiting line is repeated with its duration."""
     schedule = json.loads((plan / "schedule.json").read_text())
@@ -499,6 +500,7 @@ def test_a_waiting_robots_line_says_for_how_long_every_ten_seconds(plan: Path, t
     assert any(line.startswith(("red", "blue", "green", "yellow")) and "(for 10 s)" in line for line in repeats)
 
 
+@pytest.mark.slow
 def test_robots_placed_on_each_others_cells_are_refused_even_with_set_initial_pose(plan_h: Path,
                                                                                   tmp_path: Path) -> None:
     """red and blue swapped: AMCL had each 3.2 m from its start cell, farther than AMCL would find it from the pose

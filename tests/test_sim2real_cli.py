@@ -481,6 +481,7 @@ def test_serve_keeps_serving_the_recording_until_ctrl_c(tmp_path: Path) -> None:
     assert proc.returncode == 0
 
 
+@pytest.mark.slow  # a rollout: the full tier runs it
 def test_the_recording_opens_on_the_verdict_with_colours_that_tell_apart(tmp_path: Path) -> None:
     """What a person needs to judge the run is in the recording: the verdict document (verdict, options,
     makespan, clearances); each robot pair has a colour of its own, and the threshold and findings one no robot
