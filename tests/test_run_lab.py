@@ -650,3 +650,19 @@ def test_a_live_viewer_that_never_answers_never_holds_the_run_up(plan: Path, tmp
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "run" / "lab_run.json").read_text())
     assert report["finished"] and report["loop"]["rate_hz"] >= 10 and time.monotonic() - started < 60
+
+
+def test_the_live_view_on_a_taken_port_is_refused_before_the_run(plan: Path, tmp_path: Path) -> None:
+    import socket
+
+    from gvdn_lab.live import GRPC_PORT
+
+    with socket.socket() as held:
+        try:
+            held.bind(("0.0.0.0", GRPC_PORT))
+        except OSError:
+            pytest.skip(f"port {GRPC_PORT} is taken on this machine already")
+        held.listen(1)
+        done = subprocess.run([sys.executable, str(plan / "run_lab.py"), "--dry-run", "--out", str(tmp_path / "run"),
+                               "--serve"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and f"--serve needs port {GRPC_PORT}" in done.stderr

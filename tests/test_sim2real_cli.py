@@ -562,3 +562,18 @@ def test_a_browser_opens_the_served_recording_on_its_views(tmp_path: Path) -> No
     for name, colour in COLOURS.items():
         near = (np.abs(shot - np.array(colour[:3])) < 0.08).all(axis=-1).sum()
         assert near > 200, (name, near)  # each robot's colour covers its grid disc and its body in the lab
+
+
+def test_serve_on_a_taken_port_is_refused_before_the_simulation(tmp_path: Path, capsys) -> None:
+    import socket
+
+    from sim2real.live import GRPC_PORT, _port_free
+
+    if not _port_free(GRPC_PORT):
+        pytest.skip(f"port {GRPC_PORT} is taken on this machine already")
+    with socket.socket() as held:
+        held.bind(("0.0.0.0", GRPC_PORT))
+        held.listen(1)
+        assert main(["--graph", "fig2i", "--quiet", "--out", str(tmp_path / "x.rrd"), "--serve"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--serve needs port {GRPC_PORT}" in err and not (tmp_path / "x.json").exists()
