@@ -80,6 +80,37 @@ def check_live(connect: str | None, serve: bool) -> None:
                     raise GvdnError(f"--serve needs port {number}, which another program holds") from None
 
 
+def serve_here() -> tuple[Any, str]:
+    """Start Rerun's server and web viewer bound to 127.0.0.1 (``rerun --serve-web --bind``), print the URL that opens
+    the run in a browser; the server process and the gRPC URL to stream to."""
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    import time
+    from urllib.parse import quote
+
+    binary = Path(sys.executable).parent / "rerun"
+    rerun = str(binary) if binary.is_file() else shutil.which("rerun")
+    if rerun is None:
+        raise GvdnError("--serve needs Rerun's viewer (rerun) on this machine: pip install rerun-sdk")
+    server = subprocess.Popen([rerun, "--serve-web", "--bind", "127.0.0.1", "--port", str(GRPC_PORT),
+                               "--web-viewer-port", str(WEB_PORT)], stdin=subprocess.DEVNULL,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and server.poll() is None:
+        try:
+            with socket.create_connection(("127.0.0.1", WEB_PORT), timeout=1.0):
+                break
+        except OSError:
+            time.sleep(0.1)
+    if server.poll() is not None:
+        raise GvdnError(f"Rerun's server could not start (ports {GRPC_PORT} and {WEB_PORT})")
+    url = f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy"
+    print(f"live view: http://localhost:{WEB_PORT}/?url={quote(url, safe='')} (this machine only)", flush=True)
+    return server, url
+
+
 class LiveView:
     """The runner's side of the live view: a process of its own (``view_process``) fed through a pipe."""
 
@@ -92,9 +123,12 @@ class LiveView:
         from gvdn_lab.terminal import Terminal
 
         self.json = json
+        self.server = None
+        if serve:  # Rerun's own server, on this machine only (the SDK's servers listen on every interface)
+            self.server, connect = serve_here()
         here = str(Path(__file__).resolve().parent.parent)
         code = f"import sys; sys.path.insert(0, {here!r}); from gvdn_lab.live import view_process; view_process()"
-        args = [sys.executable, "-B", "-c", code, str(schedule_file), connect or "", "serve" if serve else ""]
+        args = [sys.executable, "-B", "-c", code, str(schedule_file), connect or ""]
         # a session of its own: the operator's Ctrl-C and Ctrl-Z are the runner's, which then closes the view
         self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=None, stderr=subprocess.DEVNULL,
                                      start_new_session=True)
@@ -118,19 +152,25 @@ class LiveView:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        if self.server is not None:
+            self.server.terminate()
+            try:
+                self.server.wait(timeout=CLOSE_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                self.server.kill()
 
 
 def view_process() -> None:
-    """The view's own process: ``argv`` schedule file, URL (empty: none), ``serve`` (or empty); JSON lines on stdin."""
+    """The view's own process: ``argv`` the schedule file and the URL to stream to; JSON lines on stdin."""
     import json
     import sys
 
     from gvdn_lab.executor import layout_of
 
-    schedule_file, connect, serve = sys.argv[1], sys.argv[2] or None, sys.argv[3] == "serve"
+    schedule_file, connect = sys.argv[1], sys.argv[2] or None
     with open(schedule_file, encoding="utf-8") as f:
         schedule = json.load(f)
-    stream = _Stream(layout_of(schedule), list(schedule["robots"]), connect=connect, serve=serve)
+    stream = _Stream(layout_of(schedule), list(schedule["robots"]), connect=connect)
     for line in sys.stdin:
         msg = json.loads(line)
         if "poses" in msg:
@@ -141,23 +181,13 @@ def view_process() -> None:
 
 
 class _Stream:
-    """Streams one lab run to Rerun: ``connect`` a viewer's URL, or ``serve`` the web viewer on ``web_port``."""
+    """Streams one lab run to the Rerun viewer or server at ``connect`` (the view process's side)."""
 
-    def __init__(self, layout: GridLayout, robots: Sequence[str], *, connect: str | None = None,
-                 serve: bool = False, web_port: int = WEB_PORT) -> None:
+    def __init__(self, layout: GridLayout, robots: Sequence[str], *, connect: str | None = None) -> None:
         rr = self.rr = import_rerun()
         self.layout, self.robots = layout, list(robots)
         self.rec = rr.RecordingStream("gvdn_sim2real", recording_id=None)
-        if serve:
-            from urllib.parse import quote
-
-            url = self.rec.serve_grpc(grpc_port=GRPC_PORT)
-            rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
-            # Rerun's servers take no bind address: they listen on every interface of this machine
-            print(f"live view: http://localhost:{web_port}/?url={quote(url, safe='')} (served on every interface of "
-                  "this machine: on a shared network, use --connect to a viewer instead)", flush=True)
-        else:
-            self.rec.connect_grpc(connect or DEFAULT_URL)
+        self.rec.connect_grpc(connect or DEFAULT_URL)
         self.rec.send_recording_name("lab run")
         self._scene()
 

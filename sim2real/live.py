@@ -10,8 +10,8 @@ mid-way therefore never costs the file, the report or the verdict lines: ``--con
 process, given ``SEND_TIMEOUT`` s (a viewer that accepts the connection and never answers would otherwise
 hang this process at exit). Everything that can be known before the simulation is checked before it (``check``):
 the URL's form, that something listens there, that ``--serve``'s ports are free, that ``--spawn`` has a viewer
-and a display. Rerun's servers listen on every interface of the machine (its API takes no address to bind):
-``--serve`` says so.
+and a display. ``--serve`` runs Rerun's own server (``rerun --serve-web``) on ``--bind``'s address: this machine
+only unless asked.
 
 ``python -m sim2real.live RECORDING URL`` is the sender (its exit status: 0 sent).
 """
@@ -19,6 +19,7 @@ and a display. Rerun's servers listen on every interface of the machine (its API
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import socket
@@ -78,6 +79,7 @@ class LiveView:
     connect: str | None = None
     spawn: bool = False
     serve: bool = False
+    bind: str = "127.0.0.1"
 
     def __post_init__(self) -> None:
         if sum((self.connect is not None, self.spawn, self.serve)) > 1:
@@ -100,6 +102,8 @@ class LiveView:
                 raise GvdnError(f"no Rerun viewer answers at {self.connect} ({exc.strerror or exc}): start one "
                                 f"(rerun) or drop --connect") from None
         if self.serve:
+            if viewer_binary() is None:
+                raise GvdnError("--serve needs Rerun's viewer (rerun), which this environment lacks")
             for port in (GRPC_PORT, WEB_PORT):
                 if not _port_free(port):
                     raise GvdnError(f"--serve needs port {port}, which another program holds: stop it, or open "
@@ -131,7 +135,7 @@ class LiveView:
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
             say(f"live view: a Rerun viewer started on {recording}")
         elif self.serve:
-            serve(recording, say)
+            serve(recording, say, bind=self.bind)
 
 
 def _stream_of(recording: Path) -> tuple[rr.RecordingStream, RrdReader]:
@@ -152,22 +156,35 @@ def send(recording: Path, url: str) -> None:
     rec.disconnect()
 
 
-def serve(recording: Path, say=print) -> None:
-    """Serve the recording (gRPC on ``GRPC_PORT``) and the web viewer (``WEB_PORT``) from this process until Ctrl-C;
-    the printed URL opens the recording itself, not the viewer's welcome page."""
-    from sim2real.recording import default_blueprint
-
-    rec, reader = _stream_of(recording)
-    uri = rec.serve_grpc(grpc_port=GRPC_PORT, default_blueprint=default_blueprint())
-    rec.send_chunks(reader.stream(store=reader.recordings()[0]))
-    rr.serve_web_viewer(web_port=WEB_PORT, open_browser=False, connect_to=uri)
-    say(f"serving the recording at http://localhost:{WEB_PORT}/?url={quote(uri, safe='')} (Rerun listens on every "
-        "interface of this machine; Ctrl-C to stop)")
+def serve(recording: Path, say=print, *, bind: str = "127.0.0.1") -> None:
+    """Serve the recording (gRPC on ``GRPC_PORT``) and the web viewer (``WEB_PORT``) until Ctrl-C, with Rerun's own
+    server (``rerun --serve-web``) listening on ``bind`` only (this machine alone, unless asked); the printed URL
+    opens the recording itself, not the viewer's welcome page."""
+    server = subprocess.Popen([str(viewer_binary()), "--serve-web", "--bind", bind, "--port", str(GRPC_PORT),
+                               "--web-viewer-port", str(WEB_PORT), str(recording)],
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    host = "localhost" if bind in ("127.0.0.1", "localhost", "::1") else bind
+    uri = f"rerun+http://{'127.0.0.1' if host == 'localhost' else host}:{GRPC_PORT}/proxy"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and server.poll() is None:
+        try:
+            with socket.create_connection(("127.0.0.1" if host == "localhost" else host, WEB_PORT), timeout=1.0):
+                break
+        except OSError:
+            time.sleep(0.1)
+    if server.poll() is not None:
+        raise GvdnError(f"Rerun's server could not start on {bind} (ports {GRPC_PORT} and {WEB_PORT})")
+    where = "this machine only" if host == "localhost" else f"{bind}: every machine that reaches it"
+    say(f"serving the recording at http://{host}:{WEB_PORT}/?url={quote(uri, safe='')} (to {where}; Ctrl-C to "
+        "stop)")
     try:
-        while True:
-            time.sleep(3600)
+        server.wait()
     except KeyboardInterrupt:
         pass
+    finally:
+        server.terminate()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            server.wait(timeout=10)
 
 
 def add_live_flags(p: argparse.ArgumentParser) -> None:
@@ -177,10 +194,12 @@ def add_live_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spawn", action="store_true", help="also show the recording in a Rerun viewer started here")
     p.add_argument("--serve", action="store_true",
                    help=f"also serve the recording to a browser (http://localhost:{WEB_PORT}) until Ctrl-C")
+    p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                   help="the address --serve listens on (default: this machine only; 0.0.0.0: every interface)")
 
 
 def live_from(args: argparse.Namespace) -> LiveView:
-    return LiveView(connect=args.connect, spawn=args.spawn, serve=args.serve)
+    return LiveView(connect=args.connect, spawn=args.spawn, serve=args.serve, bind=args.bind)
 
 
 def main(argv: list[str] | None = None) -> int:
