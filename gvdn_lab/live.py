@@ -153,11 +153,14 @@ class LiveView:
             self.proc.kill()
             self.proc.wait()
         if self.server is not None:
-            self.server.terminate()
+            import signal
+
+            self.server.send_signal(signal.SIGINT)  # how Rerun's server stops; then harder
             try:
                 self.server.wait(timeout=CLOSE_TIMEOUT)
             except subprocess.TimeoutExpired:
                 self.server.kill()
+                self.server.wait()
 
 
 def view_process() -> None:

@@ -19,9 +19,9 @@ only unless asked.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -163,28 +163,31 @@ def serve(recording: Path, say=print, *, bind: str = "127.0.0.1") -> None:
     server = subprocess.Popen([str(viewer_binary()), "--serve-web", "--bind", bind, "--port", str(GRPC_PORT),
                                "--web-viewer-port", str(WEB_PORT), str(recording)],
                               stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    host = "localhost" if bind in ("127.0.0.1", "localhost", "::1") else bind
-    uri = f"rerun+http://{'127.0.0.1' if host == 'localhost' else host}:{GRPC_PORT}/proxy"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and server.poll() is None:
-        try:
-            with socket.create_connection(("127.0.0.1" if host == "localhost" else host, WEB_PORT), timeout=1.0):
-                break
-        except OSError:
-            time.sleep(0.1)
-    if server.poll() is not None:
-        raise GvdnError(f"Rerun's server could not start on {bind} (ports {GRPC_PORT} and {WEB_PORT})")
-    where = "this machine only" if host == "localhost" else f"{bind}: every machine that reaches it"
-    say(f"serving the recording at http://{host}:{WEB_PORT}/?url={quote(uri, safe='')} (to {where}; Ctrl-C to "
-        "stop)")
-    try:
+    try:  # from here on, however it ends (Ctrl-C included), the server goes with this command
+        host = "localhost" if bind in ("127.0.0.1", "localhost", "::1") else bind
+        uri = f"rerun+http://{'127.0.0.1' if host == 'localhost' else host}:{GRPC_PORT}/proxy"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and server.poll() is None:
+            try:
+                with socket.create_connection(("127.0.0.1" if host == "localhost" else host, WEB_PORT), timeout=1.0):
+                    break
+            except OSError:
+                time.sleep(0.1)
+        if server.poll() is not None:
+            raise GvdnError(f"Rerun's server could not start on {bind} (ports {GRPC_PORT} and {WEB_PORT})")
+        where = "this machine only" if host == "localhost" else f"{bind}: every machine that reaches it"
+        say(f"serving the recording at http://{host}:{WEB_PORT}/?url={quote(uri, safe='')} (to {where}; Ctrl-C to "
+            "stop)")
         server.wait()
     except KeyboardInterrupt:
         pass
     finally:
-        server.terminate()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            server.wait(timeout=10)
+        server.send_signal(signal.SIGINT)  # how Rerun's server stops; then harder
+        try:
+            server.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
 
 
 def add_live_flags(p: argparse.ArgumentParser) -> None:

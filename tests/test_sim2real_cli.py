@@ -479,6 +479,10 @@ def test_serve_keeps_serving_the_recording_until_ctrl_c(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)
     assert proc.returncode == 0
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not _port_free(GRPC_PORT):
+        time.sleep(0.1)
+    assert _port_free(GRPC_PORT) and _port_free(WEB_PORT)  # Rerun's server went with the command
 
 
 @pytest.mark.slow  # a rollout: the full tier runs it
