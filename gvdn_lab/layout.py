@@ -240,12 +240,16 @@ def _toml_pair(xy: tuple[float, float]) -> str:
     return f"[{float(xy[0])!r}, {float(xy[1])!r}]"
 
 
-def _number(value: object, where: str) -> float:
+def is_finite_number(value: object) -> bool:
+    """An int or float (not a bool) that is finite as a float (an integer beyond any float is not)."""
     try:
-        ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
-    except OverflowError:  # an integer beyond any float
-        ok = False
-    if not ok:
+        return not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def _number(value: object, where: str) -> float:
+    if not is_finite_number(value):
         raise GvdnError(f"{where}: expected a finite number, got {value!r:.40}")
     return float(value)
 

@@ -35,7 +35,7 @@ from gvdn_lab.crossing import crossing_order
 from gvdn_lab.errors import GvdnError
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, COLS, GOALS, ROWS, is_open, start_yaw
-from gvdn_lab.layout import GridLayout, centre_room, move_yaw, wrap_angle
+from gvdn_lab.layout import GridLayout, centre_room, is_finite_number, move_yaw, wrap_angle
 from gvdn_lab.safe_files import parse_json
 
 NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -63,11 +63,7 @@ def _int(value: Any, where: str, *, lo: int = 0, hi: int = MAX_GRID_STEPS) -> in
 
 
 def _number(value: Any, where: str) -> float:
-    try:
-        ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
-    except OverflowError:  # an integer beyond any float
-        ok = False
-    if not ok:
+    if not is_finite_number(value):
         raise GvdnError(f"schedule: {where} must be a finite number, got {value!r:.40}")
     return float(value)
 
