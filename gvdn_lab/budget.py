@@ -1,18 +1,31 @@
-"""The error budget of a plan on a lab, checked before anything moves: can robots that the dependency
-graph lets stand or drive side by side stay apart, given where their navigators may stop and how well
-they know where they are?
+"""The error budget of a plan on a lab, checked before anything moves: given where navigators may stop and
+how well robots know where they are (``gvdn_lab.error_model.ErrorModel``), will the run keep robots apart,
+keep them off the walls, and finish?
 
-A robot stops within its goal tolerance of a cell's centre, short of it along the way it came (a
-navigator that has reached its tolerance stops), and off its line by its tracking error; its true
-position differs from the reported one by its localization and calibration error (1-sigma ``sigma``
-per robot and axis). Under ADG execution two robots are never in one cell together, but any two
-of their *pieces* (a robot standing in a cell, or driving from one cell into the next) may coincide
-in time unless the graph orders them (one ends with a move that precedes, through the graph's edges
-and the robots' own sequences, the move that begins the other). The budget holds when, for every
-pair that may coincide in cells next to each other,
-the worst reported distance between the two shells along the plan's own moves and approach
-directions leaves the safety margin, both robots' tracking errors and ``confidence`` sigmas of their
-combined position error. It is a check of the layout and the navigator's settings, not of one run.
+A run is cut into *pieces*: a robot standing in a cell, or driving from one cell into the next. A robot
+stops within its goal tolerance short of a cell's centre along the way it came, and strays off its line by
+its tracking error and the drift its heading error gives a move (a standing robot: tracking, and its
+stop's place on the tolerance circle). Its true position differs from the reported one by its position
+error (1-sigma ``sigma`` per axis). Independent errors add root-sum-square at ``confidence`` sigmas (a
+tolerance stack-up's rule); the margin adds on top. The budget holds when all four terms do:
+
+- **separation**: every two pieces the dependency graph lets coincide in time, in cells next to each
+  other, keep the margin between their swept shells (as planned, the worst pair is printed);
+- **walls**: no piece touches a wall (wall cells and the grid's edge); a standing robot whose navigator
+  follows its drifting bias meets the bias's extreme over its wait, not one draw;
+- **liveness**: the release rule (``gvdn_lab.adg.has_left``, with the rule's own arithmetic: ``confidence``
+  of the leaver's sigma out of the cell, the margin, tracking and both sigmas clear of the waiter's path)
+  confirms each leaver the plan waits for before the waiter's patience runs out, with at most ``stall_risk``
+  of runs stalling. A leaver stops short of its nominal stop when white noise makes it stop on the first
+  report inside its tolerance; two robots' calibration errors shift the cell between them for good; a
+  slow bias drifts and so may confirm a leaver later (Siegert's mean first-passage time of an
+  Ornstein-Uhlenbeck process, over a seeded draw of the rest);
+- **heading**: the heading error at ``confidence`` sigmas stays under 90 degrees (else a robot circles its
+  goal);
+- **timing**: the slowest move (latency, lost goals sent again, a slow robot) fits in the patience.
+
+The separation's worst pair less its error stack is the plan's *certificate*: the smallest true distance
+between two shells that the graph lets stand or drive side by side, at ``confidence`` sigmas.
 """
 
 from __future__ import annotations
@@ -23,136 +36,329 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gvdn_lab.adg import DependencyGraph
-from gvdn_lab.facts import CONFIDENCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
-from gvdn_lab.grid import AGENT_NAMES
+from gvdn_lab.adg import DependencyGraph, release_clearance
+from gvdn_lab.error_model import ErrorModel
+from gvdn_lab.facts import CONFIRM_DWELL, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
+from gvdn_lab.geometry import square_clearance
+from gvdn_lab.grid import AGENT_NAMES, COLS, ROWS, is_open
 
 Cell = tuple[int, int]
+STALL_RISK = 0.05
+"""The largest share of runs the liveness term accepts to stall (a waiter never released): the completion
+of at least 95 % a sweep asks for."""
+_DRAWS = 4000  # draws of the static errors per dependency (seeded: the budget is deterministic)
 
 
 @dataclass(frozen=True)
 class ErrorBudget:
-    """What the budget is made of (metres)."""
+    """What the budget is made of (metres, seconds)."""
 
     cell_size: float
     """The side of a grid cell."""
-    goal_tolerance: float
-    """How far from a cell's centre a navigator may stop (nav2: the goal checker's ``xy_goal_tolerance``)."""
-    tracking: float
-    """How far off the straight line between cell centres a robot may drive or stop."""
-    sigma: float
-    """1-sigma of each robot's true position about its reported one, per axis (localization and calibration)."""
+    errors: ErrorModel
+    """The position, heading and controller errors."""
     radius: float = ROBOT_RADIUS
     margin: float = DEFAULT_MIN_CLEARANCE
-    confidence: float = CONFIDENCE
-    tolerance_name: str = "goal tolerance"
-    """How the goal tolerance is called where it is set (``nav2's xy_goal_tolerance``)."""
+    patience: float = 120.0
+    """s: how long a waiter may wait for a confirmation before the run counts as stalled."""
+    stall_risk: float = STALL_RISK
+    move_time: float = 0.0
+    """s: the longest one move may take at the budget's confidence (latency, lost goals sent again, a slow
+    robot): it must fit in ``patience``, or a run waiting on that move counts as stalled."""
 
     @property
-    def need(self) -> float:
-        """m between two shells (as reported) that keeps the margin with confidence."""
-        return self.margin + 2 * self.tracking + self.confidence * math.sqrt(2) * self.sigma
+    def pair_sigma(self) -> float:
+        """m: ``confidence`` sigmas of the distance between two robots (both position errors)."""
+        return self.errors.confidence * math.sqrt(2) * self.errors.sigma
 
     @property
-    def out_of_cell(self) -> float:
-        """m by which the shell of a robot stopped its goal tolerance short in the next cell is out of the cell
-        it left: what the release rule has to confirm it out (else the robot waiting for that cell waits on)."""
-        return self.cell_size / 2 - self.goal_tolerance - self.radius
+    def own_sigma(self) -> float:
+        """m: ``confidence`` sigmas of one robot's position error."""
+        return self.errors.confidence * self.errors.sigma
+
+
+@dataclass(frozen=True)
+class Term:
+    """One term of the budget: a value against what it needs, where it is tightest."""
+
+    name: str
+    """separation, walls, liveness or heading."""
+    value: float
+    need: float
+    where: str
+    detail: str
+    at_most: bool = False
+    """Whether the value must stay at or under ``need`` (a risk, an angle) rather than reach it."""
+
+    @property
+    def holds(self) -> bool:
+        return self.value <= self.need + 1e-12 if self.at_most else self.value >= self.need - 1e-9
+
+    def text(self) -> str:
+        return f"{self.name}: {self.where}: {self.detail}"
 
 
 @dataclass(frozen=True)
 class BudgetVerdict:
-    """The tightest pair of the plan, and whether the budget holds there."""
+    """Every term of the budget, and whether it holds."""
 
     budget: ErrorBudget
-    clearance: float
-    """m: the smallest worst-case distance between two shells that may be side by side, as reported."""
-    where: str
-    """Who and where: ``green standing in (1, 2), blue driving (1, 4) -> (1, 3)``."""
+    terms: tuple[Term, ...]
     max_tolerance: float | None = None
-    """When it fails: the largest goal tolerance (m, to 5 mm) with which it would hold (None: none would)."""
+    """When it fails: the largest goal tolerance (m, to 1 mm) with which it would hold (None: none would)."""
+
+    def term(self, name: str) -> Term:
+        return next(t for t in self.terms if t.name == name)
+
+    @property
+    def clearance(self) -> float:
+        """m: the smallest distance between two shells that may be side by side, as planned."""
+        return self.term("separation").value
+
+    @property
+    def where(self) -> str:
+        return self.term("separation").where
+
+    @property
+    def need(self) -> float:
+        """m: what the tightest pair needs."""
+        return self.term("separation").need
+
+    @property
+    def certified(self) -> float:
+        """m: the smallest true shell-to-shell distance of two robots side by side, at ``confidence`` sigmas."""
+        sep = self.term("separation")
+        return sep.value - (sep.need - self.budget.margin)
 
     @property
     def apart(self) -> bool:
-        """The tightest pair keeps the margin, the tracking errors and ``confidence`` sigmas."""
-        return self.clearance >= self.budget.need - 1e-9
-
-    @property
-    def confirmable(self) -> bool:
-        """A leaver stopped in the next cell can be confirmed out of the cell it left (``confidence`` sigmas), at
-        its nominal stop: a navigator stops where its own estimate is within tolerance, so the estimate starts
-        there; as it drifts, a waiter may wait until it drifts back (the sweeps measure how long)."""
-        b = self.budget
-        return b.out_of_cell >= b.confidence * b.sigma - 1e-9
+        return self.term("separation").holds
 
     @property
     def ok(self) -> bool:
-        """Robots side by side stay apart, and every leaver can be confirmed out of its cell."""
-        return self.apart and self.confirmable
+        return all(t.holds for t in self.terms)
+
+    @property
+    def failing(self) -> list[str]:
+        """The names of the terms that fail."""
+        return [t.name for t in self.terms if not t.holds]
 
     def describe(self) -> str:
-        """One line: the numbers, and (when it fails) what to change."""
-        b = self.budget
-        parts = (f"{b.margin:g} m margin + 2 x {b.tracking:g} m tracking + {b.confidence:g} x "
-                 f"{math.sqrt(2) * b.sigma:.3f} m of two robots' position error (sigma {b.sigma:.3f} m each)")
-        head = (f"error budget {'holds' if self.ok else 'fails'}: {self.where}: {self.clearance:.3f} m between shells, "
-                f"{b.need:.3f} m needed ({parts})")
-        if not self.confirmable:
-            head += (f"; a robot stopped {b.goal_tolerance:g} m short in the next cell is {b.out_of_cell:.3f} m out of "
-                     f"the cell it left, {b.confidence * b.sigma:.3f} m needed to confirm it out (the next robot "
-                     f"in would wait on)")
-        elif self.ok:
-            return head
-        # the pair's distance grows with the cell size one for one, the distance out of a cell by half
-        short = max(b.need - self.clearance, 2 * (b.confidence * b.sigma - b.out_of_cell))
+        """One line: every term's numbers; when it fails, the failing terms first, by how much, and what to change."""
+        b, sep, walls, live = self.budget, self.term("separation"), self.term("walls"), self.term("liveness")
+        if self.ok:
+            return (f"error budget holds: {sep.where}: {sep.value:.3f} m between shells, {sep.need:.3f} m needed "
+                    f"(certified {self.certified:.3f} m apart at {b.errors.confidence:g} sigma); walls "
+                    f"{walls.value:.3f} m, {walls.need:.3f} m needed; stall risk {_percent(live.value)}")
+        failing = [t for t in self.terms if not t.holds]
         fixes = []
         if self.max_tolerance is not None:
-            fixes.append(f"{b.tolerance_name} <= {self.max_tolerance:.3f} m (now {b.goal_tolerance:g} m)")
-        room = min((self.clearance - b.margin - 2 * b.tracking) / math.sqrt(2), b.out_of_cell) / max(b.confidence, 1e-9)
-        if room > 0 and b.confidence > 0:
-            fixes.append(f"localization sigma <= {room:.3f} m")
-        if short >= 0.005:
-            fixes.append(f"cells of about {b.cell_size + short:.2f} m")
-        fixes = fixes or ["a smaller goal tolerance, better localization or larger cells"]
-        return f"{head}: use {' or '.join(fixes)}"
+            fixes.append(f"{b.errors.tolerance_name} <= {self.max_tolerance:.3f} m (now {b.errors.goal_tolerance:g} m)")
+        fixes.append("better localization, calibration or heading, or larger cells")
+        return f"error budget fails: {'; '.join(t.text() for t in failing)}: use {' or '.join(fixes)}"
+
+
+def grid_walls(cell_size: float, origin: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """(k, 4) rectangles (centre x, y, half-widths x, y) of the walls: every closed cell of the grid and a
+    ring of cells round it, on the nominal grid (world frame)."""
+    half = cell_size / 2
+    return np.array([[origin[0] + c * cell_size, origin[1] - r * cell_size, half, half]
+                     for r in range(-1, ROWS + 1) for c in range(-1, COLS + 1) if not is_open(r, c)])
 
 
 def check_error_budget(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget,
-                       centre: Callable[[int, Cell], np.ndarray] | None = None) -> BudgetVerdict:
-    """The budget of a plan: its dependency graph and its robots' start cells (n, 2), judged at the tightest
-    pair of pieces (standing or driving) that the graph lets coincide in cells next to each other.
-    ``centre(robot, cell)`` is where that robot stands in a cell (world x, y (2,); default: the nominal grid
-    of ``budget.cell_size``), so that a calibrated layout's per-robot centres count."""
-    after = _precedence(graph)
+                       centre: Callable[[int, Cell], np.ndarray] | None = None,
+                       walls: np.ndarray | None = None) -> BudgetVerdict:
+    """The budget of a plan: its dependency graph and its robots' start cells (n, 2). ``centre(robot, cell)``
+    is where that robot stands in a cell (world x, y (2,); default: the nominal grid of ``budget.cell_size``),
+    so that a calibrated layout's per-robot centres count; ``walls`` (k, 4) as ``grid_walls`` (its default)."""
     at = centre or (lambda i, c: np.array([c[1] * budget.cell_size, -c[0] * budget.cell_size]))
-    verdict = _tightest(graph, starts, budget, after, at)
+    rects = grid_walls(budget.cell_size) if walls is None else np.asarray(walls, dtype=float)
+    after = _precedence(graph)
+    verdict = _verdict(graph, starts, budget, after, at, rects)
     if verdict.ok:
         return verdict
-    lo, hi = 0.0, budget.goal_tolerance  # the largest tolerance that holds, to 5 mm
-    if not _tightest(graph, starts, replace(budget, goal_tolerance=lo), after, at).ok:
+    lo, hi = 0.0, budget.errors.goal_tolerance  # the largest tolerance that holds, to 1 mm
+
+    def holds(tolerance: float) -> bool:
+        return _verdict(graph, starts, replace(budget, errors=replace(budget.errors, goal_tolerance=tolerance)),
+                        after, at, rects).ok
+
+    if not holds(lo):
         return verdict
-    while hi - lo > 0.005:
+    while hi - lo > 0.001:
         mid = (lo + hi) / 2
-        held = _tightest(graph, starts, replace(budget, goal_tolerance=mid), after, at).ok
-        lo, hi = (mid, hi) if held else (lo, mid)
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
     return replace(verdict, max_tolerance=math.floor(lo * 1000) / 1000)
 
 
-def _tightest(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget,
-              after: dict[tuple[int, int], set[tuple[int, int]]],
-              at: Callable[[int, Cell], np.ndarray]) -> BudgetVerdict:
+def _verdict(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget,
+             after: dict[tuple[int, int], set[tuple[int, int]]], at: Callable[[int, Cell], np.ndarray],
+             walls: np.ndarray) -> BudgetVerdict:
     pieces = [_pieces(graph, i, tuple(map(int, starts[i])), budget, at) for i in range(graph.n_robots)]
-    best, where = math.inf, "no two robots are ever side by side"
+    e = budget.errors
+    bound = e.heading_bound
+    heading = Term("heading", bound, math.pi / 2, "every robot", f"a {e.confidence:g}-sigma heading error of "
+                   f"{bound:.2f} rad, under {math.pi / 2:.2f} rad needed (else a robot circles its goal)",
+                   at_most=True)
+    timing = Term("timing", budget.move_time, budget.patience, "the slowest move",
+                  f"{budget.move_time:.1f} s at most for one move (latency, lost goals, a slow robot), "
+                  f"{budget.patience:g} s of patience", at_most=True)
+    terms = (_separation(graph, pieces, budget, after), _walls(pieces, budget, walls),
+             _liveness(graph, budget, at, after), heading, timing)
+    return BudgetVerdict(budget=budget, terms=terms)
+
+
+def _stack(*errors: float) -> float:
+    """Independent errors at the same confidence, root-sum-square (inf stays inf)."""
+    return math.inf if any(math.isinf(x) for x in errors) else math.sqrt(sum(x * x for x in errors))
+
+
+def _separation(graph: DependencyGraph, pieces: list[list[_Piece]], budget: ErrorBudget,
+                after: dict[tuple[int, int], set[tuple[int, int]]]) -> Term:
+    best: tuple[float, float, str] = (math.inf, math.inf, "no two robots are ever side by side")
+    worst_slack = math.inf
     for i in range(graph.n_robots):
         for j in range(i + 1, graph.n_robots):
             for p in pieces[i]:
                 for q in pieces[j]:
                     if not _near(p.cells, q.cells) or _ordered(p, q, after) or _ordered(q, p, after):
                         continue
-                    d = min(_segment_distance(*a, *b) for a in p.segments for b in q.segments) - 2 * budget.radius
-                    if d < best - 1e-12:
-                        best, where = d, f"{AGENT_NAMES[i]} {p.what}, {AGENT_NAMES[j]} {q.what}"
-    return BudgetVerdict(budget=budget, clearance=best, where=where)
+                    d = min(_segment_distance(*a, *c) for a in p.segments for c in q.segments) - 2 * budget.radius
+                    need = budget.margin + _stack(p.swell, q.swell, budget.pair_sigma)
+                    if d - need < worst_slack - 1e-12:
+                        worst_slack = d - need
+                        best = (d, need, f"{AGENT_NAMES[i]} {p.what}, {AGENT_NAMES[j]} {q.what}")
+    d, need, where = best
+    if math.isinf(d):
+        need = budget.margin
+    e = budget.errors
+    return Term("separation", d, need, where,
+                f"{d:.3f} m between shells, {need:.3f} m needed ({budget.margin:g} m margin + both robots' "
+                f"tracking and drift and {e.confidence:g} x {math.sqrt(2) * e.sigma:.3f} m of two robots' position "
+                f"error, root-sum-square; sigma {e.sigma:.3f} m each)")
+
+
+def _walls(pieces: list[list[_Piece]], budget: ErrorBudget, walls: np.ndarray) -> Term:
+    """No shell touches a wall: the planned distance covers the tracking and drift and the position error at
+    ``confidence`` (a standing robot that follows its bias: the bias's extreme while it may stand). The margin
+    is not asked here: a clearance under it is a near miss the judge reports, not a contact."""
+    e = budget.errors
+    standing = e.standing_sigmas(budget.patience)
+    best: tuple[float, float, str] = (math.inf, 0.0, "no walls")
+    worst_slack = math.inf
+    for i, own in enumerate(pieces):
+        for p in own:
+            d = min(_wall_distance(a, c, walls) for a, c in p.segments) - budget.radius
+            need = _stack(p.swell, standing if p.standing else budget.own_sigma)
+            if d - need < worst_slack - 1e-12:
+                worst_slack, best = d - need, (d, need, f"{AGENT_NAMES[i]} {p.what}")
+    d, need, where = best
+    return Term("walls", d, need, where,
+                f"{d:.3f} m from a wall, {need:.3f} m needed to touch none (tracking and drift and "
+                f"{e.confidence:g} sigma of position error {e.sigma:.3f} m, root-sum-square; a standing robot that "
+                f"follows its bias: its extreme over {budget.patience:g} s, {standing:.3f} m)")
+
+
+def _wall_distance(a: np.ndarray, c: np.ndarray, walls: np.ndarray) -> float:
+    """m from the segment a-c (a point when equal) to the nearest wall rectangle, sampled every 2 cm."""
+    n = max(2, math.ceil(float(np.hypot(*(c - a))) / 0.02) + 1)
+    xy = a + np.linspace(0.0, 1.0, n)[:, None] * (c - a)
+    d = np.maximum(np.abs(xy[:, None, :] - walls[None, :, :2]) - walls[None, :, 2:], 0.0)
+    return float(np.hypot(d[..., 0], d[..., 1]).min())
+
+
+def _liveness(graph: DependencyGraph, budget: ErrorBudget, at: Callable[[int, Cell], np.ndarray],
+              after: dict[tuple[int, int], set[tuple[int, int]]]) -> Term:
+    """The share of runs in which some waiter is never released (see the module docstring). A leaver that
+    moves on by itself is confirmed in the end; the leavers that count are those parked where they stopped
+    until the waiter has gone (their next move comes after the waiter's, or they have none)."""
+    e, conf = budget.errors, budget.errors.confidence
+    rng = np.random.default_rng(0)
+    calibration = math.sqrt(2) * e.calibration * rng.standard_normal(_DRAWS)  # two robots' centres, along the way
+    shortfall = _stop_shortfall(e, rng)
+    n_mean = max(1.0, CONFIRM_DWELL / e.control_dt)  # reports in the rule's mean
+    slow_var, white_var = e.slow ** 2, e.white ** 2 / n_mean
+    sigma_y = math.sqrt(slow_var + white_var)
+    tau_y = (slow_var * e.loc_bias_tau + white_var * CONFIRM_DWELL) / sigma_y ** 2 if sigma_y > 0 else 1.0
+    y0 = sigma_y * rng.standard_normal(_DRAWS)
+    path_need = budget.margin + e.tracking + conf * math.sqrt(2) * e.sigma
+    free, worst = 1.0, (0.0, "no robot waits for another")
+    for (j, m), deps in sorted(graph.deps.items()):
+        waiter = graph.moves[j][m]
+        for dep in deps:
+            i, k = dep.before.robot, dep.before.index
+            if k + 1 < len(graph.moves[i]) and (i, k + 1) not in after[(j, m)]:
+                continue  # it moves on by itself
+            out = graph.moves[i][k]
+            way = at(i, out.dst) - at(i, out.src)
+            stop = at(i, out.dst) - e.goal_tolerance * way / np.linalg.norm(way)
+            target = at(j, waiter.dst)
+            slack = min(square_clearance(stop, target, budget.cell_size / 2, budget.radius) - conf * e.sigma,
+                        release_clearance(stop, at(j, waiter.src), target, radius=budget.radius) - path_need)
+            gap = -(slack + calibration - shortfall)  # m the leaver's reported position must still drift on
+            risk = float(np.mean(_never_confirmed(gap, y0, sigma_y, tau_y, budget.patience)))
+            free *= 1 - risk
+            if risk >= worst[0]:
+                worst = (risk, f"{AGENT_NAMES[j]} waiting for {AGENT_NAMES[i]} to leave {dep.cell}")
+    stall = 1 - free
+    return Term("liveness", stall, budget.stall_risk, worst[1],
+                f"{_percent(stall)} of runs stall, at most {_percent(budget.stall_risk)} accepted (the release rule "
+                f"cannot confirm this leaver within {budget.patience:g} s: it stops "
+                f"{e.goal_tolerance:g} m short, calibration {e.calibration:g} m, white noise {e.white:.3f} m, "
+                f"slow bias {e.slow:.3f} m)", at_most=True)
+
+
+def _percent(x: float) -> str:
+    return f"{100 * x:.2g} %" if x < 0.1 else f"{100 * x:.0f} %"
+
+
+def _stop_shortfall(e: ErrorModel, rng: np.random.Generator) -> np.ndarray:
+    """(draws,) m a robot truly stops short of where it reports its tolerance crossed: it closes on its goal
+    ``approach_speed * control_dt`` per report and stops on the first report inside its tolerance, so a white
+    error that happens to point ahead stops it early (a selection: more reports, the earlier)."""
+    if e.white == 0:
+        return np.zeros(_DRAWS)
+    step = e.approach_speed * e.control_dt
+    ks = np.arange(math.ceil(8 * e.white / step) + 2, -math.ceil(8 * e.white / step) - 3, -1)
+    erf = np.frompyfunc(math.erf, 1, 1)
+    stop_here = 0.5 * (1 - erf(ks * step / (e.white * math.sqrt(2))).astype(float))  # P(the report is inside)
+    reach = np.concatenate([[1.0], np.cumprod(1 - stop_here)[:-1]])  # P(not stopped before)
+    p = reach * stop_here
+    return rng.choice(ks * step, size=_DRAWS, p=p / p.sum())
+
+
+_Z = np.linspace(-10.0, 12.0, 4401)
+_DZ = _Z[1] - _Z[0]
+
+
+def _siegert() -> np.ndarray:
+    """F(z) with F' = sqrt(2 pi) Phi(z) exp(z^2 / 2): an OU process of unit variance and time constant 1 takes
+    F(a) - F(x) on average to first reach a from x (Siegert, 1951)."""
+    erf = np.frompyfunc(math.erf, 1, 1)
+    phi = 0.5 * (1 + erf(_Z / math.sqrt(2)).astype(float))
+    integrand = math.sqrt(2 * math.pi) * phi * np.exp(_Z * _Z / 2)
+    return np.concatenate([[0.0], np.cumsum((integrand[1:] + integrand[:-1]) / 2) * _DZ])
+
+
+_F = _siegert()
+
+
+def _never_confirmed(gap: np.ndarray, y0: np.ndarray, sigma: float, tau: float, patience: float) -> np.ndarray:
+    """(draws,) probability that a process starting at ``y0`` (stationary OU, ``sigma``, ``tau``) has not yet risen
+    by ``gap`` after ``patience`` s (exponential first-passage law at Siegert's mean time); 0 where gap <= 0."""
+    out = np.zeros_like(gap)
+    need = gap > 0
+    if not need.any():
+        return out
+    if sigma == 0:
+        out[need] = 1.0
+        return out
+    a = np.clip((y0[need] + gap[need]) / sigma, _Z[0], _Z[-1])
+    x = np.clip(y0[need] / sigma, _Z[0], _Z[-1])
+    mean_time = tau * (np.interp(a, _Z, _F) - np.interp(x, _Z, _F))
+    out[need] = np.exp(-patience / np.maximum(mean_time, 1e-12))
+    return out
 
 
 @dataclass(frozen=True)
@@ -165,6 +371,9 @@ class _Piece:
     what: str
     begins: tuple[int, int] | None
     ends: tuple[int, int] | None
+    swell: float
+    """m the robot may be off these segments (tracking, heading drift), at the budget's confidence."""
+    standing: bool = False
 
 
 def _precedence(graph: DependencyGraph) -> dict[tuple[int, int], set[tuple[int, int]]]:
@@ -194,22 +403,25 @@ def _pieces(graph: DependencyGraph, i: int, start: Cell, b: ErrorBudget,
     def centre(c: Cell) -> np.ndarray:
         return np.asarray(at(i, c), dtype=float)
 
+    e = b.errors
     moves = graph.moves[i]
     here = centre(start)
     stop = (here, here)  # the start: at the cell's centre
     first = (i, 0) if moves else None
-    out = [_Piece(frozenset({start}), (stop,), f"standing in {start}", None, first)]
+    out = [_Piece(frozenset({start}), (stop,), f"standing in {start}", None, first, e.tracking, True)]
     for m in moves:
         dst = centre(m.dst)
         way = dst - centre(m.src)
-        way = way / np.linalg.norm(way)
-        new_stop = (dst - b.goal_tolerance * way, dst)  # anywhere from its tolerance short of the centre to it
+        length = float(np.linalg.norm(way))
+        way = way / length
+        new_stop = (dst - e.goal_tolerance * way, dst)  # anywhere from its tolerance short of the centre to it
         # from wherever it stood to wherever it may stop: the triangle of its old stop and the new centre
         out.append(_Piece(frozenset({m.src, m.dst}), ((stop[0], dst), (stop[1], dst), stop),
-                          f"driving {m.src} -> {m.dst}", (i, m.index), (i, m.index)))
+                          f"driving {m.src} -> {m.dst}", (i, m.index), (i, m.index), _stack(e.tracking,
+                                                                                            e.drift(length))))
         following = (i, m.index + 1) if m.index + 1 < len(moves) else None
         out.append(_Piece(frozenset({m.dst}), (new_stop,), f"standing in {m.dst} (from {m.src})", (i, m.index),
-                          following))
+                          following, e.stop_swell, True))
         stop = new_stop
     return out
 

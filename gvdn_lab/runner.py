@@ -33,8 +33,9 @@ from typing import Any, ClassVar, Protocol
 import numpy as np
 
 from gvdn_lab.adg import build_graph
-from gvdn_lab.budget import ErrorBudget, check_error_budget
+from gvdn_lab.budget import ErrorBudget, check_error_budget, grid_walls
 from gvdn_lab.crossing import goal_side_mask
+from gvdn_lab.error_model import ErrorModel
 from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of
 from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
@@ -201,10 +202,14 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
     layout = layout_of(schedule)
     sigma = max(sigmas, default=0.0)
     trace = trace_of(schedule)
+    # the worst robot's AMCL covariance as a slow bias (AMCL's error drifts with its particle cloud)
+    errors = ErrorModel(goal_tolerance=config.goal_tolerance, tracking=config.tracking, loc_bias=sigma,
+                        approach_speed=0.2, control_dt=config.period, tolerance_name="nav2's xy_goal_tolerance")
     verdict = check_error_budget(build_graph(trace), trace[0], ErrorBudget(
-        cell_size=layout.cell_size, goal_tolerance=config.goal_tolerance, tracking=config.tracking,
-        sigma=sigma, radius=ROBOT_RADIUS, margin=DEFAULT_MIN_CLEARANCE, tolerance_name="nav2's xy_goal_tolerance"),
-        centre=lambda i, c: np.asarray(layout.cell_to_world(*c, robot=AGENT_NAMES[i])))
+        cell_size=layout.cell_size, errors=errors, radius=ROBOT_RADIUS, margin=DEFAULT_MIN_CLEARANCE,
+        patience=config.idle_timeout),
+        centre=lambda i, c: np.asarray(layout.cell_to_world(*c, robot=AGENT_NAMES[i])),
+        walls=grid_walls(layout.cell_size, layout.origin))
     if not verdict.ok and sigmas:
         for check in checks:
             if check.sigma is not None and check.sigma >= sigma - 1e-12:

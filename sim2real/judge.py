@@ -143,8 +143,11 @@ def build_report(run: Run, rule: Rule, *, graph: str, policy_label: str, wall_st
         disturbance={"ranges": cfg.disturbances.to_dict(),
                      **(run.dist.summary() if run.dist is not None else {})},
         error_budget={} if run.budget is None else {
-            "holds": run.budget.ok, "clearance": run.budget.clearance, "need": run.budget.budget.need,
-            "where": run.budget.where, "line": run.budget.describe()},
+            "holds": run.budget.ok, "clearance": run.budget.clearance, "need": run.budget.need,
+            "certified": run.budget.certified, "where": run.budget.where, "line": run.budget.describe(),
+            "terms": {t.name: {"value": t.value, "need": t.need, "holds": t.holds, "where": t.where}
+                      for t in run.budget.terms},
+            "errors": run.budget.budget.errors.to_dict()},
         dependencies=[{"robot": AGENT_NAMES[d.after.robot], "step": d.after.step, "move": d.after.index,
                        "waits_for": AGENT_NAMES[d.before.robot], "leaving": list(d.cell),
                        "their_move": d.before.index} for d in run.graph.edges],

@@ -11,7 +11,8 @@ import numpy as np
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
 from gvdn_lab.adg import DependencyGraph
-from gvdn_lab.budget import BudgetVerdict, ErrorBudget, check_error_budget
+from gvdn_lab.budget import STALL_RISK, BudgetVerdict, ErrorBudget, check_error_budget, grid_walls
+from gvdn_lab.error_model import ErrorModel
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from gvdn_lab.layout import GridLayout
 from sim2real.controller import PROFILES, ControllerProfile
@@ -129,13 +130,40 @@ def check_passable(layout: GridLayout, *, radius: float, min_clearance: float) -
                         f"{need:.3f} m cells to pass the corridor with {min_clearance:g} m clearance")
 
 
+def error_model(config: RolloutConfig) -> ErrorModel:
+    """The error model (``gvdn_lab.error_model``) of a rollout: its controller's goal tolerance, tracking and
+    approach, and the disturbances' localization, heading and calibration error."""
+    profile, d = config.profile, config.disturbances
+    tolerance, limits = profile.waypoint.position_tolerance, profile.limits
+    # the controller's stopping profile: v = sqrt(2 x 0.8 a d) where it crosses its tolerance
+    approach = min(limits.max_linear, math.sqrt(2 * limits.max_linear_accel * 0.8 * tolerance))
+    return ErrorModel(goal_tolerance=tolerance, tracking=profile.tracking, loc_bias=d.loc_bias,
+                      loc_bias_tau=d.loc_bias_tau, loc_noise=d.loc_noise, calibration=d.calibration_error,
+                      heading=d.yaw_noise, approach_speed=approach, control_dt=config.control_dt,
+                      reengage_distance=profile.waypoint.reengage_distance,
+                      tolerance_name=profile.tolerance_name)
+
+
+def move_time(config: RolloutConfig, cell_size: float, *, n_moves: int) -> float:
+    """s: the longest one move of a run of ``n_moves`` may take, at the budget's stall risk: the slowest robot
+    turning a quarter and driving a cell, the largest latency, and as many lost goals in a row as one of the
+    run's moves may meet (``STALL_RISK``)."""
+    profile, d = config.profile, config.disturbances
+    speed = 1 - d.slowdown
+    drive = (cell_size / profile.limits.max_linear + (math.pi / 2) / profile.limits.max_angular) / speed
+    lost = 0
+    if d.drop_rate > 0:
+        lost = math.ceil(math.log(STALL_RISK / max(n_moves, 1)) / math.log(d.drop_rate))
+    return profile.goal_latency + d.latency + lost * d.retry_timeout + drive + profile.waypoint_pause
+
+
 def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutConfig, layout: GridLayout,
                  radius: float) -> BudgetVerdict:
-    """The error budget of a plan under ``config`` in ``layout`` (each robot's cell centres): its controller's
-    goal tolerance and tracking, and the disturbances' localization and calibration error (``gvdn_lab.budget``)."""
-    profile, d = config.profile, config.disturbances
-    return check_error_budget(graph, starts, ErrorBudget(
-        cell_size=layout.cell_size, goal_tolerance=profile.waypoint.position_tolerance, tracking=profile.tracking,
-        sigma=math.hypot(d.loc_bias, d.loc_noise, d.calibration_error), radius=radius, margin=config.min_clearance,
-        tolerance_name=profile.tolerance_name),
-        centre=lambda i, cell: layout.cell_to_world(*cell, robot=AGENT_NAMES[i]))
+    """The error budget of a plan under ``config`` in ``layout`` (each robot's cell centres, the walls of its
+    nominal grid), with the rollout's ``error_model`` and its step timeout as the waiters' patience."""
+    budget = ErrorBudget(cell_size=layout.cell_size, errors=error_model(config), radius=radius,
+                         margin=config.min_clearance, patience=config.step_timeout,
+                         move_time=move_time(config, layout.cell_size, n_moves=sum(map(len, graph.moves))))
+    return check_error_budget(graph, starts, budget,
+                              centre=lambda i, cell: layout.cell_to_world(*cell, robot=AGENT_NAMES[i]),
+                              walls=grid_walls(layout.cell_size, layout.origin))

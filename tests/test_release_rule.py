@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from gvdn import load_policy
 from gvdn.errors import GvdnError
 from gvdn_lab.adg import Dwell, build_graph, has_left
 from gvdn_lab.budget import ErrorBudget, check_error_budget
+from gvdn_lab.error_model import ErrorModel
 from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.geometry import position_sigma
 from gvdn_lab.layout import GridLayout
@@ -102,8 +104,8 @@ def test_the_budget_holds_for_the_shipped_levels_and_both_controllers(graph: str
 def test_the_budget_judges_the_plans_own_approach_directions() -> None:
     plan = play_grid(load_policy("fig2i"))
     g = build_graph(plan.trace)
-    tight = check_error_budget(g, plan.trace[0], ErrorBudget(cell_size=0.8, goal_tolerance=0.25, tracking=0.0,
-                                                             sigma=0.0))
+    tight = check_error_budget(g, plan.trace[0], ErrorBudget(cell_size=0.8, errors=ErrorModel(goal_tolerance=0.25,
+                                                                                              tracking=0.0)))
     # a robot stopped 0.25 m short beside another's way in: 0.8 - 0.25 - 2 r, not 0.8 - 2 x 0.25 - 2 r
     assert 0.8 - 0.25 - 2 * ROBOT_RADIUS - 0.03 < tight.clearance <= 0.8 - 0.25 - 2 * ROBOT_RADIUS + 1e-9
     assert "standing in" in tight.where and "driving" in tight.where
@@ -116,7 +118,7 @@ def test_a_failing_budget_is_one_line_with_the_numbers_and_what_to_change() -> N
                            radius=ROBOT_RADIUS)
     line = verdict.describe()
     assert not verdict.ok and "\n" not in line
-    assert "error budget fails" in line and "m between shells" in line and "m needed" in line
+    assert line.startswith("error budget fails: separation: ") and "m between shells" in line and "m needed" in line
     assert f"nav2's xy_goal_tolerance <= {verdict.max_tolerance:.3f} m (now 0.25 m)" in line
     fixed = error_budget(build_graph(plan.trace), plan.trace[0], layout=GridLayout(), radius=ROBOT_RADIUS,
                          config=RolloutConfig(controller="tb4-nav2", goal_tolerance=verdict.max_tolerance,
@@ -124,7 +126,62 @@ def test_a_failing_budget_is_one_line_with_the_numbers_and_what_to_change() -> N
     assert fixed.ok and 0.05 <= verdict.max_tolerance < 0.08  # the profile uses 0.05 m
     worse = error_budget(build_graph(plan.trace), plan.trace[0],
                          config=RolloutConfig(disturbances=WORSE_THAN_HARSH), layout=GridLayout(), radius=ROBOT_RADIUS)
-    assert "sigma 0.133 m each" in worse.describe() and "localization sigma <=" in worse.describe()
+    assert "sigma 0.133 m each" in worse.describe() and set(worse.failing) >= {"separation", "walls", "liveness"}
+
+
+def _budget(disturbances: Disturbances, controller: str = "create3", graph: str = "fig2i", **config: object):
+    plan = play_grid(load_policy(graph))
+    return error_budget(build_graph(plan.trace), plan.trace[0], layout=GridLayout(), radius=ROBOT_RADIUS,
+                        config=RolloutConfig(controller=controller, disturbances=disturbances, **config))
+
+
+def test_the_budget_names_each_term_that_breaks_and_by_how_much() -> None:
+    # each field alone, past the frontier, breaks its own term (and only it)
+    cases = {"walls": Disturbances(loc_bias=0.06),  # a standing Create 3 follows its bias into a wall
+             "liveness": Disturbances(calibration_error=0.05),  # two robots' centres of one cell differ for good
+             "heading": Disturbances(yaw_noise=0.6),  # 3 x 0.6 rad: past 90 degrees, a robot circles its goal
+             "timing": Disturbances(slowdown=0.98)}  # a robot at 2 % of its speed takes minutes for a cell
+    for term, disturbances in cases.items():
+        verdict = _budget(disturbances)
+        assert term in verdict.failing, (term, verdict.describe())
+        failed = verdict.term(term)
+        assert f"{term}: {failed.where}: " in verdict.describe()
+    walls = _budget(cases["walls"]).term("walls")
+    assert walls.value < walls.need and f"{walls.value:.3f} m from a wall, {walls.need:.3f} m needed" in walls.detail
+    live = _budget(cases["liveness"]).term("liveness")
+    assert live.value > 0.5 and "of runs stall, at most 5 % accepted" in live.detail
+
+
+def test_white_noise_stops_a_robot_short_and_so_breaks_liveness_before_an_equal_slow_bias() -> None:
+    # the same sigma: a slow bias drifts and so is confirmed in the end; white noise stops it short for good
+    assert _budget(Disturbances(loc_bias=0.05), controller="tb4-nav2").term("liveness").holds
+    assert not _budget(Disturbances(loc_noise=0.05), controller="tb4-nav2").term("liveness").holds
+    # a bias that decorrelates within the dwell is white noise
+    assert not _budget(Disturbances(loc_bias=0.05, loc_bias_tau=0.05), controller="tb4-nav2").term("liveness").holds
+
+
+def test_a_standing_robot_that_follows_its_bias_needs_more_room_from_the_walls() -> None:
+    create3 = ErrorModel(goal_tolerance=0.02, tracking=0.02, loc_bias=0.05, reengage_distance=0.05)
+    stays = replace(create3, reengage_distance=0.35)  # nav2 on a TurtleBot4 drives back only past 0.35 m
+    assert create3.standing_sigmas(120.0) > stays.standing_sigmas(120.0) == pytest.approx(3 * 0.05)
+    assert create3.standing_sigmas(120.0) > create3.standing_sigmas(10.0) > 3 * 0.05
+
+
+def test_heading_drift_is_the_pursuit_curves_and_a_right_angle_never_arrives() -> None:
+    model = ErrorModel(goal_tolerance=0.02, tracking=0.0, heading=0.1)
+    d = 0.3  # 3 sigma
+    assert model.drift(0.8) == pytest.approx(0.8 * math.sin(d) * math.exp(-d / math.tan(d)))
+    assert model.drift(0.8) == pytest.approx(0.8 * 0.3 / math.e, rel=0.1)  # small angles: L d / e
+    assert ErrorModel(goal_tolerance=0.02, tracking=0.0, heading=0.53).drift(0.8) == math.inf
+
+
+def test_the_standard_levels_keep_their_stall_risk_low_and_the_certificate_is_printed() -> None:
+    for controller in ("create3", "tb4-nav2"):
+        for level in ("moderate", "harsh"):
+            verdict = _budget(LEVELS[level], controller=controller)
+            assert verdict.ok and verdict.term("liveness").value < 0.05
+            assert verdict.certified >= verdict.budget.margin
+            assert f"certified {verdict.certified:.3f} m apart at 3 sigma" in verdict.describe()
 
 
 @pytest.mark.slow  # a subprocess and two rollouts: the full tier runs it

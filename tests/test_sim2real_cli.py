@@ -208,6 +208,9 @@ def test_strict_exits_non_zero_on_a_collision(tmp_path: Path, capsys, monkeypatc
     layout.write_text('[robots.red]\n"1,2" = [1.6, -0.45]\n')
     args = ["--graph", "fig2a", "--layout", str(layout), "--step-timeout", "8", "--quiet",
             "--out", str(tmp_path / "bad.rrd")]
+    assert main(args) == 2  # the budget sees red's cell in the wall
+    assert "error budget fails: walls: red" in capsys.readouterr().err
+    args.append("--ignore-error-budget")
     assert main(args) == 0  # reported, but not fatal without --strict
     out = capsys.readouterr().out
     assert "UNSAFE contact robot-wall: red" in out and "STALLED" in out and "AGREES" not in out
@@ -222,7 +225,8 @@ def test_strict_exits_non_zero_on_a_collision(tmp_path: Path, capsys, monkeypatc
 def test_strict_fails_a_near_miss_and_names_the_robot(tmp_path: Path, capsys) -> None:
     layout = tmp_path / "lab.toml"  # blue's corridor cells measured 0.22 m north: it passes 8 mm from the wall
     layout.write_text("[robots.blue]\n" + "".join(f'"1,{c}" = [{0.8 * c:.1f}, -0.58]\n' for c in (2, 3, 4)))
-    args = ["--graph", "fig2i", "--layout", str(layout), "--no-record", "--quiet", "--report", str(tmp_path / "r.json")]
+    args = ["--graph", "fig2i", "--layout", str(layout), "--no-record", "--quiet", "--report", str(tmp_path / "r.json"),
+            "--ignore-error-budget"]  # the budget refuses it (walls): run it to judge it
     assert main([*args, "--strict"]) == 1
     captured = capsys.readouterr()
     line = next(x for x in captured.out.splitlines() if x.startswith("UNSAFE"))

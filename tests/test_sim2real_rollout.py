@@ -257,8 +257,14 @@ def _blue_corridor_north(shift: float) -> GridLayout:
     return parse_layout({"robots": {"blue": {f"1,{c}": [0.8 * c, -0.8 + shift] for c in (2, 3, 4)}}}, strict=False)
 
 
+def test_a_layout_that_brings_a_robot_to_a_wall_is_refused_by_the_budget_naming_it() -> None:
+    with pytest.raises(GvdnError, match=r"error budget fails: walls: blue .* m from a wall, .* m needed to touch none"):
+        run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.22))
+
+
 def test_a_near_miss_with_a_wall_is_unsafe_and_names_the_robot() -> None:
-    report = run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.22))
+    report = run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.22),
+                         config=RolloutConfig(ignore_error_budget=True))
     assert not report.contacts  # no contact ...
     (iv,) = report.violations  # ... but one clearance violation: blue, in the corridor steps, by the wall
     assert iv.kind == "robot-wall" and iv.who == ["blue"] and iv.value < 0.02
@@ -268,7 +274,8 @@ def test_a_near_miss_with_a_wall_is_unsafe_and_names_the_robot() -> None:
 
 @pytest.mark.slow  # a few rollouts: the full tier runs it
 def test_one_wall_scrape_is_one_contact_interval() -> None:
-    report = run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.25))
+    report = run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.25),
+                         config=RolloutConfig(ignore_error_budget=True))
     walls = [c for c in report.contacts if c.kind == "robot-wall"]
     assert len(walls) == 1 and walls[0].who == ["blue"] and walls[0].end - walls[0].start > 5.0
     assert "blue/hull" in walls[0].geoms and any(g.startswith("wall_") for g in walls[0].geoms)
@@ -297,7 +304,8 @@ def test_contacts_are_classified_by_geom_pair() -> None:
 def test_a_robot_that_cannot_reach_its_cell_is_a_stall_naming_who_waits_for_whom() -> None:
     # red's calibrated bridge cell is inside the wall north of it
     layout = parse_layout({"robots": {"red": {"1,2": [1.6, -0.45]}}}, strict=False)  # a calibration no lab passes
-    report = run_rollout(policy=_plan("fig2a"), layout=layout, config=RolloutConfig(step_timeout=10.0))
+    report = run_rollout(policy=_plan("fig2a"), layout=layout,
+                         config=RolloutConfig(step_timeout=10.0, ignore_error_budget=True))
     assert report.stall is not None and report.stall.time - report.stall.since == pytest.approx(10.0, abs=0.06)
     states = {r["robot"]: r["state"] for r in report.stall.robots}
     assert states["red"].startswith("has not reached (1, 2)")

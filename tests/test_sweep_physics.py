@@ -405,8 +405,12 @@ def test_step_timeout_reaches_every_trial_and_is_checked_first(tmp_path: Path, c
                       "--step-timeout", "1e6", "--out", str(tmp_path / "bad"), "--no-record")
     assert rc == 2 and "(0, 600] s" in err and not (tmp_path / "bad").exists()  # a stalled trial would never end
     out = tmp_path / "s"
+    rc, _, err = _run(capsys, "--graph", "fig2i", "--trials", "1", "--execution", "adg", "--disturb", "nominal",
+                      "--step-timeout", "1", "--out", str(out), "--no-record", "--workers", "1")
+    assert rc == 2 and "error budget fails: timing" in err  # one move takes longer than 1 s
     assert _run(capsys, "--graph", "fig2i", "--trials", "1", "--execution", "adg", "--disturb", "nominal",
-                "--step-timeout", "1", "--out", str(out), "--no-record", "--workers", "1")[0] == 0
+                "--step-timeout", "1", "--out", str(out), "--no-record", "--workers", "1",
+                "--ignore-error-budget")[0] == 0
     config = json.loads((out / "config.json").read_text())
     assert config["sweep"]["rollout"]["step_timeout"] == 1.0
     assert _cells(out)[0]["stall"]["count"] == 1  # red waits 25 s in its room: stalled with a 1 s limit
