@@ -22,7 +22,8 @@ tolerance stack-up's rule); the margin adds on top. The budget holds when all fo
   Ornstein-Uhlenbeck process, over a seeded draw of the rest);
 - **heading**: the heading error at ``confidence`` sigmas stays under 90 degrees (else a robot circles its
   goal);
-- **timing**: the slowest move (latency, lost goals sent again, a slow robot) fits in the patience.
+- **timing**: the slowest move (latency, lost goals sent again, a slow robot) fits in the patience;
+- **pace**: the plan's longest chain of moves, at the average move's time, ends within the time limit.
 
 The separation's worst pair less its error stack is the plan's *certificate*: the smallest true distance
 between two shells that the graph lets stand or drive side by side, at ``confidence`` sigmas.
@@ -65,6 +66,10 @@ class ErrorBudget:
     move_time: float = 0.0
     """s: the longest one move may take at the budget's confidence (latency, lost goals sent again, a slow
     robot): it must fit in ``patience``, or a run waiting on that move counts as stalled."""
+    run_time: float = 0.0
+    """s: how long the plan's longest chain of moves (through the graph) takes on average."""
+    time_limit: float = math.inf
+    """s: the run's time limit, by which ``run_time`` must be done."""
 
     @property
     def pair_sigma(self) -> float:
@@ -204,9 +209,22 @@ def _verdict(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget,
     timing = Term("timing", budget.move_time, budget.patience, "the slowest move",
                   f"{budget.move_time:.1f} s at most for one move (latency, lost goals, a slow robot), "
                   f"{budget.patience:g} s of patience", at_most=True)
+    pace = Term("pace", budget.run_time, budget.time_limit, "the longest chain of moves",
+                f"{budget.run_time:.0f} s on average for the plan's longest chain of moves, "
+                f"{budget.time_limit:g} s of time limit", at_most=True)
     terms = (_separation(graph, pieces, budget, after), _walls(pieces, budget, walls),
-             _liveness(graph, budget, at, after), heading, timing)
+             _liveness(graph, budget, at, after), heading, timing, pace)
     return BudgetVerdict(budget=budget, terms=terms)
+
+
+def chain_length(graph: DependencyGraph) -> int:
+    """The most moves in one chain of the graph (each waiting for the one before: its robot's or an edge's)."""
+    depth: dict[tuple[int, int], int] = {}
+    for m in graph.topological_order():
+        before = [(m.robot, m.index - 1)] if m.index else []
+        before += [(d.before.robot, d.before.index) for d in graph.deps.get((m.robot, m.index), ())]
+        depth[(m.robot, m.index)] = 1 + max((depth[b] for b in before), default=0)
+    return max(depth.values(), default=0)
 
 
 def _stack(*errors: float) -> float:

@@ -1,0 +1,182 @@
+"""Measure the error budget's frontier: for each disturbance field alone, from nominal up, the largest value
+the budget accepts (``gvdn_lab.budget``), and trials there and just past it.
+
+    python scripts/frontier.py [--graphs fig2i] [--controllers create3,tb4-nav2] [--trials 60]
+        [--past-trials 10] [--fields loc_bias,...] [--workers 2] [--out docs/frontier]
+
+For each controller, graph and field the budget is bisected (to 1 % of the field's cap) to its last accepted
+value; ``--trials`` rollouts run there (seeds 0..N-1) and ``--past-trials`` at 1.25 x that value, past the
+frontier, with ``--ignore-error-budget`` (the term the budget names is printed). An accepted point must show
+0 robot-robot contacts, 0 wall contacts and at least 95 % completion (95 % Wilson intervals beside each).
+Writes ``frontier.json`` (every trial's summary, the command, versions), ``frontier.md`` and ``frontier.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gvdn import load_policy
+from gvdn_lab.adg import build_graph
+from gvdn_lab.facts import ROBOT_RADIUS
+from gvdn_lab.layout import GridLayout
+from gvdn_lab.safe_files import atomic_write_json, atomic_write_text
+from sim2real.disturbances import _CAPS, Disturbances
+from sim2real.plan import play_grid
+from sim2real.rollout import RolloutConfig, error_budget, run_rollout
+from sim2real.sweep.stats import wilson_interval
+
+FIELDS = ("loc_bias", "loc_noise", "calibration_error", "yaw_noise", "slowdown", "latency", "drop_rate")
+PAST = 1.25
+"""The point past the frontier is this many times the last accepted value."""
+
+
+def budget_of(graph: str, controller: str, disturbances: Disturbances) -> Any:
+    plan = play_grid(load_policy(graph))
+    return error_budget(build_graph(plan.trace), plan.trace[0], layout=GridLayout(), radius=ROBOT_RADIUS,
+                        config=RolloutConfig(controller=controller, disturbances=disturbances))
+
+
+def last_accepted(graph: str, controller: str, field: str) -> float:
+    """The largest value of ``field`` alone the budget accepts, to 1 % of its cap (the cap if it accepts it)."""
+    cap = _CAPS[field] * (0.99 if field in ("slowdown", "drop_rate") else 1.0)
+
+    def ok(value: float) -> bool:
+        return budget_of(graph, controller, replace(Disturbances(), **{field: value})).ok
+
+    if ok(cap):
+        return cap
+    lo, hi = 0.0, cap
+    while hi - lo > 0.01 * _CAPS[field]:
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return round(lo, 4)
+
+
+def trial(args: tuple[str, str, str, float, int, bool]) -> dict[str, Any]:
+    graph, controller, field, value, seed, ignore = args
+    config = RolloutConfig(controller=controller, disturbances=replace(Disturbances(), **{field: value}), seed=seed,
+                           ignore_error_budget=ignore)
+    report = run_rollout(policy=load_policy(graph), config=config, graph=graph)
+    s = report.summary()
+    return {"completed": s["completed"], "robot_contact": s["robot_robot_collisions"] > 0,
+            "wall_contact": s["collisions"] - s["robot_robot_collisions"] > 0,
+            "min_robot_clearance": s["min_robot_clearance"], "min_wall_clearance": s["min_wall_clearance"],
+            "below_certificate": bool(report.error_budget) and s["min_robot_clearance"] < report.error_budget.get(
+                "certified", -math.inf) - 1e-9}
+
+
+def tally(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    n = len(trials)
+
+    def rate(key: str) -> dict[str, Any]:
+        k = sum(t[key] for t in trials)
+        lo, hi = wilson_interval(k, n)
+        return {"count": k, "rate": k / n if n else None, "ci95": [lo, hi]}
+
+    return {"trials": n, "completed": rate("completed"), "robot_contact": rate("robot_contact"),
+            "wall_contact": rate("wall_contact"), "below_certificate": rate("below_certificate"),
+            "min_wall_clearance": min((t["min_wall_clearance"] for t in trials), default=None)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--graphs", default="fig2i")
+    p.add_argument("--controllers", default="create3,tb4-nav2")
+    p.add_argument("--fields", default=",".join(FIELDS))
+    p.add_argument("--trials", type=int, default=60)
+    p.add_argument("--past-trials", type=int, default=10)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", type=Path, default=Path("docs/frontier"))
+    args = p.parse_args()
+    rows = []
+    with ProcessPoolExecutor(args.workers) as pool:
+        for graph in args.graphs.split(","):
+            for controller in args.controllers.split(","):
+                for field in args.fields.split(","):
+                    value = last_accepted(graph, controller, field)
+                    past = min(value * PAST, _CAPS[field] * 0.99) if value > 0 else 0.01 * _CAPS[field]
+                    refused = budget_of(graph, controller, replace(Disturbances(), **{field: past}))
+                    at = list(pool.map(trial, [(graph, controller, field, value, s, False)
+                                               for s in range(args.trials)]))
+                    beyond = list(pool.map(trial, [(graph, controller, field, past, s, True)
+                                                   for s in range(args.past_trials)]))
+                    row = {"graph": graph, "controller": controller, "field": field, "accepted": value,
+                           "at": tally(at), "past": past, "refused_by": refused.failing,
+                           "past_trials": tally(beyond)}
+                    rows.append(row)
+                    print(line(row), flush=True)
+    command = "python scripts/frontier.py " + " ".join(sys.argv[1:])
+    args.out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(args.out / "frontier.json", {"command": command, "python": platform.python_version(),
+                                                   "numpy": np.__version__, "rows": rows})
+    atomic_write_text(args.out / "frontier.md", table(rows, command))
+    plot(rows, args.out / "frontier.png")
+
+
+def _ci(rate: dict[str, Any]) -> str:
+    lo, hi = rate["ci95"]
+    return f"{rate['count']} [{100 * lo:.0f}-{100 * hi:.0f} %]"
+
+
+def line(row: dict[str, Any]) -> str:
+    a, b = row["at"], row["past_trials"]
+    return (f"{row['graph']} {row['controller']} {row['field']}: accepted {row['accepted']:g}: completed "
+            f"{_ci(a['completed'])} of {a['trials']}, robot contacts {_ci(a['robot_contact'])}, wall contacts "
+            f"{_ci(a['wall_contact'])}; past {row['past']:g} (refused: {', '.join(row['refused_by']) or 'no'}): "
+            f"completed {b['completed']['count']} of {b['trials']}, contacts {b['robot_contact']['count']} robot, "
+            f"{b['wall_contact']['count']} wall")
+
+
+def touched(stats: dict[str, Any]) -> int:
+    """Trials with a contact of either kind."""
+    return stats["robot_contact"]["count"] + stats["wall_contact"]["count"]
+
+
+def table(rows: list[dict[str, Any]], command: str) -> str:
+    head = ("| graph | controller | field | last accepted | completed [95 % CI] | robot-robot contacts [95 % CI] | "
+            "wall contacts [95 % CI] | min wall clearance m | past it | refused by | past: completed / contacts |")
+    out = ["# The error budget's frontier", "", "Made by:", "", f"    {command}", "", head,
+           "|" + "---|" * 11]
+    for r in rows:
+        a, b = r["at"], r["past_trials"]
+        out.append(f"| {r['graph']} | {r['controller']} | {r['field']} | {r['accepted']:g} | "
+                   f"{_ci(a['completed'])} of {a['trials']} | {_ci(a['robot_contact'])} | {_ci(a['wall_contact'])} | "
+                   f"{a['min_wall_clearance']:.3f} | {r['past']:g} | {', '.join(r['refused_by']) or '-'} | "
+                   f"{b['completed']['count']} of {b['trials']} / {touched(b)} |")
+    return "\n".join(out) + "\n"
+
+
+def plot(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fields = list(dict.fromkeys(r["field"] for r in rows))
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    fig, axes = plt.subplots(1, len(fields), figsize=(2.2 * len(fields), 3.2), squeeze=False)
+    for ax, field in zip(axes[0], fields, strict=True):
+        for k, controller in enumerate(controllers):
+            for r in (r for r in rows if r["field"] == field and r["controller"] == controller):
+                for value, stats, marker in ((r["accepted"], r["at"], "o"), (r["past"], r["past_trials"], "x")):
+                    done = stats["completed"]["rate"]
+                    bad = touched(stats) > 0 or done < 0.95
+                    ax.scatter(k, value, marker=marker, s=60, color="tab:red" if bad else "tab:green")
+        ax.set_xticks(range(len(controllers)), controllers, rotation=30, fontsize=7)
+        ax.set_title(field, fontsize=8)
+    fig.suptitle("last accepted (o) and 1.25 x past it (x): green = no contact and >= 95 % completed", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    main()
