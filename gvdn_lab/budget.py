@@ -262,7 +262,8 @@ def _walls(pieces: list[list[_Piece]], budget: ErrorBudget, walls: np.ndarray) -
     ``confidence`` (a standing robot that follows its bias: the bias's extreme while it may stand). The margin
     is not asked here: a clearance under it is a near miss the judge reports, not a contact."""
     e = budget.errors
-    standing = e.standing_sigmas(budget.patience)
+    exposure = len(pieces) * max(budget.run_time, budget.patience)  # robot-seconds a run may stand
+    standing = e.standing_sigmas(exposure)
     best: tuple[float, float, str] = (math.inf, 0.0, "no walls")
     worst_slack = math.inf
     for i, own in enumerate(pieces):
@@ -275,7 +276,7 @@ def _walls(pieces: list[list[_Piece]], budget: ErrorBudget, walls: np.ndarray) -
     return Term("walls", d, need, where,
                 f"{d:.3f} m from a wall, {need:.3f} m needed to touch none (tracking and drift and "
                 f"{e.confidence:g} sigma of position error {e.sigma:.3f} m, root-sum-square; a standing robot that "
-                f"follows its bias: its extreme over {budget.patience:g} s, {standing:.3f} m)")
+                f"follows its bias: its extreme over {exposure:.0f} robot-seconds, {standing:.3f} m)")
 
 
 def _wall_distance(a: np.ndarray, c: np.ndarray, walls: np.ndarray) -> float:

@@ -115,9 +115,10 @@ class ErrorModel:
         return self.tracking + self.goal_tolerance * math.sin(min(self.heading_bound, math.pi / 2))
 
     def standing_sigmas(self, seconds: float) -> float:
-        """m: how far a robot standing ``seconds`` may truly be from where it stopped, at ``confidence``: one draw
-        of the errors, or, for one that follows its slow bias (``reengage_distance``), the bias's extreme over
-        ``seconds`` (about one fresh draw per correlation time), root-sum-square with the rest."""
+        """m: how far a standing robot may truly be from where it stopped, at ``confidence``: one draw of the
+        errors, or, for robots that follow their slow bias (``reengage_distance``), the bias's extreme over
+        ``seconds`` of standing robots (about one fresh draw per correlation time: the confidence's tail is
+        shared out over them), root-sum-square with the rest."""
         slow = self.confidence * self.slow
         if self.slow > 0 and self.reengage_distance < slow:
             draws = 1 + seconds / self.loc_bias_tau
