@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -44,9 +45,9 @@ from gvdn_lab.geometry import square_clearance
 from gvdn_lab.grid import AGENT_NAMES, COLS, ROWS, is_open
 
 Cell = tuple[int, int]
-STALL_RISK = 0.05
-"""The largest share of runs the liveness term accepts to stall (a waiter never released): the completion
-of at least 95 % a sweep asks for."""
+STALL_RISK = 0.03
+"""The largest share of runs the liveness term accepts to stall (a waiter never released): inside the
+completion of at least 95 % that an accepted point must show, with room for the model's error."""
 _DRAWS = 4000  # draws of the static errors per dependency (seeded: the budget is deterministic)
 
 
@@ -147,6 +148,12 @@ class BudgetVerdict:
     def failing(self) -> list[str]:
         """The names of the terms that fail."""
         return [t.name for t in self.terms if not t.holds]
+
+    def record(self, *, controller: str, disturbances: str) -> dict[str, Any]:
+        """What a schedule keeps of the budget its plan was verified with (``error_budget`` in its schema)."""
+        b = self.budget
+        return {"controller": controller, "disturbances": disturbances, "errors": b.errors.to_dict(),
+                "margin": b.margin, "patience": b.patience, "line": self.describe()}
 
     def describe(self) -> str:
         """One line: every term's numbers; when it fails, the failing terms first, by how much, and what to change."""

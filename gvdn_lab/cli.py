@@ -48,7 +48,8 @@ def parser(plan: Path) -> argparse.ArgumentParser:
                    help="s a goal may stay active before it is sent again")
     p.add_argument("--retries", type=int, default=d.retries, help="sends of a failed goal before the run aborts")
     p.add_argument("--goal-tolerance", type=float, default=d.goal_tolerance,
-                   help="m: nav2's xy_goal_tolerance on the robots (for the error budget)")
+                   help="m: nav2's xy_goal_tolerance as set on the robots (default: the one the plan was verified "
+                        "with; a looser one is refused)")
     p.add_argument("--start-tolerance", type=float, default=d.start_tolerance,
                    help="m a robot may stand from its start cell at the preflight")
     p.add_argument("--nav2-timeout", type=float, default=d.nav2_timeout,

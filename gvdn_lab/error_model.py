@@ -21,7 +21,9 @@ Bounds are taken at ``confidence`` sigmas (``gvdn_lab.facts.CONFIDENCE``). Plain
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from gvdn_lab.facts import CONFIDENCE, CONFIRM_DWELL
 
@@ -125,9 +127,18 @@ class ErrorModel:
             slow = self.slow * _normal_quantile(_upper_tail(self.confidence) / draws)
         return math.sqrt(slow ** 2 + (self.confidence * self.white) ** 2 + (self.confidence * self.calibration) ** 2)
 
-    def to_dict(self) -> dict[str, float | str]:
-        """The model as plain data (reports, schedules)."""
-        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+    def to_dict(self) -> dict[str, float | str | None]:
+        """The model as plain JSON data (reports, schedules; an infinite distance is None)."""
+        return {name: None if getattr(self, name) == math.inf else getattr(self, name)
+                for name in self.__dataclass_fields__}
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> ErrorModel:
+        """``to_dict``'s inverse (a schedule's, checked against its schema first)."""
+        values = dict(doc)
+        if values.get("reengage_distance") is None:
+            values["reengage_distance"] = math.inf
+        return cls(**values)
 
 
 def _upper_tail(z: float) -> float:

@@ -26,7 +26,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar, Protocol
 
@@ -38,7 +38,7 @@ from gvdn_lab.crossing import goal_side_mask
 from gvdn_lab.error_model import ErrorModel
 from gvdn_lab.errors import GvdnError, one_line
 from gvdn_lab.executor import ExecutorConfig, Navigator, ScheduleExecutor, layout_of
-from gvdn_lab.facts import CALIBRATION_TOLERANCE, DEFAULT_MIN_CLEARANCE, ROBOT_RADIUS
+from gvdn_lab.facts import CALIBRATION_TOLERANCE, ROBOT_RADIUS
 from gvdn_lab.grid import AGENT_NAMES, GOALS
 from gvdn_lab.layout import wrap_angle
 from gvdn_lab.safe_files import (
@@ -71,10 +71,9 @@ class RunnerConfig:
     """A goal still active after this long is cancelled and sent again."""
     retries: int = 2
     """Sends of a failed or timed-out goal before the run aborts (every robot cancelled)."""
-    goal_tolerance: float = 0.05
-    """nav2's xy_goal_tolerance on the robots, for the error budget (the lab sets it in nav2's parameters)."""
-    tracking: float = 0.04
-    """How far off its straight path a robot drives (nav2 on a TurtleBot4: measured in simulation)."""
+    goal_tolerance: float | None = None
+    """nav2's xy_goal_tolerance as set on the robots (None: the one the plan's error budget was verified with;
+    a looser one is refused at the preflight)."""
     start_tolerance: float = CALIBRATION_TOLERANCE + 0.1
     """How far from its start waypoint a robot's localized pose may be at the preflight."""
     period: float = 0.05
@@ -100,7 +99,7 @@ class RunnerConfig:
     """How long the runner waits, when it stops, for nav2 to confirm every goal cancelled."""
 
     LIMITS: ClassVar[dict[str, tuple[float, float]]] = {
-        "goal_timeout": (0.1, 3600.0), "goal_tolerance": (0.0, 0.5), "tracking": (0.0, 0.5),
+        "goal_timeout": (0.1, 3600.0), "goal_tolerance": (0.0, 0.5),
         "start_tolerance": (0.0, 1.0), "period": (0.01, 1.0), "timeout": (1.0, 86400.0), "nav2_timeout": (0.1, 600.0),
         "answer_timeout": (0.5, 60.0), "feedback_timeout": (0.5, 60.0), "pose_timeout": (2.0, 600.0),
         "progress_timeout": (1.0, 3600.0), "idle_timeout": (5.0, 3600.0), "halt_timeout": (0.1, 30.0)}
@@ -110,6 +109,8 @@ class RunnerConfig:
     def __post_init__(self) -> None:
         for name, (low, high) in self.LIMITS.items():
             value = getattr(self, name)
+            if value is None and name == "goal_tolerance":
+                continue
             if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
                 raise GvdnError(f"--{name.replace('_', '-')} must be a number in [{low:g}, {high:g}], got "
                                 f"{value!r:.40}")
@@ -202,19 +203,36 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
     layout = layout_of(schedule)
     sigma = max(sigmas, default=0.0)
     trace = trace_of(schedule)
-    # the worst robot's AMCL covariance as a slow bias (AMCL's error drifts with its particle cloud)
-    errors = ErrorModel(goal_tolerance=config.goal_tolerance, tracking=config.tracking, loc_bias=sigma,
-                        approach_speed=0.2, control_dt=config.period, tolerance_name="nav2's xy_goal_tolerance")
+    recorded = schedule["error_budget"]
+    verified = ErrorModel.from_dict(recorded["errors"])
+    errors = lab_errors(verified, sigma=sigma, goal_tolerance=config.goal_tolerance)
+    if errors.goal_tolerance > verified.goal_tolerance + 1e-9:
+        for check in checks:
+            check.problems.append(
+                f"{verified.tolerance_name} {errors.goal_tolerance:g} m is looser than the "
+                f"{verified.goal_tolerance:g} m the plan was verified with ({recorded['controller']}, "
+                f"{recorded['disturbances']}): set {verified.goal_tolerance:g} m in its nav2 parameters")
     verdict = check_error_budget(build_graph(trace), trace[0], ErrorBudget(
-        cell_size=layout.cell_size, errors=errors, radius=ROBOT_RADIUS, margin=DEFAULT_MIN_CLEARANCE,
+        cell_size=layout.cell_size, errors=errors, radius=ROBOT_RADIUS, margin=float(recorded["margin"]),
         patience=config.idle_timeout),
         centre=lambda i, c: np.asarray(layout.cell_to_world(*c, robot=AGENT_NAMES[i])),
         walls=grid_walls(layout.cell_size, layout.origin))
     if not verdict.ok and sigmas:
+        worse = f", worse than the {verified.reported_sigma:.3f} m verified" if sigma > verified.reported_sigma else ""
         for check in checks:
             if check.sigma is not None and check.sigma >= sigma - 1e-12:
-                check.problems.append(f"localization sigma {check.sigma:.3f} m: {verdict.describe()}")
+                check.problems.append(f"localization sigma {check.sigma:.3f} m{worse}: {verdict.describe()}")
     return checks, verdict.describe()
+
+
+def lab_errors(verified: ErrorModel, *, sigma: float, goal_tolerance: float | None) -> ErrorModel:
+    """The error model of the lab as it stands: the plan's verified one, with the goal tolerance nav2 is set to
+    (None: the verified one) and, where the robots' localization reports a larger sigma (m, the worst robot's)
+    than was verified, that sigma as a slow bias (AMCL's error drifts with its particle cloud)."""
+    errors = verified if goal_tolerance is None else replace(verified, goal_tolerance=goal_tolerance)
+    if sigma > verified.reported_sigma:
+        errors = replace(errors, loc_bias=math.sqrt(sigma ** 2 - verified.loc_noise ** 2))
+    return errors
 
 
 def preflight_table(checks: Sequence[Check]) -> str:
@@ -379,9 +397,12 @@ class LabRun:
         robot is halted on the way out and the outcome says which of these happened. Returns whether it
         finished."""
         cfg = self.config
+        recorded = self.schedule["error_budget"]  # the release rule's arithmetic as the simulation verified it
+        verified, verified_margin = ErrorModel.from_dict(recorded["errors"]), float(recorded["margin"])
         ex = self.executor = ScheduleExecutor(
             self.schedule, self.robots, log=self.log,
-            config=ExecutorConfig(goal_timeout=cfg.goal_timeout, retries=cfg.retries, tracking=cfg.tracking))
+            config=ExecutorConfig(goal_timeout=cfg.goal_timeout, retries=cfg.retries, tracking=verified.tracking,
+                                  calibration_sigma=verified.calibration, min_clearance=verified_margin))
         self.t0 = self.clock()
         next_sample = 0.0
         self.outcome = "running"

@@ -279,13 +279,15 @@ class AdgRule(Rule):
         super().__init__(run, fleet)
         navigators = fleet.navigators()
         if schedule is None:
+            verified = run.budget.record(controller=run.config.controller, disturbances="this rollout's") \
+                if run.budget is not None else {}
             schedule = build_schedule(run.plan, run.layout, network=RelationalNetwork(np.eye(run.n)),
-                                      graph_name="rollout", policy_label="", policy_file=None)
-        d = run.config.disturbances
+                                      graph_name="rollout", policy_label="", policy_file=None, error_budget=verified)
+        errors = run.errors
         self.executor = ScheduleExecutor(
             schedule, navigators,
             config=ExecutorConfig(min_clearance=run.config.min_clearance, radius=run.radius, goal_timeout=math.inf,
-                                  tracking=run.profile.tracking, calibration_sigma=d.calibration_error),
+                                  tracking=errors.tracking, calibration_sigma=errors.calibration),
             start_at={name: float(run.start_delay[i]) for i, name in enumerate(run.names)},
             log=lambda level, text: run.event(level, text), on_release=self._audit,
             target=lambda robot, w: run.cells.waypoint_world(run.names.index(robot), w["x"], w["y"], w["to"]))

@@ -5,18 +5,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
 from gvdn.errors import GvdnError
 from gvdn.switch import AGENT_NAMES
-from gvdn_lab.adg import DependencyGraph
+from gvdn_lab.adg import DependencyGraph, build_graph
 from gvdn_lab.budget import STALL_RISK, BudgetVerdict, ErrorBudget, chain_length, check_error_budget, grid_walls
 from gvdn_lab.error_model import ErrorModel
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from gvdn_lab.layout import GridLayout
 from sim2real.controller import PROFILES, ControllerProfile
-from sim2real.disturbances import Disturbances
+from sim2real.disturbances import Disturbances, load_disturbances
 
 EXECUTIONS = ("barrier", "period", "adg")
 MAX_STEP_TIMEOUT = 600.0
@@ -173,3 +174,20 @@ def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutC
     return check_error_budget(graph, starts, budget,
                               centre=lambda i, cell: layout.cell_to_world(*cell, robot=AGENT_NAMES[i]),
                               walls=grid_walls(layout.cell_size, layout.origin))
+
+
+LAB_CONTROLLER, LAB_DISTURBANCES = "tb4-nav2", "harsh"
+"""What an exported plan is verified for unless told otherwise: TurtleBot4's nav2 on a bad day."""
+
+
+def verify_plan(trace: np.ndarray, layout: GridLayout, *, radius: float, controller: str = LAB_CONTROLLER,
+                disturb: str = LAB_DISTURBANCES) -> dict[str, Any]:
+    """The error budget of a plan's cell trace (T + 1, n, 2) in ``layout`` under ``controller`` and the
+    disturbances ``disturb`` (a level or a TOML file), as a schedule records it (``BudgetVerdict.record``);
+    a plan whose budget fails is refused (``GvdnError``, one line)."""
+    config = RolloutConfig(controller=controller, disturbances=load_disturbances(disturb))
+    verdict = error_budget(build_graph(trace), trace[0], config=config, layout=layout, radius=radius)
+    if not verdict.ok:
+        raise GvdnError(f"{verdict.describe()} (under --controller {controller} --disturb {disturb}: a plan is "
+                        "exported only for a lab it is verified for)")
+    return verdict.record(controller=controller, disturbances=disturb)

@@ -7,7 +7,6 @@ controller and the safety monitor, each robot's moves and their records, its nav
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -24,7 +23,7 @@ from sim2real.disturbances import TrialDisturbance
 from sim2real.lab import Lab, LabConfig
 from sim2real.plan import GridPlan
 from sim2real.report import Hooks, MoveRecord, Stall
-from sim2real.rollout_config import RolloutConfig, check_passable, error_budget
+from sim2real.rollout_config import RolloutConfig, check_passable, error_budget, error_model
 from sim2real.safety import SafetyMonitor, wall_rects
 
 IDLE, SENT, DRIVING, PAUSED = range(4)
@@ -94,10 +93,11 @@ class Run:
         self.physics_trace.append(self.cells.cells_of(lab.poses()[:, :2]))
         self.seen = lab.poses()
         """(n, 3) the poses the robots reported at the latest tick (what the executor sees)."""
+        self.errors = error_model(config)
+        """The run's error model (``gvdn_lab.error_model``), as the budget and the release rule use it."""
         # 1-sigma of each robot's reported position along any direction: the disturbance model's stationary bias
-        # and its white noise (what a lab's localization covariance says there).
-        self.pose_sigma = math.hypot(d.loc_bias, d.loc_noise)
-        self.cell_sigma = math.hypot(self.pose_sigma, d.calibration_error)  # with the map's calibration error
+        # and its white noise (what a lab's localization covariance says there); with the map's calibration error
+        self.pose_sigma, self.cell_sigma = self.errors.reported_sigma, self.errors.sigma
         steps = max(plan.n_steps, 1)
         per_step = max(30.0, config.step_period or 0.0)
         self.max_time = (config.max_time if config.max_time is not None

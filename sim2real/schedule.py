@@ -60,6 +60,7 @@ from gvdn.switch import AGENT_NAMES
 from gvdn_lab.adg import Move, build_graph, dispatch_order
 from gvdn_lab.crossing import crossing_order
 from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, layout_of
+from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.grid import start_yaw
 from gvdn_lab.layout import GridLayout, move_yaw, wrap_angle
 from gvdn_lab.plan_manifest import MANIFEST_FILE, manifest_text, read_plan_files
@@ -141,13 +142,20 @@ def build_schedule(
     layout_file: str | Path | None = None,
     namespaces: Mapping[str, str] | None = None,
     provenance: Mapping[str, Any] | None = None,
+    error_budget: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The ``gvdn.schedule/1`` document of a grid plan in a lab layout (see the module docstring).
 
     ``policy_file``: the policy's file (the shipped one's too), hashed; ``layout_file``: the
     layout's TOML file (None for the default layout), hashed; ``namespaces``: colour -> ROS 2
-    namespace (default: the colour); ``provenance``: ``gvdn.provenance.provenance(argv)``.
+    namespace (default: the colour); ``provenance``: ``gvdn.provenance.provenance(argv)``; ``error_budget``:
+    the budget the plan was verified with (``BudgetVerdict.record``; None: ``verify_plan``'s, for TurtleBot4's
+    nav2 on a harsh day), which the lab's preflight checks against.
     """
+    if error_budget is None:
+        from sim2real.rollout_config import verify_plan  # the simulation's check (the rollout imports this module)
+
+        error_budget = verify_plan(plan.trace, layout, radius=ROBOT_RADIUS)
     graph = build_graph(plan.trace)
     n = graph.n_robots
     robots = list(AGENT_NAMES[:n])
@@ -168,6 +176,7 @@ def build_schedule(
         "frame": FRAME_ID,
         "robots": {},
         "dispatch": dispatch_order(graph, plan.n_steps),
+        "error_budget": dict(error_budget),
     }
     for i, robot in enumerate(robots):
         start = _cell(plan.trace[0, i])

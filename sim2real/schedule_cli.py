@@ -1,13 +1,16 @@
 """``export-schedule``: a grid policy's plan as a schedule for the real lab (JSON, CSV per robot, ROS 2 bag).
 
     export-schedule --graph fig2i [--policy FILE] [--layout lab.toml] [--cell-size M]
-                    [--namespace red=robot1 ...] --out plan/ [--force]
+                    [--controller tb4-nav2] [--disturb harsh] [--namespace red=robot1 ...] --out plan/ [--force]
 
 Plays the policy in the grid (the source of truth), builds its dependency graph and writes into
 ``--out``: ``schedule.json`` (``gvdn.schedule/1``: per robot its waypoints in its map frame, what
 each waits for, and the dispatch order per grid step), ``schedule.schema.json``, ``<namespace>.csv``
 per robot and ``bag/``, a ROS 2 bag with a ``nav_msgs/msg/Path`` on ``/<namespace>/plan`` per robot
-and the schedule on ``/schedule``. Bad input: one ``error:`` line and exit status 2, nothing written.
+and the schedule on ``/schedule``. The plan's error budget (``gvdn_lab.budget``) is checked under
+``--controller`` and ``--disturb`` (the lab's navigator and its bad day) and written into the schedule,
+so that the lab's preflight checks the lab against what was verified; a plan it refuses is not exported.
+Bad input: one ``error:`` line and exit status 2, nothing written.
 """
 
 from __future__ import annotations
@@ -24,10 +27,12 @@ from gvdn.provenance import provenance
 from gvdn.switch import AGENT_NAMES
 from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
 from sim2real.cli import add_plan_flags, resolve_policy
+from sim2real.controller import PROFILES
 from sim2real.lab import robot_outline
 from sim2real.layout import layout_from
 from sim2real.plan import play_grid
 from sim2real.rollout import check_passable
+from sim2real.rollout_config import verify_plan
 from sim2real.schedule import build_schedule, check_out, rosbags_version, write_schedule
 
 
@@ -38,6 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
         "frame with what each waits for, as JSON (with its JSON Schema), CSV per robot and a ROS 2 bag.",
     )
     add_plan_flags(p)
+    p.add_argument("--controller", choices=sorted(PROFILES), default="tb4-nav2",
+                   help="the lab's navigator, whose goal tolerance and tracking the plan's error budget assumes "
+                        "(TurtleBot4's nav2: tb4-nav2)")
+    p.add_argument("--disturb", default="harsh",
+                   help="the disturbances the plan's error budget must carry: nominal, moderate, harsh or a TOML file")
     p.add_argument("--namespace", action="append", default=[], metavar="COLOUR=NS",
                    help="a robot's ROS 2 namespace, e.g. red=robot1 (repeatable; default: its colour)")
     p.add_argument("--out", required=True, help="output folder (must be empty or new, unless --force)")
@@ -96,8 +106,11 @@ def run(argv: list[str] | None = None) -> int:
     prov = provenance(argv)
     prov["versions"]["rosbags"] = rosbags_version()
     plan = play_grid(resolved.policy)
+    verified = verify_plan(plan.trace, layout, radius=robot_outline()[0], controller=args.controller,
+                           disturb=args.disturb)
     schedule = build_schedule(plan, layout, network=resolved.network, graph_name=graph, policy_label=resolved.label,
-                              policy_file=policy_file, layout_file=args.layout, namespaces=namespaces, provenance=prov)
+                              policy_file=policy_file, layout_file=args.layout, namespaces=namespaces, provenance=prov,
+                              error_budget=verified)
     written = write_schedule(schedule, out, force=args.force)
     print(f"export-schedule: network {resolved.network.label or graph} ({resolved.network.n_agents} robots), "
           f"policy: {resolved.label}")
@@ -105,6 +118,7 @@ def run(argv: list[str] | None = None) -> int:
         print(resolved.note)
     print(f"lab: cell {layout.cell_size:g} m, " + (f"layout {args.layout}" if args.layout else "default layout")
           + ", waypoints in each robot's map frame")
+    print(f"{verified['line']} (under {args.controller}, {args.disturb})")
     print("\n".join(summary_lines(schedule, written)))
     return 0
 

@@ -222,7 +222,11 @@ def test_per_robot_frames_and_measured_cells_are_each_robots_own(tmp_path: Path)
     layout_file = tmp_path / "lab.toml"
     layout_file.write_text('[frames.blue]\nrotation_deg = -90\ntranslation = [0.0, 0.0]\n'
                            '[robots.red]\n"0,0" = [0.03, -0.02]\n', encoding="utf-8")
-    doc = _export(tmp_path / "plan", "--layout", str(layout_file))
+    # red's (0, 0) measured 3.6 cm towards (0, 1): red, stopped there, is harder to confirm out of (0, 1)
+    assert _main(["--graph", "fig2i", "--out", str(tmp_path / "harsh"), "--layout", str(layout_file)]) == 2
+    assert not (tmp_path / "harsh").exists()
+    doc = _export(tmp_path / "plan", "--layout", str(layout_file), "--disturb", "moderate")
+    assert (doc["error_budget"]["disturbances"], doc["error_budget"]["errors"]["loc_bias"]) == ("moderate", 0.03)
     red0 = doc["robots"]["red"]["waypoints"][0]
     assert red0["to"] == [0, 0] and (red0["x"], red0["y"]) == (0.03, -0.02)  # measured in red's map
     blue0 = doc["robots"]["blue"]["waypoints"][0]  # (0, 5) -> (1, 5): south in the world, west in blue's map

@@ -149,7 +149,7 @@ def test_the_budget_names_each_term_that_breaks_and_by_how_much() -> None:
     walls = _budget(cases["walls"]).term("walls")
     assert walls.value < walls.need and f"{walls.value:.3f} m from a wall, {walls.need:.3f} m needed" in walls.detail
     live = _budget(cases["liveness"]).term("liveness")
-    assert live.value > 0.5 and "of runs stall, at most 5 % accepted" in live.detail
+    assert live.value > 0.5 and "of runs stall, at most 3 % accepted" in live.detail
 
 
 def test_white_noise_stops_a_robot_short_and_so_breaks_liveness_before_an_equal_slow_bias() -> None:
@@ -179,7 +179,7 @@ def test_the_standard_levels_keep_their_stall_risk_low_and_the_certificate_is_pr
     for controller in ("create3", "tb4-nav2"):
         for level in ("moderate", "harsh"):
             verdict = _budget(LEVELS[level], controller=controller)
-            assert verdict.ok and verdict.term("liveness").value < 0.05
+            assert verdict.ok and verdict.term("liveness").value < 0.03
             assert verdict.certified >= verdict.budget.margin
             assert f"certified {verdict.certified:.3f} m apart at 3 sigma" in verdict.describe()
 

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -24,6 +25,7 @@ from gvdn_lab.kinematic import KinematicFleet
 from gvdn_lab.layout import GridLayout
 from gvdn_lab.runner import LabRun, RunnerConfig
 from sim2real.compare import main as compare_main
+from sim2real.controller import PROFILES
 from sim2real.lab_bundle import lab_files
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, run_schedule
@@ -158,6 +160,38 @@ def test_the_preflight_refuses_a_robot_off_its_start_and_a_namespace_without_nav
     assert not problems["blue"] and not problems["yellow"]
     assert done.stderr.count("\n") == 1 and done.stderr.startswith("error: refused by the preflight: red: 0.50 m")
     assert report["outcome"].startswith("refused by the preflight")
+
+
+def test_the_preflight_checks_the_lab_against_the_budget_the_plan_was_verified_with(plan: Path,
+                                                                                    tmp_path: Path) -> None:
+    recorded = json.loads((plan / "schedule.json").read_text())["error_budget"]
+    assert (recorded["controller"], recorded["disturbances"]) == ("tb4-nav2", "harsh")
+    assert recorded["errors"]["goal_tolerance"] == PROFILES["tb4-nav2"].waypoint.position_tolerance
+    done, report = _run_lab(sys.executable, plan, tmp_path, "--preflight-only", "--goal-tolerance", "0.25")
+    assert done.returncode == 1 and _goals_sent(tmp_path) == 0
+    assert all("nav2's xy_goal_tolerance 0.25 m is looser than the 0.05 m the plan was verified with (tb4-nav2, "
+               "harsh): set 0.05 m in its nav2 parameters" in c["problems"] for c in report["preflight"])
+    worse = tmp_path / "worse"
+    worse.mkdir()
+    done, report = _run_lab(sys.executable, plan, worse, "--preflight-only", green={"sigma": 0.08})
+    assert done.returncode == 1
+    (problem,) = next(c["problems"] for c in report["preflight"] if c["robot"] == "green")
+    assert problem.startswith("localization sigma 0.080 m, worse than the 0.051 m verified: error budget fails: ")
+
+
+def test_retuning_the_profile_changes_what_the_lab_preflight_checks(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    tuned = PROFILES["tb4-nav2"]
+    tuned = replace(tuned, waypoint=replace(tuned.waypoint, position_tolerance=0.03))
+    monkeypatch.setitem(PROFILES, "tb4-nav2", tuned)
+    policy = load_policy("fig2i")
+    schedule = build_schedule(play_grid(policy), GridLayout(), network=policy.network, graph_name="fig2i",
+                              policy_label="shipped policy fig2i", policy_file=shipped_policy_path("fig2i"))
+    assert schedule["error_budget"]["errors"]["goal_tolerance"] == 0.03
+    write_schedule(schedule, tmp_path / "plan")
+    done, report = _run_lab(sys.executable, tmp_path / "plan", tmp_path, "--preflight-only", "--goal-tolerance", "0.05")
+    assert done.returncode == 1  # 0.05 m passed with the shipped profile; the plan now says 0.03 m
+    assert any("0.05 m is looser than the 0.03 m" in p for c in report["preflight"] for p in c["problems"])
 
 
 def test_preflight_only_moves_nothing(plan: Path, tmp_path: Path) -> None:

@@ -437,7 +437,9 @@ def test_waiting_for_the_clock_is_not_a_stall_and_the_time_limit_is_its_own_reas
     policy = _plan("fig2a")
     slow = run_rollout(policy=policy, config=RolloutConfig(step_period=11.0, step_timeout=5.0))
     assert slow.stall is None and slow.completed  # robots idle ~7 s for their slots, longer than the timeout
-    capped = run_rollout(policy=policy, config=RolloutConfig(max_time=10.0))
+    with pytest.raises(GvdnError, match=r"error budget fails: pace: .* 10 s of time limit"):
+        run_rollout(policy=policy, config=RolloutConfig(max_time=10.0))  # the budget sees it cannot be done
+    capped = run_rollout(policy=policy, config=RolloutConfig(max_time=10.0, ignore_error_budget=True))
     assert capped.stall is not None and capped.stall.reason == "the time limit of 10 s was reached"
     assert not capped.completed and capped.makespan is None
     with pytest.raises(GvdnError, match=r"0\.1-600 s"):
