@@ -11,8 +11,9 @@ tolerance stack-up's rule); the margin adds on top. The budget holds when all fo
 
 - **separation**: every two pieces the dependency graph lets coincide in time, in cells next to each
   other, keep the margin between their swept shells (as planned, the worst pair is printed);
-- **walls**: no piece touches a wall (wall cells and the grid's edge); a standing robot whose navigator
-  follows its drifting bias meets the bias's extreme over its wait, not one draw;
+- **walls**: at most ``wall_risk`` of runs touch a wall (wall cells and the grid's edge), by the union
+  bound over the run's pieces; a standing robot whose navigator follows its drifting bias draws again
+  every correlation time;
 - **liveness**: the release rule (``gvdn_lab.adg.has_left``, with the rule's own arithmetic: ``confidence``
   of the leaver's sigma out of the cell, the margin, tracking and both sigmas clear of the waiter's path)
   confirms each leaver the plan waits for before the waiter's patience runs out, with at most ``stall_risk``
@@ -48,6 +49,8 @@ Cell = tuple[int, int]
 STALL_RISK = 0.03
 """The largest share of runs the liveness term accepts to stall (a waiter never released): inside the
 completion of at least 95 % that an accepted point must show, with room for the model's error."""
+WALL_RISK = 0.01
+"""The largest share of runs the walls term accepts to touch a wall."""
 _DRAWS = 4000  # draws of the static errors per dependency (seeded: the budget is deterministic)
 
 
@@ -64,6 +67,7 @@ class ErrorBudget:
     patience: float = 120.0
     """s: how long a waiter may wait for a confirmation before the run counts as stalled."""
     stall_risk: float = STALL_RISK
+    wall_risk: float = WALL_RISK
     move_time: float = 0.0
     """s: the longest one move may take at the budget's confidence (latency, lost goals sent again, a slow
     robot): it must fit in ``patience``, or a run waiting on that move counts as stalled."""
@@ -160,8 +164,8 @@ class BudgetVerdict:
         b, sep, walls, live = self.budget, self.term("separation"), self.term("walls"), self.term("liveness")
         if self.ok:
             return (f"error budget holds: {sep.where}: {sep.value:.3f} m between shells, {sep.need:.3f} m needed "
-                    f"(certified {self.certified:.3f} m apart at {b.errors.confidence:g} sigma); walls "
-                    f"{walls.value:.3f} m, {walls.need:.3f} m needed; stall risk {_percent(live.value)}")
+                    f"(certified {self.certified:.3f} m apart at {b.errors.confidence:g} sigma); wall risk "
+                    f"{_percent(walls.value)}, stall risk {_percent(live.value)}")
         failing = [t for t in self.terms if not t.holds]
         fixes = []
         if self.max_tolerance is not None:
@@ -265,25 +269,37 @@ def _separation(graph: DependencyGraph, pieces: list[list[_Piece]], budget: Erro
 
 
 def _walls(pieces: list[list[_Piece]], budget: ErrorBudget, walls: np.ndarray) -> Term:
-    """No shell touches a wall: the planned distance covers the tracking and drift and the position error at
-    ``confidence`` (a standing robot that follows its bias: the bias's extreme while it may stand). The margin
-    is not asked here: a clearance under it is a near miss the judge reports, not a contact."""
+    """The share of runs in which a shell touches a wall, by the union bound over the run's pieces: each piece
+    touches with the chance that its error towards the nearest wall (``ErrorModel.path_sigma``) exceeds its
+    planned distance; a robot that follows its bias while it stands (``follows_bias``) draws again every
+    correlation time, for as long as the run may last. The margin is not asked here: a clearance under it is
+    a near miss the judge reports, not a contact."""
     e = budget.errors
-    exposure = len(pieces) * max(budget.run_time, budget.patience)  # robot-seconds a run may stand
-    standing = e.standing_sigmas(exposure)
-    best: tuple[float, float, str] = (math.inf, 0.0, "no walls")
-    worst_slack = math.inf
+    risk, tightest = 0.0, (math.inf, "no walls")
     for i, own in enumerate(pieces):
+        worst_standing = 0.0
         for p in own:
             d = min(_wall_distance(a, c, walls) for a, c in p.segments) - budget.radius
-            need = _stack(p.swell, standing if p.standing else budget.own_sigma)
-            if d - need < worst_slack - 1e-12:
-                worst_slack, best = d - need, (d, need, f"{AGENT_NAMES[i]} {p.what}")
-    d, need, where = best
-    return Term("walls", d, need, where,
-                f"{d:.3f} m from a wall, {need:.3f} m needed to touch none (tracking and drift and "
-                f"{e.confidence:g} sigma of position error {e.sigma:.3f} m, root-sum-square; a standing robot that "
-                f"follows its bias: its extreme over {exposure:.0f} robot-seconds, {standing:.3f} m)")
+            sigma = e.path_sigma(None if p.standing else p.length)
+            chance = _tail(d / sigma) if sigma > 0 else float(d <= 0)
+            risk += chance
+            if p.standing:
+                worst_standing = max(worst_standing, chance)
+            if d < tightest[0]:
+                tightest = (d, f"{AGENT_NAMES[i]} {p.what}")
+        if e.follows_bias:
+            risk += worst_standing * max(budget.run_time, budget.patience) / e.loc_bias_tau
+    d, where = tightest
+    return Term("walls", min(risk, 1.0), budget.wall_risk, where,
+                f"{_percent(min(risk, 1.0))} of runs touch a wall, at most {_percent(budget.wall_risk)} accepted "
+                f"(tightest {d:.3f} m from a wall as planned; tracking {e.tracking:g} m, heading {e.heading:g} rad, "
+                f"position sigma {e.sigma:.3f} m{', following its bias while it stands' if e.follows_bias else ''})",
+                at_most=True)
+
+
+def _tail(z: float) -> float:
+    """P(N(0, 1) > z)."""
+    return 0.5 * math.erfc(z / math.sqrt(2))
 
 
 def _wall_distance(a: np.ndarray, c: np.ndarray, walls: np.ndarray) -> float:
@@ -336,6 +352,10 @@ def _liveness(graph: DependencyGraph, budget: ErrorBudget, at: Callable[[int, Ce
 
 
 def _percent(x: float) -> str:
+    if x == 0:
+        return "0 %"
+    if x < 1e-4:
+        return "under 0.01 %"
     return f"{100 * x:.2g} %" if x < 0.1 else f"{100 * x:.0f} %"
 
 
@@ -400,6 +420,8 @@ class _Piece:
     swell: float
     """m the robot may be off these segments (tracking, heading drift), at the budget's confidence."""
     standing: bool = False
+    length: float = 0.0
+    """m: the move's length (driving)."""
 
 
 def _precedence(graph: DependencyGraph) -> dict[tuple[int, int], set[tuple[int, int]]]:
@@ -443,8 +465,8 @@ def _pieces(graph: DependencyGraph, i: int, start: Cell, b: ErrorBudget,
         new_stop = (dst - e.goal_tolerance * way, dst)  # anywhere from its tolerance short of the centre to it
         # from wherever it stood to wherever it may stop: the triangle of its old stop and the new centre
         out.append(_Piece(frozenset({m.src, m.dst}), ((stop[0], dst), (stop[1], dst), stop),
-                          f"driving {m.src} -> {m.dst}", (i, m.index), (i, m.index), _stack(e.tracking,
-                                                                                            e.drift(length))))
+                          f"driving {m.src} -> {m.dst}", (i, m.index), (i, m.index), e.swell(length),
+                          length=length))
         following = (i, m.index + 1) if m.index + 1 < len(moves) else None
         out.append(_Piece(frozenset({m.dst}), (new_stop,), f"standing in {m.dst} (from {m.src})", (i, m.index),
                           following, e.stop_swell, True))

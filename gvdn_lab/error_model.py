@@ -96,10 +96,10 @@ class ErrorModel:
         """rad: the heading error at ``confidence`` sigmas."""
         return self.confidence * self.heading
 
-    def drift(self, length: float) -> float:
-        """m: how far a move of ``length`` m strays off its straight line from the heading error at
-        ``confidence`` sigmas (inf: from 90 degrees on the robot circles its goal)."""
-        d = self.heading_bound
+    def drift(self, length: float, heading: float | None = None) -> float:
+        """m: how far a move of ``length`` m strays off its straight line from a heading error of ``heading`` rad
+        (default: ``confidence`` sigmas; inf: from 90 degrees on the robot circles its goal)."""
+        d = self.heading_bound if heading is None else heading
         if d == 0 or length == 0:
             return 0.0
         if d >= math.pi / 2:
@@ -107,25 +107,29 @@ class ErrorModel:
         return length * math.sin(d) * math.exp(-d / math.tan(d))
 
     def swell(self, length: float) -> float:
-        """m off its straight line a robot driving ``length`` m may be (tracking and heading drift)."""
-        return self.tracking + self.drift(length)
+        """m off its straight line a robot driving ``length`` m may be (tracking and heading drift, root-sum-square)."""
+        return math.hypot(self.tracking, self.drift(length))
 
     @property
     def stop_swell(self) -> float:
         """m off the line of its approach a standing robot may be: tracking, and a stop on its tolerance
         circle at the heading error's angle."""
-        return self.tracking + self.goal_tolerance * math.sin(min(self.heading_bound, math.pi / 2))
+        return math.hypot(self.tracking, self.goal_tolerance * math.sin(min(self.heading_bound, math.pi / 2)))
 
-    def standing_sigmas(self, seconds: float) -> float:
-        """m: how far a standing robot may truly be from where it stopped, at ``confidence``: one draw of the
-        errors, or, for robots that follow their slow bias (``reengage_distance``), the bias's extreme over
-        ``seconds`` of standing robots (about one fresh draw per correlation time: the confidence's tail is
-        shared out over them), root-sum-square with the rest."""
-        slow = self.confidence * self.slow
-        if self.slow > 0 and self.reengage_distance < slow:
-            draws = 1 + seconds / self.loc_bias_tau
-            slow = self.slow * _normal_quantile(_upper_tail(self.confidence) / draws)
-        return math.sqrt(slow ** 2 + (self.confidence * self.white) ** 2 + (self.confidence * self.calibration) ** 2)
+    def path_sigma(self, length: float | None) -> float:
+        """m: 1-sigma of how far a robot's true shell is off its planned path, driving ``length`` m (None:
+        standing): the position error, the tracking as a ``confidence``-sigma bound and the heading's drift
+        at 1 sigma."""
+        off = self.drift(length, self.heading) if length is not None else \
+            self.goal_tolerance * math.sin(min(self.heading, math.pi / 2))
+        tracking = self.tracking / self.confidence if self.confidence > 0 else math.inf
+        return math.sqrt(self.sigma ** 2 + tracking ** 2 + off ** 2)
+
+    @property
+    def follows_bias(self) -> bool:
+        """Whether a standing robot drives back to its goal as its slow bias drifts (``reengage_distance`` well
+        inside the bias): its true position then follows the bias for as long as it stands."""
+        return self.slow > 0 and self.reengage_distance < self.confidence * self.slow
 
     def to_dict(self) -> dict[str, float | str | None]:
         """The model as plain JSON data (reports, schedules; an infinite distance is None)."""
@@ -140,16 +144,3 @@ class ErrorModel:
             values["reengage_distance"] = math.inf
         return cls(**values)
 
-
-def _upper_tail(z: float) -> float:
-    """P(N(0, 1) > z)."""
-    return 0.5 * math.erfc(z / math.sqrt(2))
-
-
-def _normal_quantile(p: float) -> float:
-    """z with P(N(0, 1) > z) = p (bisection: plain math, the lab side)."""
-    lo, hi = -10.0, 40.0
-    for _ in range(100):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if _upper_tail(mid) > p else (lo, mid)
-    return (lo + hi) / 2

@@ -118,8 +118,10 @@ def test_the_must_not_pass_examples_print_what_the_readme_quotes(tmp_path: Path,
     layout = tmp_path / "north.toml"
     layout.write_text("[robots.blue]\n" + "".join(f'"1,{c}" = [{0.8 * c:.1f}, {-0.8 + north:.2f}]\n'
                                                   for c in (2, 3, 4)))
+    assert rollout_physics(["--graph", "fig2i", "--layout", str(layout), "--no-record", "--quiet"]) == 2
+    assert "error: error budget fails: walls: blue" in capsys.readouterr().err  # refused before anything moves
     rollout_physics(["--graph", "fig2i", "--layout", str(layout), "--no-record", "--quiet",
-                     "--report", str(tmp_path / "r.json")])
+                     "--report", str(tmp_path / "r.json"), "--ignore-error-budget"])
     printed = capsys.readouterr().out
     quotes = _must_not_pass_quotes()[example]
     assert quotes

@@ -147,7 +147,7 @@ def test_the_budget_names_each_term_that_breaks_and_by_how_much() -> None:
         failed = verdict.term(term)
         assert f"{term}: {failed.where}: " in verdict.describe()
     walls = _budget(cases["walls"]).term("walls")
-    assert walls.value < walls.need and f"{walls.value:.3f} m from a wall, {walls.need:.3f} m needed" in walls.detail
+    assert walls.value > walls.need and "tightest 0.219 m from a wall as planned" in walls.detail
     live = _budget(cases["liveness"]).term("liveness")
     assert live.value > 0.5 and "of runs stall, at most 3 % accepted" in live.detail
 
@@ -160,11 +160,18 @@ def test_white_noise_stops_a_robot_short_and_so_breaks_liveness_before_an_equal_
     assert not _budget(Disturbances(loc_bias=0.05, loc_bias_tau=0.05), controller="tb4-nav2").term("liveness").holds
 
 
-def test_a_standing_robot_that_follows_its_bias_needs_more_room_from_the_walls() -> None:
-    create3 = ErrorModel(goal_tolerance=0.02, tracking=0.02, loc_bias=0.05, reengage_distance=0.05)
-    stays = replace(create3, reengage_distance=0.35)  # nav2 on a TurtleBot4 drives back only past 0.35 m
-    assert create3.standing_sigmas(120.0) > stays.standing_sigmas(120.0) == pytest.approx(3 * 0.05)
-    assert create3.standing_sigmas(120.0) > create3.standing_sigmas(10.0) > 3 * 0.05
+def test_a_standing_robot_that_follows_its_bias_touches_walls_more_often() -> None:
+    # a Create 3 drives back to its goal at 5 cm, nav2 on a TurtleBot4 only at 0.35 m: the Create 3 follows
+    # its bias while it stands, so each correlation time is a fresh chance to meet the wall
+    create3 = ErrorModel(goal_tolerance=0.02, tracking=0.02, loc_bias=0.06, reengage_distance=0.05)
+    stays = replace(create3, reengage_distance=0.35)
+    assert create3.follows_bias and not stays.follows_bias
+    plan = play_grid(load_policy("fig2i"))
+    risks = [check_error_budget(build_graph(plan.trace), plan.trace[0], ErrorBudget(cell_size=0.8, errors=e)).term(
+        "walls").value for e in (create3, stays)]
+    assert risks[0] > 1.5 * risks[1] > 0
+    walls = _budget(Disturbances(loc_bias=0.06)).term("walls")
+    assert not walls.holds and "of runs touch a wall, at most 1 % accepted" in walls.detail
 
 
 def test_heading_drift_is_the_pursuit_curves_and_a_right_angle_never_arrives() -> None:
