@@ -2,10 +2,12 @@
 the budget accepts (``gvdn_lab.budget``), and trials there and just past it.
 
     python scripts/frontier.py [--graphs fig2i] [--controllers create3,tb4-nav2] [--trials 60]
-        [--past-trials 10] [--fields loc_bias,...] [--workers 2] [--out docs/frontier]
+        [--past-trials 10] [--fields loc_bias,...] [--pairs loc_bias+yaw_noise,...] [--workers 2]
+        [--out docs/frontier]
 
 For each controller, graph and field the budget is bisected (to 1 % of the field's cap) to its last accepted
-value; ``--trials`` rollouts run there (seeds 0..N-1) and ``--past-trials`` at 1.25 x that value, past the
+value; a pair of fields is walked along the ray from nominal through harsh's values of both (to 1 % of
+harsh). ``--trials`` rollouts run there (seeds 0..N-1) and ``--past-trials`` at 1.25 x that point, past the
 frontier, with ``--ignore-error-budget`` (the term the budget names is printed). An accepted point must show
 0 robot-robot contacts, 0 wall contacts and at least 95 % completion (95 % Wilson intervals beside each).
 Writes ``frontier.json`` (every trial's summary, the command, versions), ``frontier.md`` and ``frontier.png``.
@@ -29,7 +31,7 @@ from gvdn_lab.adg import build_graph
 from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout
 from gvdn_lab.safe_files import atomic_write_json, atomic_write_text
-from sim2real.disturbances import _CAPS, Disturbances
+from sim2real.disturbances import _CAPS, LEVELS, Disturbances
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, error_budget, run_rollout
 from sim2real.sweep.stats import wilson_interval
@@ -45,17 +47,27 @@ def budget_of(graph: str, controller: str, disturbances: Disturbances) -> Any:
                         config=RolloutConfig(controller=controller, disturbances=disturbances))
 
 
+def point(field: str, t: float) -> Disturbances:
+    """Field ``a`` at ``t``, or the pair ``a+b`` at ``t`` times harsh's values of both."""
+    if "+" in field:
+        return replace(Disturbances(), **{f: round(t * getattr(LEVELS["harsh"], f), 6) for f in field.split("+")})
+    return replace(Disturbances(), **{field: t})
+
+
 def last_accepted(graph: str, controller: str, field: str) -> float:
-    """The largest value of ``field`` alone the budget accepts, to 1 % of its cap (the cap if it accepts it)."""
-    cap = _CAPS[field] * (0.99 if field in ("slowdown", "drop_rate") else 1.0)
+    """The largest value of ``field`` alone the budget accepts, to 1 % of its cap (the cap if it accepts it), or
+    of the factor on harsh's values of a pair ``a+b``, to 1 % (up to 5 x harsh)."""
+    pair = "+" in field
+    cap = 5.0 if pair else _CAPS[field] * (0.99 if field in ("slowdown", "drop_rate") else 1.0)
+    step = 0.01 if pair else 0.01 * _CAPS[field]
 
     def ok(value: float) -> bool:
-        return budget_of(graph, controller, replace(Disturbances(), **{field: value})).ok
+        return budget_of(graph, controller, point(field, value)).ok
 
     if ok(cap):
         return cap
     lo, hi = 0.0, cap
-    while hi - lo > 0.01 * _CAPS[field]:
+    while hi - lo > step:
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
     return round(lo, 4)
@@ -63,11 +75,11 @@ def last_accepted(graph: str, controller: str, field: str) -> float:
 
 def trial(args: tuple[str, str, str, float, int, bool]) -> dict[str, Any]:
     graph, controller, field, value, seed, ignore = args
-    config = RolloutConfig(controller=controller, disturbances=replace(Disturbances(), **{field: value}), seed=seed,
+    config = RolloutConfig(controller=controller, disturbances=point(field, value), seed=seed,
                            ignore_error_budget=ignore)
     report = run_rollout(policy=load_policy(graph), config=config, graph=graph)
     s = report.summary()
-    return {"completed": s["completed"], "robot_contact": s["robot_robot_collisions"] > 0,
+    return {"seed": seed, "completed": s["completed"], "robot_contact": s["robot_robot_collisions"] > 0,
             "wall_contact": s["collisions"] - s["robot_robot_collisions"] > 0,
             "min_robot_clearance": s["min_robot_clearance"], "min_wall_clearance": s["min_wall_clearance"],
             "below_certificate": bool(report.error_budget) and s["min_robot_clearance"] < report.error_budget.get(
@@ -92,6 +104,7 @@ def main() -> None:
     p.add_argument("--graphs", default="fig2i")
     p.add_argument("--controllers", default="create3,tb4-nav2")
     p.add_argument("--fields", default=",".join(FIELDS))
+    p.add_argument("--pairs", default="", help="pairs of fields a+b, walked along harsh's direction")
     p.add_argument("--trials", type=int, default=60)
     p.add_argument("--past-trials", type=int, default=10)
     p.add_argument("--workers", type=int, default=2)
@@ -101,20 +114,23 @@ def main() -> None:
     with ProcessPoolExecutor(args.workers) as pool:
         for graph in args.graphs.split(","):
             for controller in args.controllers.split(","):
-                for field in args.fields.split(","):
+                for field in [f for f in (*args.fields.split(","), *args.pairs.split(",")) if f]:
                     value = last_accepted(graph, controller, field)
-                    past = min(value * PAST, _CAPS[field] * 0.99) if value > 0 else 0.01 * _CAPS[field]
-                    refused = budget_of(graph, controller, replace(Disturbances(), **{field: past}))
+                    if "+" in field:
+                        past = value * PAST
+                    else:
+                        past = min(value * PAST, _CAPS[field] * 0.99) if value > 0 else 0.01 * _CAPS[field]
+                    refused = budget_of(graph, controller, point(field, past))
                     at = list(pool.map(trial, [(graph, controller, field, value, s, False)
                                                for s in range(args.trials)]))
                     beyond = list(pool.map(trial, [(graph, controller, field, past, s, True)
                                                    for s in range(args.past_trials)]))
                     row = {"graph": graph, "controller": controller, "field": field, "accepted": value,
                            "at": tally(at), "past": past, "refused_by": refused.failing,
-                           "past_trials": tally(beyond)}
+                           "past_trials": tally(beyond), "trials": at, "trials_past": beyond}
                     rows.append(row)
                     print(line(row), flush=True)
-    command = "python scripts/frontier.py " + " ".join(sys.argv[1:])
+    command = " ".join(["python scripts/frontier.py", *sys.argv[1:]])
     args.out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.out / "frontier.json", {"command": command, "python": platform.python_version(),
                                                    "numpy": np.__version__, "rows": rows})
