@@ -49,7 +49,7 @@ Cell = tuple[int, int]
 STALL_RISK = 0.03
 """The largest share of runs the liveness term accepts to stall (a waiter never released): inside the
 completion of at least 95 % that an accepted point must show, with room for the model's error."""
-WALL_RISK = 0.01
+WALL_RISK = 0.005
 """The largest share of runs the walls term accepts to touch a wall."""
 _DRAWS = 4000  # draws of the static errors per dependency (seeded: the budget is deterministic)
 

@@ -171,7 +171,7 @@ def test_a_standing_robot_that_follows_its_bias_touches_walls_more_often() -> No
         "walls").value for e in (create3, stays)]
     assert risks[0] > 1.5 * risks[1] > 0
     walls = _budget(Disturbances(loc_bias=0.06)).term("walls")
-    assert not walls.holds and "of runs touch a wall, at most 1 % accepted" in walls.detail
+    assert not walls.holds and "of runs touch a wall, at most 0.5 % accepted" in walls.detail
 
 
 def test_heading_drift_is_the_pursuit_curves_and_a_right_angle_never_arrives() -> None:

@@ -258,7 +258,7 @@ def _blue_corridor_north(shift: float) -> GridLayout:
 
 
 def test_a_layout_that_brings_a_robot_to_a_wall_is_refused_by_the_budget_naming_it() -> None:
-    with pytest.raises(GvdnError, match=r"budget fails: walls: blue .* of runs touch a wall, at most 1 % accepted"):
+    with pytest.raises(GvdnError, match=r"budget fails: walls: blue .* of runs touch a wall, at most 0.5 % accepted"):
         run_rollout(policy=load_policy("fig2i"), layout=_blue_corridor_north(0.22))
 
 
