@@ -6,11 +6,11 @@ A run is cut into *pieces*: a robot standing in a cell, or driving from one cell
 stops within its goal tolerance short of a cell's centre along the way it came, and strays off its line by
 its tracking error and the drift its heading error gives a move (a standing robot: tracking, and its
 stop's place on the tolerance circle). Its true position differs from the reported one by its position
-error (1-sigma ``sigma`` per axis). Independent errors add root-sum-square at ``confidence`` sigmas (a
-tolerance stack-up's rule); the margin adds on top. The budget holds when all four terms do:
+error (1-sigma ``sigma`` per axis). The budget holds when all six terms do:
 
 - **separation**: every two pieces the dependency graph lets coincide in time, in cells next to each
-  other, keep the margin between their swept shells (as planned, the worst pair is printed);
+  other, keep the margin between their swept shells, the independent errors added root-sum-square at
+  ``confidence`` sigmas (a tolerance stack-up's rule) and the margin on top (the worst pair is printed);
 - **walls**: at most ``wall_risk`` of runs touch a wall (wall cells and the grid's edge), by the union
   bound over the run's pieces; a standing robot whose navigator follows its drifting bias draws again
   every correlation time;
@@ -75,16 +75,14 @@ class ErrorBudget:
     """s: how long the plan's longest chain of moves (through the graph) takes on average."""
     time_limit: float = math.inf
     """s: the run's time limit, by which ``run_time`` must be done."""
+    start_offsets: tuple[float, ...] = ()
+    """m each robot stands off its start cell's centre before its first move (the lab's preflight measures it;
+    empty: none, as in the simulation, whose robots settle on their start)."""
 
     @property
     def pair_sigma(self) -> float:
         """m: ``confidence`` sigmas of the distance between two robots (both position errors)."""
         return self.errors.confidence * math.sqrt(2) * self.errors.sigma
-
-    @property
-    def own_sigma(self) -> float:
-        """m: ``confidence`` sigmas of one robot's position error."""
-        return self.errors.confidence * self.errors.sigma
 
 
 @dataclass(frozen=True)
@@ -92,7 +90,7 @@ class Term:
     """One term of the budget: a value against what it needs, where it is tightest."""
 
     name: str
-    """separation, walls, liveness or heading."""
+    """separation, walls, liveness, heading, timing or pace."""
     value: float
     need: float
     where: str
@@ -167,10 +165,18 @@ class BudgetVerdict:
                     f"(certified {self.certified:.3f} m apart at {b.errors.confidence:g} sigma); wall risk "
                     f"{_percent(walls.value)}, stall risk {_percent(live.value)}")
         failing = [t for t in self.terms if not t.holds]
+        names = {t.name for t in failing}
         fixes = []
         if self.max_tolerance is not None:
             fixes.append(f"{b.errors.tolerance_name} <= {self.max_tolerance:.3f} m (now {b.errors.goal_tolerance:g} m)")
-        fixes.append("better localization, calibration or heading, or larger cells")
+        if names & {"separation", "walls", "liveness"}:
+            fixes.append("better localization, calibration or heading, or larger cells")
+        if "heading" in names:
+            fixes.append("a better heading estimate")
+        if "timing" in names:
+            fixes.append(f"a longer step timeout than {b.patience:g} s (or faster, surer goals)")
+        if "pace" in names:
+            fixes.append(f"a longer time limit than {b.time_limit:g} s")
         return f"error budget fails: {'; '.join(t.text() for t in failing)}: use {' or '.join(fixes)}"
 
 
@@ -253,7 +259,8 @@ def _separation(graph: DependencyGraph, pieces: list[list[_Piece]], budget: Erro
                 for q in pieces[j]:
                     if not _near(p.cells, q.cells) or _ordered(p, q, after) or _ordered(q, p, after):
                         continue
-                    d = min(_segment_distance(*a, *c) for a in p.segments for c in q.segments) - 2 * budget.radius
+                    d = (min(_segment_distance(*a, *c) for a in p.segments for c in q.segments) - 2 * budget.radius
+                         - p.offset - q.offset)
                     need = budget.margin + _stack(p.swell, q.swell, budget.pair_sigma)
                     if d - need < worst_slack - 1e-12:
                         worst_slack = d - need
@@ -269,32 +276,25 @@ def _separation(graph: DependencyGraph, pieces: list[list[_Piece]], budget: Erro
 
 
 def _walls(pieces: list[list[_Piece]], budget: ErrorBudget, walls: np.ndarray) -> Term:
-    """The share of runs in which a shell touches a wall, by the union bound over the run's pieces: each piece
-    touches with the chance that its error towards the nearest wall (``ErrorModel.path_sigma``) exceeds its
-    planned distance; a robot that follows its bias while it stands (``follows_bias``) draws again every
-    correlation time, for as long as the run may last. The margin is not asked here: a clearance under it is
-    a near miss the judge reports, not a contact."""
+    """The share of runs in which a shell touches a wall, by the union bound over the run's pieces and the walls
+    round each: a piece touches a wall with the chance that its error towards that wall
+    (``ErrorModel.path_sigma``) exceeds its planned distance (both walls of a corridor count). The margin is
+    not asked here: a clearance under it is a near miss the judge reports, not a contact."""
     e = budget.errors
     risk, tightest = 0.0, (math.inf, "no walls")
     for i, own in enumerate(pieces):
-        worst_standing = 0.0
         for p in own:
-            d = min(_wall_distance(a, c, walls) for a, c in p.segments) - budget.radius
-            sigma = e.path_sigma(None if p.standing else p.length)
-            chance = _tail(d / sigma) if sigma > 0 else float(d <= 0)
-            risk += chance
-            if p.standing:
-                worst_standing = max(worst_standing, chance)
-            if d < tightest[0]:
-                tightest = (d, f"{AGENT_NAMES[i]} {p.what}")
-        if e.follows_bias:
-            risk += worst_standing * max(budget.run_time, budget.patience) / e.loc_bias_tau
+            d = np.min([_wall_distances(a, c, walls) for a, c in p.segments], axis=0) - budget.radius - p.offset
+            sigma = e.path_sigma(p.length, standing=p.standing)
+            risk += sum(_tail(x / sigma) if sigma > 0 else float(x <= 0) for x in d if x < 12 * sigma + 1e-9)
+            if float(d.min()) < tightest[0]:
+                tightest = (float(d.min()), f"{AGENT_NAMES[i]} {p.what}")
     d, where = tightest
-    return Term("walls", min(risk, 1.0), budget.wall_risk, where,
-                f"{_percent(min(risk, 1.0))} of runs touch a wall, at most {_percent(budget.wall_risk)} accepted "
-                f"(tightest {d:.3f} m from a wall as planned; tracking {e.tracking:g} m, heading {e.heading:g} rad, "
-                f"position sigma {e.sigma:.3f} m{', following its bias while it stands' if e.follows_bias else ''})",
-                at_most=True)
+    risk = min(risk, 1.0)
+    return Term("walls", risk, budget.wall_risk, where,
+                f"{_percent(risk)} of runs touch a wall, at most {_percent(budget.wall_risk)} accepted (tightest "
+                f"{d:.3f} m from a wall as planned; tracking {e.tracking:g} m, heading {e.heading:g} rad, position "
+                f"sigma {e.sigma:.3f} m)", at_most=True)
 
 
 def _tail(z: float) -> float:
@@ -302,27 +302,27 @@ def _tail(z: float) -> float:
     return 0.5 * math.erfc(z / math.sqrt(2))
 
 
-def _wall_distance(a: np.ndarray, c: np.ndarray, walls: np.ndarray) -> float:
-    """m from the segment a-c (a point when equal) to the nearest wall rectangle, sampled every 2 cm."""
-    n = max(2, math.ceil(float(np.hypot(*(c - a))) / 0.02) + 1)
+def _wall_distances(a: np.ndarray, c: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """(k,) m from the segment a-c (a point when equal) to each wall rectangle, sampled every 5 mm."""
+    n = max(2, math.ceil(float(np.hypot(*(c - a))) / 0.005) + 1)
     xy = a + np.linspace(0.0, 1.0, n)[:, None] * (c - a)
     d = np.maximum(np.abs(xy[:, None, :] - walls[None, :, :2]) - walls[None, :, 2:], 0.0)
-    return float(np.hypot(d[..., 0], d[..., 1]).min())
+    return np.hypot(d[..., 0], d[..., 1]).min(axis=0)
 
 
 def _liveness(graph: DependencyGraph, budget: ErrorBudget, at: Callable[[int, Cell], np.ndarray],
               after: dict[tuple[int, int], set[tuple[int, int]]]) -> Term:
     """The share of runs in which some waiter is never released (see the module docstring). A leaver that
     moves on by itself is confirmed in the end; the leavers that count are those parked where they stopped
-    until the waiter has gone (their next move comes after the waiter's, or they have none)."""
+    until the waiter has gone (their next move comes after the waiter's, or they have none). The waiter
+    stands where it stopped. The rule's mean must also stay confirmed for the dwell, which the first-passage
+    time leaves out (the frontier measures what that costs)."""
     e, conf = budget.errors, budget.errors.confidence
     rng = np.random.default_rng(0)
     calibration = math.sqrt(2) * e.calibration * rng.standard_normal(_DRAWS)  # two robots' centres, along the way
     shortfall = _stop_shortfall(e, rng)
-    n_mean = max(1.0, CONFIRM_DWELL / e.control_dt)  # reports in the rule's mean
-    slow_var, white_var = e.slow ** 2, e.white ** 2 / n_mean
-    sigma_y = math.sqrt(slow_var + white_var)
-    tau_y = (slow_var * e.loc_bias_tau + white_var * CONFIRM_DWELL) / sigma_y ** 2 if sigma_y > 0 else 1.0
+    sigma_y = e.mean_sigma(CONFIRM_DWELL)  # the rule's mean of the leaver's reports, as it wanders
+    tau_y = max(e.loc_bias_tau if e.loc_bias > 0 else 0.0, CONFIRM_DWELL)
     y0 = sigma_y * rng.standard_normal(_DRAWS)
     path_need = budget.margin + e.tracking + conf * math.sqrt(2) * e.sigma
     free, worst = 1.0, (0.0, "no robot waits for another")
@@ -332,12 +332,11 @@ def _liveness(graph: DependencyGraph, budget: ErrorBudget, at: Callable[[int, Ce
             i, k = dep.before.robot, dep.before.index
             if k + 1 < len(graph.moves[i]) and (i, k + 1) not in after[(j, m)]:
                 continue  # it moves on by itself
-            out = graph.moves[i][k]
-            way = at(i, out.dst) - at(i, out.src)
-            stop = at(i, out.dst) - e.goal_tolerance * way / np.linalg.norm(way)
+            stop = _stop(graph, i, k, at, e.goal_tolerance)
+            waiting = _stop(graph, j, m - 1, at, e.goal_tolerance) if m > 0 else at(j, waiter.src)
             target = at(j, waiter.dst)
             slack = min(square_clearance(stop, target, budget.cell_size / 2, budget.radius) - conf * e.sigma,
-                        release_clearance(stop, at(j, waiter.src), target, radius=budget.radius) - path_need)
+                        release_clearance(stop, waiting, target, radius=budget.radius) - path_need)
             gap = -(slack + calibration - shortfall)  # m the leaver's reported position must still drift on
             risk = float(np.mean(_never_confirmed(gap, y0, sigma_y, tau_y, budget.patience)))
             free *= 1 - risk
@@ -346,9 +345,17 @@ def _liveness(graph: DependencyGraph, budget: ErrorBudget, at: Callable[[int, Ce
     stall = 1 - free
     return Term("liveness", stall, budget.stall_risk, worst[1],
                 f"{_percent(stall)} of runs stall, at most {_percent(budget.stall_risk)} accepted (the release rule "
-                f"cannot confirm this leaver within {budget.patience:g} s: it stops "
-                f"{e.goal_tolerance:g} m short, calibration {e.calibration:g} m, white noise {e.white:.3f} m, "
-                f"slow bias {e.slow:.3f} m)", at_most=True)
+                f"may not confirm this leaver within {budget.patience:g} s: stopped up to {e.goal_tolerance:g} m "
+                f"short, calibration {e.calibration:g} m, white noise {e.white:.3f} m, drifting bias "
+                f"{e.slow:.3f} m)", at_most=True)
+
+
+def _stop(graph: DependencyGraph, robot: int, k: int, at: Callable[[int, Cell], np.ndarray],
+          tolerance: float) -> np.ndarray:
+    """(2,) where ``robot`` stands after its move k: its tolerance short of the cell, along the way it came."""
+    move = graph.moves[robot][k]
+    way = at(robot, move.dst) - at(robot, move.src)
+    return at(robot, move.dst) - tolerance * way / np.linalg.norm(way)
 
 
 def _percent(x: float) -> str:
@@ -365,7 +372,7 @@ def _stop_shortfall(e: ErrorModel, rng: np.random.Generator) -> np.ndarray:
     error that happens to point ahead stops it early (a selection: more reports, the earlier)."""
     if e.white == 0:
         return np.zeros(_DRAWS)
-    step = e.approach_speed * e.control_dt
+    step = max(e.approach_speed * e.control_dt, e.white / 500)  # at most a few thousand reports matter
     ks = np.arange(math.ceil(8 * e.white / step) + 2, -math.ceil(8 * e.white / step) - 3, -1)
     erf = np.frompyfunc(math.erf, 1, 1)
     stop_here = 0.5 * (1 - erf(ks * step / (e.white * math.sqrt(2))).astype(float))  # P(the report is inside)
@@ -421,7 +428,9 @@ class _Piece:
     """m the robot may be off these segments (tracking, heading drift), at the budget's confidence."""
     standing: bool = False
     length: float = 0.0
-    """m: the move's length (driving)."""
+    """m: the length of the move it drives, or of the one it stands after (0: the start)."""
+    offset: float = 0.0
+    """m it may stand off these segments besides (the lab's measured start offset)."""
 
 
 def _precedence(graph: DependencyGraph) -> dict[tuple[int, int], set[tuple[int, int]]]:
@@ -456,7 +465,9 @@ def _pieces(graph: DependencyGraph, i: int, start: Cell, b: ErrorBudget,
     here = centre(start)
     stop = (here, here)  # the start: at the cell's centre
     first = (i, 0) if moves else None
-    out = [_Piece(frozenset({start}), (stop,), f"standing in {start}", None, first, e.tracking, True)]
+    offset = b.start_offsets[i] if i < len(b.start_offsets) else 0.0
+    out = [_Piece(frozenset({start}), (stop,), f"standing in {start}", None, first, e.tracking, True,
+                  offset=offset)]
     for m in moves:
         dst = centre(m.dst)
         way = dst - centre(m.src)
@@ -469,7 +480,7 @@ def _pieces(graph: DependencyGraph, i: int, start: Cell, b: ErrorBudget,
                           length=length))
         following = (i, m.index + 1) if m.index + 1 < len(moves) else None
         out.append(_Piece(frozenset({m.dst}), (new_stop,), f"standing in {m.dst} (from {m.src})", (i, m.index),
-                          following, e.stop_swell, True))
+                          following, e.stop_swell(length), True, length=length))
         stop = new_stop
     return out
 

@@ -28,7 +28,7 @@ from gvdn_lab.executor import SCHEDULE_FILE, SCHEMA, SCHEMA_FILE, layout_of
 from gvdn_lab.kinematic import KinematicFleet
 from gvdn_lab.live import DEFAULT_URL
 from gvdn_lab.plan_manifest import LAB_RUNS, plan_problems
-from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig
+from gvdn_lab.runner import LOG_FILE, LabRun, RunnerConfig, verified_budget
 from gvdn_lab.safe_files import MAX_INPUT_BYTES, make_output_folder, parse_json, read_bytes_file, read_text_file
 from gvdn_lab.schedule_check import verify_schedule
 from gvdn_lab.stop import Stopped, StopSignals
@@ -86,7 +86,8 @@ def read_schedule(plan: Path) -> dict:
     (``gvdn_lab.schedule_check``): refused in one line when it is not exactly its own plan's schedule, or not a
     regular file of at most ``MAX_SCHEDULE_BYTES`` (a FIFO or a device is refused before it is opened)."""
     path = plan / SCHEDULE_FILE if plan.is_dir() else plan
-    doc = parse_json(read_bytes_file(path, what="schedule", max_bytes=MAX_SCHEDULE_BYTES), what=f"schedule {path}")
+    doc = parse_json(read_bytes_file(path, what="schedule", max_bytes=MAX_SCHEDULE_BYTES), what=f"schedule {path}",
+                     parse_constant=_no_constant)
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA or not isinstance(doc.get("robots"), dict):
         raise GvdnError(f"{path} is not a gvdn schedule (schema {SCHEMA})")
     schema_file = path.parent / SCHEMA_FILE
@@ -97,7 +98,12 @@ def read_schedule(plan: Path) -> dict:
     except (KeyError, TypeError, AttributeError) as exc:
         raise GvdnError(f"{path}: malformed schedule layout (missing or mistyped {exc!s:.60})") from None
     verify_schedule(doc, layout, source=str(path), schema=schema)  # what rollout-physics --schedule checks
+    verified_budget(doc)  # bad figures are bad input, refused before anything of ROS starts
     return doc
+
+
+def _no_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a number JSON allows")
 
 
 def default_out(plan: Path) -> Path:

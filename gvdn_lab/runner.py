@@ -203,8 +203,7 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
     layout = layout_of(schedule)
     sigma = max(sigmas, default=0.0)
     trace = trace_of(schedule)
-    recorded = schedule["error_budget"]
-    verified = ErrorModel.from_dict(recorded["errors"])
+    recorded, verified = verified_budget(schedule)
     errors = lab_errors(verified, sigma=sigma, goal_tolerance=config.goal_tolerance)
     if errors.goal_tolerance > verified.goal_tolerance + 1e-9:
         for check in checks:
@@ -212,17 +211,35 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
                 f"{verified.tolerance_name} {errors.goal_tolerance:g} m is looser than the "
                 f"{verified.goal_tolerance:g} m the plan was verified with ({recorded['controller']}, "
                 f"{recorded['disturbances']}): set {verified.goal_tolerance:g} m in its nav2 parameters")
+    # each robot stands where it was placed until its first move (within --start-tolerance of its cell)
+    offsets = tuple(c.off if c.off is not None and math.isfinite(c.off) else 0.0 for c in checks)
     verdict = check_error_budget(build_graph(trace), trace[0], ErrorBudget(
         cell_size=layout.cell_size, errors=errors, radius=ROBOT_RADIUS, margin=float(recorded["margin"]),
-        patience=config.idle_timeout),
+        patience=config.idle_timeout, start_offsets=offsets),
         centre=lambda i, c: np.asarray(layout.cell_to_world(*c, robot=AGENT_NAMES[i])),
         walls=grid_walls(layout.cell_size, layout.origin))
-    if not verdict.ok and sigmas:
-        worse = f", worse than the {verified.reported_sigma:.3f} m verified" if sigma > verified.reported_sigma else ""
-        for check in checks:
-            if check.sigma is not None and check.sigma >= sigma - 1e-12:
-                check.problems.append(f"localization sigma {check.sigma:.3f} m{worse}: {verdict.describe()}")
+    if not verdict.ok:
+        worse = sigma > verified.reported_sigma + 1e-12
+        for check in checks:  # the worst localized robots, when worse than verified; else every robot
+            if not worse or (check.sigma is not None and check.sigma >= sigma - 1e-12):
+                check.problems.append(
+                    (f"localization sigma {check.sigma:.3f} m, worse than the {verified.reported_sigma:.3f} m "
+                     f"verified: " if worse else "") + verdict.describe())
     return checks, verdict.describe()
+
+
+def verified_budget(schedule: Mapping[str, Any]) -> tuple[Mapping[str, Any], ErrorModel]:
+    """The schedule's ``error_budget`` (what the simulation verified the plan with) and its error model; a
+    missing or malformed one is one ``GvdnError`` line."""
+    recorded = schedule.get("error_budget")
+    if not isinstance(recorded, Mapping):
+        raise GvdnError("the schedule has no error_budget (what the simulation verified it with): export it again "
+                        "with this gvdn's export-schedule")
+    errors = ErrorModel.from_dict(recorded.get("errors"), where="the schedule's error_budget.errors")
+    margin = recorded.get("margin")
+    if isinstance(margin, bool) or not isinstance(margin, int | float) or not 0 <= margin <= 0.5:
+        raise GvdnError(f"the schedule's error_budget.margin must be a number in [0, 0.5] m, got {margin!r:.40}")
+    return recorded, errors
 
 
 def lab_errors(verified: ErrorModel, *, sigma: float, goal_tolerance: float | None) -> ErrorModel:
@@ -397,12 +414,13 @@ class LabRun:
         robot is halted on the way out and the outcome says which of these happened. Returns whether it
         finished."""
         cfg = self.config
-        recorded = self.schedule["error_budget"]  # the release rule's arithmetic as the simulation verified it
-        verified, verified_margin = ErrorModel.from_dict(recorded["errors"]), float(recorded["margin"])
+        recorded, verified = verified_budget(self.schedule)  # the release rule's arithmetic as it was verified
+        verified_margin = float(recorded["margin"])
         ex = self.executor = ScheduleExecutor(
             self.schedule, self.robots, log=self.log,
             config=ExecutorConfig(goal_timeout=cfg.goal_timeout, retries=cfg.retries, tracking=verified.tracking,
-                                  calibration_sigma=verified.calibration, min_clearance=verified_margin))
+                                  calibration_sigma=verified.calibration, min_clearance=verified_margin,
+                                  confidence=verified.confidence))
         self.t0 = self.clock()
         next_sample = 0.0
         self.outcome = "running"

@@ -8,30 +8,31 @@ the budget accepts (``gvdn_lab.budget``), and trials there and just past it.
 For each controller, graph and field the budget is bisected (to 1 % of the field's cap) to its last accepted
 value; a pair of fields is walked along the ray from nominal through harsh's values of both (to 1 % of
 harsh). ``--trials`` rollouts run there (seeds 0..N-1) and ``--past-trials`` at 1.25 x that point, past the
-frontier, with ``--ignore-error-budget`` (the term the budget names is printed). An accepted point must show
-0 robot-robot contacts, 0 wall contacts and at least 95 % completion (95 % Wilson intervals beside each).
+frontier, with ``--ignore-error-budget`` (the term the budget names is printed); a field the budget accepts
+up to its cap has no point past it. An accepted point must show no robot-robot contact, at least 95 %
+completion, and wall contacts no more often than the budget accepts (95 % Wilson intervals beside each).
+Points already in ``--out`` are kept (a rerun resumes); ``--render`` only redraws the table and plot.
 Writes ``frontier.json`` (every trial's summary, the command, versions), ``frontier.md`` and ``frontier.png``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
-import platform
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from gvdn import load_policy
+from gvdn.provenance import provenance
 from gvdn_lab.adg import build_graph
 from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.layout import GridLayout
 from gvdn_lab.safe_files import atomic_write_json, atomic_write_text
-from sim2real.disturbances import _CAPS, LEVELS, Disturbances
+from sim2real.disturbances import _CAPS, _FRACTIONS, LEVELS, Disturbances
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, error_budget, run_rollout
 from sim2real.sweep.stats import wilson_interval
@@ -109,33 +110,46 @@ def main() -> None:
     p.add_argument("--past-trials", type=int, default=10)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("docs/frontier"))
+    p.add_argument("--render", action="store_true", help="only write the table and plot of --out's frontier.json")
     args = p.parse_args()
-    rows = []
+    path = args.out / "frontier.json"
+    doc = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {"commands": [], "rows": []}
+    if not args.render:
+        run_points(args, doc, path)
+    atomic_write_text(args.out / "frontier.md", table(doc["rows"], doc["commands"]))
+    plot(doc["rows"], args.out / "frontier.png")
+
+
+def run_points(args: argparse.Namespace, doc: dict[str, Any], path: Path) -> None:
+    """Measure every point asked for that ``doc`` lacks, saving ``doc`` after each (a rerun resumes)."""
+    command = " ".join(["python scripts/frontier.py", *sys.argv[1:]])
+    if command not in doc["commands"]:
+        doc["commands"].append(command)
+    doc["provenance"] = provenance(sys.argv)
+    done = {(r["graph"], r["controller"], r["field"]) for r in doc["rows"]}
+    args.out.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(args.workers) as pool:
         for graph in args.graphs.split(","):
             for controller in args.controllers.split(","):
                 for field in [f for f in (*args.fields.split(","), *args.pairs.split(",")) if f]:
+                    if (graph, controller, field) in done:
+                        continue
                     value = last_accepted(graph, controller, field)
-                    if "+" in field:
-                        past = value * PAST
-                    else:
-                        past = min(value * PAST, _CAPS[field] * 0.99) if value > 0 else 0.01 * _CAPS[field]
-                    refused = budget_of(graph, controller, point(field, past))
+                    past = value * PAST if value > 0 else 0.01 * (1.0 if "+" in field else _CAPS[field])
+                    at_cap = "+" not in field and past > _CAPS[field] * (0.99 if field in _FRACTIONS else 1.0)
+                    if at_cap:
+                        past = None  # accepted over the field's whole range: nothing past it
+                    refused = [] if past is None else budget_of(graph, controller, point(field, past)).failing
                     at = list(pool.map(trial, [(graph, controller, field, value, s, False)
                                                for s in range(args.trials)]))
-                    beyond = list(pool.map(trial, [(graph, controller, field, past, s, True)
-                                                   for s in range(args.past_trials)]))
+                    beyond = [] if past is None else list(pool.map(trial, [(graph, controller, field, past, s, True)
+                                                                           for s in range(args.past_trials)]))
                     row = {"graph": graph, "controller": controller, "field": field, "accepted": value,
-                           "at": tally(at), "past": past, "refused_by": refused.failing,
+                           "at": tally(at), "past": past, "refused_by": refused,
                            "past_trials": tally(beyond), "trials": at, "trials_past": beyond}
-                    rows.append(row)
+                    doc["rows"].append(row)
+                    atomic_write_json(path, doc)
                     print(line(row), flush=True)
-    command = " ".join(["python scripts/frontier.py", *sys.argv[1:]])
-    args.out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(args.out / "frontier.json", {"command": command, "python": platform.python_version(),
-                                                   "numpy": np.__version__, "rows": rows})
-    atomic_write_text(args.out / "frontier.md", table(rows, command))
-    plot(rows, args.out / "frontier.png")
 
 
 def _ci(rate: dict[str, Any]) -> str:
@@ -147,9 +161,10 @@ def line(row: dict[str, Any]) -> str:
     a, b = row["at"], row["past_trials"]
     return (f"{row['graph']} {row['controller']} {row['field']}: accepted {row['accepted']:g}: completed "
             f"{_ci(a['completed'])} of {a['trials']}, robot contacts {_ci(a['robot_contact'])}, wall contacts "
-            f"{_ci(a['wall_contact'])}; past {row['past']:g} (refused: {', '.join(row['refused_by']) or 'no'}): "
-            f"completed {b['completed']['count']} of {b['trials']}, contacts {b['robot_contact']['count']} robot, "
-            f"{b['wall_contact']['count']} wall")
+            f"{_ci(a['wall_contact'])}; " + ("accepted up to its cap" if row["past"] is None else
+            f"past {row['past']:g} (refused: {', '.join(row['refused_by']) or 'no'}): completed "
+            f"{b['completed']['count']} of {b['trials']}, contacts {b['robot_contact']['count']} robot, "
+            f"{b['wall_contact']['count']} wall"))
 
 
 def touched(stats: dict[str, Any]) -> int:
@@ -157,17 +172,21 @@ def touched(stats: dict[str, Any]) -> int:
     return stats["robot_contact"]["count"] + stats["wall_contact"]["count"]
 
 
-def table(rows: list[dict[str, Any]], command: str) -> str:
+def table(rows: list[dict[str, Any]], commands: list[str]) -> str:
     head = ("| graph | controller | field | last accepted | completed [95 % CI] | robot-robot contacts [95 % CI] | "
-            "wall contacts [95 % CI] | min wall clearance m | past it | refused by | past: completed / contacts |")
-    out = ["# The error budget's frontier", "", "Made by:", "", f"    {command}", "", head,
-           "|" + "---|" * 11]
+            "wall contacts [95 % CI] | min wall clearance m | below certificate | past it | refused by | "
+            "past: completed / contacts |")
+    out = ["# The error budget's frontier", "", "Made by:", "", *(f"    {c}" for c in commands), "",
+           "A pair a+b is walked along harsh's values of both: its value is the factor on them.", "", head,
+           "|" + "---|" * 12]
     for r in rows:
         a, b = r["at"], r["past_trials"]
         out.append(f"| {r['graph']} | {r['controller']} | {r['field']} | {r['accepted']:g} | "
                    f"{_ci(a['completed'])} of {a['trials']} | {_ci(a['robot_contact'])} | {_ci(a['wall_contact'])} | "
-                   f"{a['min_wall_clearance']:.3f} | {r['past']:g} | {', '.join(r['refused_by']) or '-'} | "
-                   f"{b['completed']['count']} of {b['trials']} / {touched(b)} |")
+                   f"{a['min_wall_clearance']:.3f} | {a['below_certificate']['count']} | "
+                   + ("its cap | - | - |" if r["past"] is None else
+                      f"{r['past']:g} | {', '.join(r['refused_by']) or '-'} | "
+                      f"{b['completed']['count']} of {b['trials']} / {touched(b)} |"))
     return "\n".join(out) + "\n"
 
 
@@ -184,6 +203,8 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
         for k, controller in enumerate(controllers):
             for r in (r for r in rows if r["field"] == field and r["controller"] == controller):
                 for value, stats, marker in ((r["accepted"], r["at"], "o"), (r["past"], r["past_trials"], "x")):
+                    if value is None or not stats["trials"]:
+                        continue
                     done = stats["completed"]["rate"]
                     bad = touched(stats) > 0 or done < 0.95
                     ax.scatter(k, value, marker=marker, s=60, color="tab:red" if bad else "tab:green")

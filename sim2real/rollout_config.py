@@ -141,7 +141,6 @@ def error_model(config: RolloutConfig) -> ErrorModel:
     return ErrorModel(goal_tolerance=tolerance, tracking=profile.tracking, loc_bias=d.loc_bias,
                       loc_bias_tau=d.loc_bias_tau, loc_noise=d.loc_noise, calibration=d.calibration_error,
                       heading=d.yaw_noise, approach_speed=approach, control_dt=config.control_dt,
-                      reengage_distance=profile.waypoint.reengage_distance,
                       tolerance_name=profile.tolerance_name)
 
 

@@ -40,13 +40,13 @@ def test_every_accepted_point_holds_what_the_budget_promises() -> None:
         assert at["trials"] >= 30 and at["robot_contact"]["count"] == 0, who
         assert at["completed"]["rate"] >= 0.95, who
         assert at["wall_contact"]["ci95"][0] <= WALL_RISK, who
-        assert r["refused_by"], who
+        assert r["refused_by"] or r["past"] is None, who  # None: accepted up to the field's cap
 
 
 def test_the_table_is_the_json_rendered() -> None:
     script = _script()
     doc = json.loads(FRONTIER.read_text(encoding="utf-8"))
-    assert (FRONTIER.parent / "frontier.md").read_text(encoding="utf-8") == script.table(doc["rows"], doc["command"])
+    assert (FRONTIER.parent / "frontier.md").read_text(encoding="utf-8") == script.table(doc["rows"], doc["commands"])
 
 
 @pytest.mark.slow

@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -160,18 +159,26 @@ def test_white_noise_stops_a_robot_short_and_so_breaks_liveness_before_an_equal_
     assert not _budget(Disturbances(loc_bias=0.05, loc_bias_tau=0.05), controller="tb4-nav2").term("liveness").holds
 
 
-def test_a_standing_robot_that_follows_its_bias_touches_walls_more_often() -> None:
-    # a Create 3 drives back to its goal at 5 cm, nav2 on a TurtleBot4 only at 0.35 m: the Create 3 follows
-    # its bias while it stands, so each correlation time is a fresh chance to meet the wall
-    create3 = ErrorModel(goal_tolerance=0.02, tracking=0.02, loc_bias=0.06, reengage_distance=0.05)
-    stays = replace(create3, reengage_distance=0.35)
-    assert create3.follows_bias and not stays.follows_bias
+def test_the_walls_term_counts_both_walls_of_the_corridor_and_the_planned_distance() -> None:
     plan = play_grid(load_policy("fig2i"))
-    risks = [check_error_budget(build_graph(plan.trace), plan.trace[0], ErrorBudget(cell_size=0.8, errors=e)).term(
-        "walls").value for e in (create3, stays)]
-    assert risks[0] > 1.5 * risks[1] > 0
-    walls = _budget(Disturbances(loc_bias=0.06)).term("walls")
-    assert not walls.holds and "of runs touch a wall, at most 0.5 % accepted" in walls.detail
+    model = ErrorModel(goal_tolerance=0.02, tracking=0.02, loc_bias=0.05)
+    walls = check_error_budget(build_graph(plan.trace), plan.trace[0], ErrorBudget(cell_size=0.8, errors=model)).term(
+        "walls")
+    assert walls.holds and "tightest 0.219 m from a wall as planned" in walls.detail
+    wider = check_error_budget(build_graph(plan.trace), plan.trace[0], ErrorBudget(cell_size=0.9, errors=model)).term(
+        "walls")
+    assert wider.value < walls.value / 10  # 5 cm more room each side: a far rarer excursion
+    worse = _budget(Disturbances(loc_bias=0.06)).term("walls")
+    assert not worse.holds and "of runs touch a wall, at most 0.5 % accepted" in worse.detail
+
+
+def test_a_robot_placed_off_its_start_cell_counts_in_the_budget() -> None:
+    plan = play_grid(load_policy("fig2i"))
+    model = ErrorModel(goal_tolerance=0.05, tracking=0.04, loc_bias=0.02)
+    placed = [check_error_budget(build_graph(plan.trace), plan.trace[0], ErrorBudget(
+        cell_size=0.8, errors=model, start_offsets=(off, 0.0, 0.0, 0.0))).term("walls") for off in (0.0, 0.15, 0.2)]
+    assert placed[0].value < 1e-6 < placed[1].value and not placed[2].holds  # red may stand 0.15-0.2 m nearer a wall
+    assert placed[2].where == "red standing in (0, 1)" and "tightest 0.029 m from a wall as planned" in placed[2].detail
 
 
 def test_heading_drift_is_the_pursuit_curves_and_a_right_angle_never_arrives() -> None:
@@ -179,6 +186,8 @@ def test_heading_drift_is_the_pursuit_curves_and_a_right_angle_never_arrives() -
     d = 0.3  # 3 sigma
     assert model.drift(0.8) == pytest.approx(0.8 * math.sin(d) * math.exp(-d / math.tan(d)))
     assert model.drift(0.8) == pytest.approx(0.8 * 0.3 / math.e, rel=0.1)  # small angles: L d / e
+    # the spiral meets the tolerance circle tan(d) ln(L / tol) round from where it aimed
+    assert model.stop_offset(0.8) == pytest.approx(0.02 * math.sin(math.tan(d) * math.log(0.8 / 0.02)))
     assert ErrorModel(goal_tolerance=0.02, tracking=0.0, heading=0.53).drift(0.8) == math.inf
 
 
