@@ -211,8 +211,10 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
                 f"{verified.tolerance_name} {errors.goal_tolerance:g} m is looser than the "
                 f"{verified.goal_tolerance:g} m the plan was verified with ({recorded['controller']}, "
                 f"{recorded['disturbances']}): set {verified.goal_tolerance:g} m in its nav2 parameters")
-    # each robot stands where it was placed until its first move (within --start-tolerance of its cell)
-    offsets = tuple(c.off if c.off is not None and math.isfinite(c.off) else 0.0 for c in checks)
+    # each robot stands where it was placed until its first move (one farther than --start-tolerance is refused
+    # for that already)
+    offsets = tuple(c.off if c.off is not None and math.isfinite(c.off) and c.off <= config.start_tolerance
+                    else 0.0 for c in checks)
     verdict = check_error_budget(build_graph(trace), trace[0], ErrorBudget(
         cell_size=layout.cell_size, errors=errors, radius=ROBOT_RADIUS, margin=float(recorded["margin"]),
         patience=config.idle_timeout, start_offsets=offsets),

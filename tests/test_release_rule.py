@@ -135,7 +135,7 @@ def _budget(disturbances: Disturbances, controller: str = "create3", graph: str 
 
 
 def test_the_budget_names_each_term_that_breaks_and_by_how_much() -> None:
-    # each field alone, past the frontier, breaks its own term (and only it)
+    # each field alone, past the frontier, breaks its own term
     cases = {"walls": Disturbances(loc_bias=0.06),  # a standing Create 3 follows its bias into a wall
              "liveness": Disturbances(calibration_error=0.05),  # two robots' centres of one cell differ for good
              "heading": Disturbances(yaw_noise=0.6),  # 3 x 0.6 rad: past 90 degrees, a robot circles its goal
