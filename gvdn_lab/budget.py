@@ -24,7 +24,7 @@ error (1-sigma ``sigma`` per axis). The budget holds when all six terms do:
 - **heading**: the heading error at ``confidence`` sigmas stays under 90 degrees (else a robot circles its
   goal);
 - **timing**: the slowest move (latency, lost goals sent again, a slow robot) fits in the patience;
-- **pace**: the plan's longest chain of moves, at the average move's time, ends within the time limit.
+- **pace**: the plan's longest chain of moves, at ``confidence`` sigmas of its time, ends within the time limit.
 
 The separation's worst pair less its error stack is the plan's *certificate*: the smallest true distance
 between two shells that the graph lets stand or drive side by side, at ``confidence`` sigmas.
@@ -72,7 +72,7 @@ class ErrorBudget:
     """s: the longest one move may take at the budget's confidence (latency, lost goals sent again, a slow
     robot): it must fit in ``patience``, or a run waiting on that move counts as stalled."""
     run_time: float = 0.0
-    """s: how long the plan's longest chain of moves (through the graph) takes on average."""
+    """s: how long the plan's longest chain of moves (through the graph) may take, at the budget's confidence."""
     time_limit: float = math.inf
     """s: the run's time limit, by which ``run_time`` must be done."""
     start_offsets: tuple[float, ...] = ()
@@ -227,7 +227,7 @@ def _verdict(graph: DependencyGraph, starts: np.ndarray, budget: ErrorBudget,
                   f"{budget.move_time:.1f} s at most for one move (latency, lost goals, a slow robot), "
                   f"{budget.patience:g} s of patience", at_most=True)
     pace = Term("pace", budget.run_time, budget.time_limit, "the longest chain of moves",
-                f"{budget.run_time:.0f} s on average for the plan's longest chain of moves, "
+                f"{budget.run_time:.0f} s for the plan's longest chain of moves at {e.confidence:g} sigma, "
                 f"{budget.time_limit:g} s of time limit", at_most=True)
     terms = (_separation(graph, pieces, budget, after), _walls(pieces, budget, walls),
              _liveness(graph, budget, at, after), heading, timing, pace)

@@ -135,10 +135,11 @@ def run_points(args: argparse.Namespace, doc: dict[str, Any], path: Path) -> Non
                     if (graph, controller, field) in done:
                         continue
                     value = last_accepted(graph, controller, field)
-                    past = value * PAST if value > 0 else 0.01 * (1.0 if "+" in field else _CAPS[field])
-                    at_cap = "+" not in field and past > _CAPS[field] * (0.99 if field in _FRACTIONS else 1.0)
-                    if at_cap:
-                        past = None  # accepted over the field's whole range: nothing past it
+                    past: float | None = value * PAST if value > 0 else 0.01 * (1.0 if "+" in field else _CAPS[field])
+                    if "+" not in field:
+                        top = _CAPS[field] * (0.99 if field in _FRACTIONS else 1.0)
+                        # accepted over the field's whole range: nothing past it; else at most its cap
+                        past = None if value >= top - 1e-9 else min(past, top)
                     refused = [] if past is None else budget_of(graph, controller, point(field, past)).failing
                     at = list(pool.map(trial, [(graph, controller, field, value, s, False)
                                                for s in range(args.trials)]))

@@ -14,7 +14,7 @@ from gvdn.switch import AGENT_NAMES
 from gvdn_lab.adg import DependencyGraph, build_graph
 from gvdn_lab.budget import STALL_RISK, BudgetVerdict, ErrorBudget, chain_length, check_error_budget, grid_walls
 from gvdn_lab.error_model import ErrorModel
-from gvdn_lab.facts import DEFAULT_MIN_CLEARANCE
+from gvdn_lab.facts import CONFIDENCE, DEFAULT_MIN_CLEARANCE
 from gvdn_lab.layout import GridLayout
 from sim2real.controller import PROFILES, ControllerProfile
 from sim2real.disturbances import Disturbances, load_disturbances
@@ -144,10 +144,11 @@ def error_model(config: RolloutConfig) -> ErrorModel:
                       tolerance_name=profile.tolerance_name)
 
 
-def move_times(config: RolloutConfig, cell_size: float, *, n_moves: int) -> tuple[float, float]:
+def move_times(config: RolloutConfig, cell_size: float, *, n_moves: int) -> tuple[float, float, float]:
     """s: the longest one move of a run of ``n_moves`` may take, at the budget's stall risk (the slowest robot
     turning a quarter and driving a cell, the largest latency, and as many lost goals in a row as one of the
-    run's moves may meet, ``STALL_RISK``), and the average move of the slowest robot."""
+    run's moves may meet, ``STALL_RISK``); and the mean and standard deviation of the slowest robot's move
+    (its latency uniform, its lost goals geometric)."""
     profile, d = config.profile, config.disturbances
     speed = 1 - d.slowdown
     drive = (cell_size / profile.limits.max_linear + (math.pi / 2) / profile.limits.max_angular) / speed
@@ -155,21 +156,23 @@ def move_times(config: RolloutConfig, cell_size: float, *, n_moves: int) -> tupl
     lost = 0
     if d.drop_rate > 0:
         lost = math.ceil(math.log(STALL_RISK / max(n_moves, 1)) / math.log(d.drop_rate))
-    return (fixed + d.latency + lost * d.retry_timeout,
-            fixed + d.latency / 2 + d.drop_rate / (1 - d.drop_rate) * d.retry_timeout)
+    losses = d.drop_rate / (1 - d.drop_rate)  # lost goals per move, on average (geometric)
+    spread = math.sqrt(d.latency ** 2 / 12 + d.retry_timeout ** 2 * losses / (1 - d.drop_rate))
+    return (fixed + d.latency + lost * d.retry_timeout, fixed + d.latency / 2 + losses * d.retry_timeout, spread)
 
 
 def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutConfig, layout: GridLayout,
                  radius: float) -> BudgetVerdict:
     """The error budget of a plan under ``config`` in ``layout`` (each robot's cell centres, the walls of its
     nominal grid), with the rollout's ``error_model`` and its step timeout as the waiters' patience."""
-    longest, mean = move_times(config, layout.cell_size, n_moves=sum(map(len, graph.moves)))
+    longest, mean, spread = move_times(config, layout.cell_size, n_moves=sum(map(len, graph.moves)))
+    chain = chain_length(graph)
     steps = max((m.step for ms in graph.moves for m in ms), default=1)  # the plan's last step with a move
     limit = (config.max_time if config.max_time is not None else max(30.0, config.step_period or 0.0) * steps
              + config.step_timeout + 60.0)  # as the run's own (``sim2real.run.Run.max_time``), less start delays
     budget = ErrorBudget(cell_size=layout.cell_size, errors=error_model(config), radius=radius,
                          margin=config.min_clearance, patience=config.step_timeout, move_time=longest,
-                         run_time=chain_length(graph) * mean, time_limit=limit)
+                         run_time=chain * mean + CONFIDENCE * math.sqrt(chain) * spread, time_limit=limit)
     return check_error_budget(graph, starts, budget,
                               centre=lambda i, cell: layout.cell_to_world(*cell, robot=AGENT_NAMES[i]),
                               walls=grid_walls(layout.cell_size, layout.origin))

@@ -11,8 +11,9 @@ from typing import Any
 
 import pytest
 
-from gvdn_lab.budget import WALL_RISK
+from gvdn_lab.budget import STALL_RISK, WALL_RISK
 from sim2real.lab import mujoco_version_note
+from sim2real.sweep.stats import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 FRONTIER = ROOT / "docs" / "frontier" / "frontier.json"
@@ -29,18 +30,22 @@ def _rows() -> list[dict[str, Any]]:
     return json.loads(FRONTIER.read_text(encoding="utf-8"))["rows"]
 
 
-def test_every_accepted_point_holds_what_the_budget_promises() -> None:
-    """No robot-robot contact (the release rule's guarantee), completion of at least 95 %, and wall contacts no
-    more often than the budget accepts (a frontier point carries that risk by construction: its 95 % interval
-    must include it); past the frontier, a named term refuses."""
+def test_every_accepted_point_is_consistent_with_what_the_budget_promises() -> None:
+    """No robot-robot contact anywhere (the release rule's guarantee); at each point, the 95 % intervals of the
+    completion and wall-contact rates reach at least 95 % and at most the budget's wall risk (a frontier point
+    carries the budget's limits by construction); pooled over all points, the same for walls and stalls; past
+    the frontier, a named term refuses (unless the field is accepted up to its cap)."""
     rows = _rows()
     assert {r["controller"] for r in rows} == {"create3", "tb4-nav2"} and len(rows) >= 14
+    walls = stalls = trials = 0
     for r in rows:
         at, who = r["at"], (r["graph"], r["controller"], r["field"])
         assert at["trials"] >= 30 and at["robot_contact"]["count"] == 0, who
-        assert at["completed"]["rate"] >= 0.95, who
-        assert at["wall_contact"]["ci95"][0] <= WALL_RISK, who
-        assert r["refused_by"] or r["past"] is None, who  # None: accepted up to the field's cap
+        assert at["completed"]["ci95"][1] >= 0.95 and at["wall_contact"]["ci95"][0] <= WALL_RISK, who
+        assert r["refused_by"] or r["past"] is None, who
+        walls, trials = walls + at["wall_contact"]["count"], trials + at["trials"]
+        stalls += at["trials"] - at["completed"]["count"]
+    assert wilson_interval(walls, trials)[0] <= WALL_RISK and wilson_interval(stalls, trials)[0] <= STALL_RISK
 
 
 def test_the_table_is_the_json_rendered() -> None:
