@@ -199,8 +199,12 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
 
     fields = list(dict.fromkeys(r["field"] for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
-    fig, axes = plt.subplots(1, len(fields), figsize=(2.2 * len(fields), 3.2), squeeze=False)
-    for ax, field in zip(axes[0], fields, strict=True):
+    cols = min(5, len(fields))
+    rows_n = math.ceil(len(fields) / cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(2.6 * cols, 2.8 * rows_n), squeeze=False)
+    for ax in axes.flat[len(fields):]:
+        ax.set_visible(False)
+    for ax, field in zip(axes.flat, fields, strict=False):
         for k, controller in enumerate(controllers):
             for r in (r for r in rows if r["field"] == field and r["controller"] == controller):
                 for value, stats, marker in ((r["accepted"], r["at"], "o"), (r["past"], r["past_trials"], "x")):
@@ -211,7 +215,8 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
                     ax.scatter(k, value, marker=marker, s=60, color="tab:red" if bad else "tab:green")
         ax.set_xticks(range(len(controllers)), controllers, rotation=30, fontsize=7)
         ax.set_title(field, fontsize=8)
-    fig.suptitle("last accepted (o) and 1.25 x past it (x): green = no contact and >= 95 % completed", fontsize=8)
+    fig.suptitle("fig2i: last accepted (o) and 1.25 x past it (x); green: no contact and >= 95 % completed, "
+                 "red: a contact or fewer completed", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

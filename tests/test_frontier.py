@@ -48,6 +48,11 @@ def test_every_accepted_point_is_consistent_with_what_the_budget_promises() -> N
     assert wilson_interval(walls, trials)[0] <= WALL_RISK and wilson_interval(stalls, trials)[0] <= STALL_RISK
 
 
+def test_the_frontier_records_a_clean_commit() -> None:
+    prov = json.loads(FRONTIER.read_text(encoding="utf-8"))["provenance"]
+    assert prov["git"]["commit"] and not prov["git"]["dirty"]
+
+
 def test_the_table_is_the_json_rendered() -> None:
     script = _script()
     doc = json.loads(FRONTIER.read_text(encoding="utf-8"))
