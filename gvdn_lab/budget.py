@@ -66,6 +66,8 @@ class ErrorBudget:
     margin: float = DEFAULT_MIN_CLEARANCE
     patience: float = 120.0
     """s: how long a waiter may wait for a confirmation before the run counts as stalled."""
+    patience_name: str = "step timeout"
+    """How the patience is set where the budget is checked (``--idle-timeout`` in the lab)."""
     stall_risk: float = STALL_RISK
     wall_risk: float = WALL_RISK
     move_time: float = 0.0
@@ -171,10 +173,12 @@ class BudgetVerdict:
             fixes.append(f"{b.errors.tolerance_name} <= {self.max_tolerance:.3f} m (now {b.errors.goal_tolerance:g} m)")
         if names & {"separation", "walls", "liveness"}:
             fixes.append("better localization, calibration or heading, or larger cells")
+        if "liveness" in names:
+            fixes.append(f"a longer {b.patience_name} than {b.patience:g} s")
         if "heading" in names:
             fixes.append("a better heading estimate")
         if "timing" in names:
-            fixes.append(f"a longer step timeout than {b.patience:g} s (or faster, surer goals)")
+            fixes.append(f"a longer {b.patience_name} than {b.patience:g} s (or faster, surer goals)")
         if "pace" in names:
             fixes.append(f"a longer time limit than {b.time_limit:g} s")
         return f"error budget fails: {'; '.join(t.text() for t in failing)}: use {' or '.join(fixes)}"

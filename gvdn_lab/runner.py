@@ -217,7 +217,7 @@ def preflight(schedule: Mapping[str, Any], robots: Mapping[str, Navigator], conf
                     else 0.0 for c in checks)
     verdict = check_error_budget(build_graph(trace), trace[0], ErrorBudget(
         cell_size=layout.cell_size, errors=errors, radius=ROBOT_RADIUS, margin=float(recorded["margin"]),
-        patience=config.idle_timeout, start_offsets=offsets),
+        patience=config.idle_timeout, patience_name="--idle-timeout", start_offsets=offsets),
         centre=lambda i, c: np.asarray(layout.cell_to_world(*c, robot=AGENT_NAMES[i])),
         walls=grid_walls(layout.cell_size, layout.origin))
     if not verdict.ok:

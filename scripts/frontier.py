@@ -147,7 +147,8 @@ def run_points(args: argparse.Namespace, doc: dict[str, Any], path: Path) -> Non
                                                                            for s in range(args.past_trials)]))
                     row = {"graph": graph, "controller": controller, "field": field, "accepted": value,
                            "at": tally(at), "past": past, "refused_by": refused,
-                           "past_trials": tally(beyond), "trials": at, "trials_past": beyond}
+                           "past_trials": tally(beyond), "trials": at, "trials_past": beyond,
+                           "commit": doc["provenance"]["git"]["commit"]}
                     doc["rows"].append(row)
                     atomic_write_json(path, doc)
                     print(line(row), flush=True)

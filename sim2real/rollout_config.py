@@ -171,7 +171,8 @@ def error_budget(graph: DependencyGraph, starts: np.ndarray, *, config: RolloutC
     limit = (config.max_time if config.max_time is not None else max(30.0, config.step_period or 0.0) * steps
              + config.step_timeout + 60.0)  # as the run's own (``sim2real.run.Run.max_time``), less start delays
     budget = ErrorBudget(cell_size=layout.cell_size, errors=error_model(config), radius=radius,
-                         margin=config.min_clearance, patience=config.step_timeout, move_time=longest,
+                         margin=config.min_clearance, patience=config.step_timeout,
+                         patience_name="--step-timeout", move_time=longest,
                          run_time=chain * mean + CONFIDENCE * math.sqrt(chain) * spread, time_limit=limit)
     return check_error_budget(graph, starts, budget,
                               centre=lambda i, cell: layout.cell_to_world(*cell, robot=AGENT_NAMES[i]),

@@ -21,6 +21,7 @@ from test_lab_side import python310
 
 from gvdn import load_policy
 from gvdn.policy import shipped_policy_path
+from gvdn_lab.facts import ROBOT_RADIUS
 from gvdn_lab.kinematic import KinematicFleet
 from gvdn_lab.layout import GridLayout
 from gvdn_lab.runner import LabRun, RunnerConfig
@@ -29,6 +30,7 @@ from sim2real.controller import PROFILES
 from sim2real.lab_bundle import lab_files
 from sim2real.plan import play_grid
 from sim2real.rollout import RolloutConfig, run_schedule
+from sim2real.rollout_config import verify_plan
 from sim2real.schedule import build_schedule, write_schedule
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -611,15 +613,29 @@ def test_a_full_disk_before_the_first_goal_sends_nothing(plan: Path, tmp_path: P
 
 
 @pytest.mark.slow
-def test_a_fleet_where_nothing_moves_any_more_is_named_then_aborted(plan_h: Path, tmp_path: Path) -> None:
+def test_a_fleet_where_nothing_moves_any_more_is_named_then_aborted(tmp_path: Path) -> None:
     """red stalls short of a goal it never reaches while the others wait on it: before any per-robot bound,
-    the fleet's idle bound names who waits for whom."""
-    done, report = _run_lab(_interpreter(), plan_h, tmp_path, "--idle-timeout", "5", red={"stall": 0.3,
-                                                                                           "stall_goal": 1})
-    assert done.returncode == 1
+    the fleet's idle bound names who waits for whom. A plan verified for harsh localization is refused with
+    a 5 s idle bound (its confirmations may take longer); one verified for nominal runs."""
+    policy = load_policy("fig2h")
+    plan = play_grid(policy)
+    for level in ("harsh", "nominal"):
+        folder = tmp_path / level
+        folder.mkdir()
+        schedule = build_schedule(plan, GridLayout(), network=policy.network, graph_name="fig2h",
+                                  policy_label="shipped policy fig2h", policy_file=shipped_policy_path("fig2h"),
+                                  error_budget=verify_plan(plan.trace, GridLayout(), radius=ROBOT_RADIUS,
+                                                           disturb=level))
+        write_schedule(schedule, folder / "plan")
+        done, report = _run_lab(_interpreter(), folder / "plan", folder, "--idle-timeout", "5",
+                                red={"stall": 0.3, "stall_goal": 1})
+        assert done.returncode == 1
+        if level == "harsh":
+            assert _goals_sent(folder) == 0 and "liveness: " in done.stderr
+            assert "a longer --idle-timeout than 5 s" in done.stderr
     assert re.match(r"no goal was sent or done for [56] s: ", report["aborted"]) and "waits until red" in \
         report["aborted"]
-    _every_goal_ended(tmp_path)
+    _every_goal_ended(folder)
 
 
 @pytest.mark.slow

@@ -470,12 +470,10 @@ def test_serve_keeps_serving_the_recording_until_ctrl_c(tmp_path: Path) -> None:
         with urllib.request.urlopen(f"http://localhost:{WEB_PORT}/", timeout=10) as page:
             assert page.status == 200
         got = tmp_path / "got.rrd"
-        receiver = subprocess.Popen([str(viewer.RERUN), "--port", str(viewer.free_port()),
-                                     f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy", "--save", str(got)],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        receiver = viewer.start(["--port", str(viewer.free_port()), f"rerun+http://127.0.0.1:{GRPC_PORT}/proxy",
+                                 "--save", str(got)])
         time.sleep(8)
-        receiver.send_signal(signal.SIGINT)
-        receiver.wait(timeout=30)
+        viewer.stop(receiver)
         same = subprocess.run([str(viewer.RERUN), "rrd", "compare", "--unordered", str(got), str(out)],
                               capture_output=True, text=True, timeout=120)
         assert same.returncode == 0, same.stderr[-2000:]

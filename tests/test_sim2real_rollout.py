@@ -366,6 +366,7 @@ def test_disturbances_at_zero_change_nothing() -> None:
         da, db = a.to_dict(), b.to_dict()
         for d in (da, db):
             d.pop("wall_time"), d["summary"].pop("real_time_factor"), d.pop("config"), d.pop("disturbance")
+            d["error_budget"].pop("errors")  # the model records the idle time constant
         assert da == db
 
 

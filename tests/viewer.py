@@ -3,6 +3,7 @@ it as a viewer would and saves it, so a test can read back what a live view show
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -13,6 +14,35 @@ from contextlib import contextmanager
 from pathlib import Path
 
 RERUN = Path(sys.executable).parent / "rerun"
+"""The virtualenv's ``rerun`` command (a Python wrapper round Rerun's own binary)."""
+
+
+def rerun_binary() -> Path:
+    """Rerun's own binary, which ``RERUN`` wraps: a receiver run directly gets a Ctrl-C itself."""
+    import rerun_cli
+
+    native = Path(rerun_cli.__file__).parent / "rerun"
+    return native if native.exists() else RERUN
+
+
+def start(args: list[str]) -> subprocess.Popen:
+    """``rerun ARGS`` in a process group of its own (``stop`` ends the whole group)."""
+    return subprocess.Popen([str(rerun_binary()), *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
+def stop(proc: subprocess.Popen, grace: float = 30.0) -> None:
+    """Ctrl-C ``proc``'s group, as a terminal sends it; past ``grace`` s, kill it (a hung viewer never outlives a
+    test holding its ports)."""
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        raise
+    except ProcessLookupError:
+        proc.wait()
 
 
 def free_port() -> int:
@@ -28,8 +58,7 @@ def receiver(save: Path) -> Iterator[str]:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen([str(RERUN), "--port", str(port), "--save", str(save)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = start(["--port", str(port), "--save", str(save)])
     try:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
@@ -40,5 +69,4 @@ def receiver(save: Path) -> Iterator[str]:
         yield f"rerun+http://127.0.0.1:{port}/proxy"
         time.sleep(1.0)
     finally:
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=30)
+        stop(proc)
